@@ -39,6 +39,10 @@ class ModelConfig:
     mixer_blocks: int = 2  # MLP-Mixer blocks in the agent (eq. 4) and map (eq. 5) encoders
     dropout: float = 0.1
     state_dropout: float = 0.75  # SDE drop probability per dropped ego channel (PlanTF)
+    # the trajectory and prediction heads regress positions (m) and speeds (m/s) in units of
+    # this many metres: Adam moves each weight by about the learning rate per step, so heads in
+    # raw metres need hundreds of steps just to reach the 30-80 m scale of an 8 s future
+    output_scale: float = 10.0
     # the contract's sizes: None means "take the contract's value"; a value must agree with it
     history_steps: int | None = None  # T_H
     future_steps: int | None = None  # T_F
@@ -91,6 +95,8 @@ class ModelConfig:
                 raise ConfigError(f"config {name} must be a positive integer, got {v!r}")
         if cfg.d_model % cfg.num_heads != 0:
             raise ConfigError(f"config d_model = {cfg.d_model} is not divisible by num_heads = {cfg.num_heads}")
+        if isinstance(cfg.output_scale, bool) or not isinstance(cfg.output_scale, (int, float)) or not cfg.output_scale > 0:
+            raise ConfigError(f"config output_scale must be a number > 0, got {cfg.output_scale!r}")
         for name in ("dropout", "state_dropout", "router_mix_prob"):
             v = getattr(cfg, name)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not 0.0 <= v <= 1.0:
@@ -139,6 +145,7 @@ class LossConfig:
     # reference point is its box centre, see contract.json "frames")
     ego_rear_overhang_m: float | None = None
     collision_margin_m: float = 0.0
+    collision_agents: int = 8  # agents paired in L_col, nearest first (0: all); see losses.py
     interaction_agent_weight: float = 2.0  # collision/prediction weight of agents labelled 1 or 2
     order_weight: float = 1.0  # weight of the overtake/yield ordering term inside L_col
 

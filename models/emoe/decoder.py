@@ -109,6 +109,14 @@ class DecoderLayer(nn.Module):
         return q + self.drop(self.ffn(self.norm3(q), scene))
 
 
+def _head_scale(channels: int, angle_index: int, scale: float) -> Tensor:
+    """Per-channel factor of a head's raw output: ``scale`` for positions and speeds, 1 for the
+    heading angle (radians)."""
+    s = torch.full((channels,), float(scale))
+    s[angle_index] = 1.0
+    return s
+
+
 def _heading_from_angle(x: Tensor, cos_index: int) -> Tensor:
     """The head regresses a heading angle at ``cos_index``; expand it to (cos, sin) there.
 
@@ -134,6 +142,7 @@ class PlanningDecoder(nn.Module):
         self.layers = nn.ModuleList([DecoderLayer(cfg) for _ in range(cfg.decoder_layers)])
         self.norm = nn.LayerNorm(d)
         self.traj_head = Mlp(d, 2 * d, cfg.future_steps * (traj_channels - 1))  # (cos, sin) from one angle
+        self.register_buffer("traj_scale", _head_scale(traj_channels - 1, cos_index, cfg.output_scale), persistent=False)
         self.score_head = Mlp(d, d, 1)
 
     def mode_queries(self, scene: Tensor) -> Tensor:
@@ -149,7 +158,7 @@ class PlanningDecoder(nn.Module):
             q = layer(q, memory, memory_mask, scene)
         q = self.norm(q)
         b, k, _ = q.shape
-        traj = self.traj_head(q).reshape(b, k, self.cfg.future_steps, self.traj_channels - 1)
+        traj = self.traj_head(q).reshape(b, k, self.cfg.future_steps, self.traj_channels - 1) * self.traj_scale
         traj = _heading_from_angle(traj, self.cos_index)
         logits = self.score_head(q)[..., 0]  # [B, K] (indexing, not squeeze: no If node in the graph)
         return traj, logits, q
@@ -175,6 +184,7 @@ class PredictionDecoder(nn.Module):
         self.ffn = Mlp(d, cfg.ffn_hidden, d, cfg.dropout)
         self.norm = nn.LayerNorm(d)
         self.head = Mlp(d, 2 * d, cfg.future_steps * (pred_channels - 1))  # (cos, sin) from one angle
+        self.register_buffer("pred_scale", _head_scale(pred_channels - 1, cos_index, cfg.output_scale), persistent=False)
 
     def forward(self, agent_tokens: Tensor, agent_pose: Tensor, agent_valid: Tensor, ego_queries: Tensor) -> Tensor:
         a = agent_tokens
@@ -182,7 +192,7 @@ class PredictionDecoder(nn.Module):
             a = a + self.cross_attn(self.norm_q(a), self.norm_kv(ego_queries))
         a = a + self.ffn(self.norm_ffn(a))
         b, n, _ = a.shape
-        out = self.head(self.norm(a)).reshape(b, n, self.cfg.future_steps, self.pred_channels - 1)
+        out = self.head(self.norm(a)).reshape(b, n, self.cfg.future_steps, self.pred_channels - 1) * self.pred_scale
         # positions as offsets from the agent's current position (pose = x, y, cos, sin)
         i = self.xy_index
         xy = out[..., i : i + 2] + agent_pose[..., None, :2]

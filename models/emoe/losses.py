@@ -24,6 +24,8 @@ Readings of the paper made explicit here:
   each agent's ground-truth future (``agent_circles`` circles from its length/width input):
   ``relu(r_ego + r_agent + margin - d)`` for the closest circle pair, summed over agents, averaged
   over modes and valid steps. Agents with an interaction label weigh ``interaction_agent_weight``.
+  Only the ``collision_agents`` agents whose centres come nearest any mode are paired (exact while
+  no more agents than that come within reach; 0 pairs every agent).
   Plus ``order_weight`` times the overtake/yield ordering term: inside the interaction interval
   the nearest mode's progress along its path may not lag behind the ground truth's where the ego
   overtakes, nor run ahead of it where the ego yields (one-sided L1 on arc length).
@@ -160,6 +162,19 @@ def compute_losses(
         a_len.unsqueeze(-1).expand(shape_nt), a_wid.unsqueeze(-1).expand(shape_nt), cfg.agent_circles,
         (a_len / 2).unsqueeze(-1).expand(shape_nt),
     )  # [B, N, T, m, 2], [B, N, T]
+    pair_w = a_fut_mask.to(traj.dtype) * agent_w.unsqueeze(-1)  # [B, N, T]
+    if cfg.collision_agents and cfg.collision_agents < a_c.shape[1]:
+        # Only the agents that come closest to any mode can be reached: the penalty is zero at a
+        # centre distance beyond both half-lengths plus both radii plus the margin, so keeping the
+        # collision_agents nearest (by their closest valid centre distance to any mode at the
+        # same step, no gradient) is exact whenever no more agents than that come within reach.
+        with torch.no_grad():
+            centre = (traj[..., ix : ix + 2].detach()[:, :, None] - gt_a[:, None, :, :, :2]).norm(dim=-1)  # [B, K, N, T]
+            centre = centre.masked_fill(~a_fut_mask[:, None], float("inf"))
+            keep = centre.amin(dim=(1, 3)).topk(cfg.collision_agents, dim=-1, largest=False).indices  # [B, M]
+        a_c = torch.gather(a_c, 1, keep[:, :, None, None, None].expand(-1, -1, *a_c.shape[2:]))
+        a_r = torch.gather(a_r, 1, keep[:, :, None].expand(-1, -1, a_r.shape[2]))
+        pair_w = torch.gather(pair_w, 1, keep[:, :, None].expand(-1, -1, pair_w.shape[2]))
     # closest circle pair, one pair at a time: [B, K, N, T] tensors, never [B, K, N, T, n, m, 2]
     dist = None
     for i in range(e_c.shape[-2]):
@@ -167,7 +182,7 @@ def compute_losses(
             d = (e_c[:, :, None, :, i] - a_c[:, None, :, :, j]).norm(dim=-1)
             dist = d if dist is None else torch.minimum(dist, d)
     reach = e_r[:, :, None, :] + a_r[:, None, :, :] + cfg.collision_margin_m
-    pen = F.relu(reach - dist) * (a_fut_mask.to(traj.dtype) * agent_w.unsqueeze(-1))[:, None]
+    pen = F.relu(reach - dist) * pair_w[:, None]
     step_valid = ego_mask.to(traj.dtype)
     col = ((pen.sum(2) * step_valid[:, None]).sum(-1) / step_valid.sum(-1, keepdim=True).clamp(min=1.0)).mean()
 

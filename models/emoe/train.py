@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from .config import Config, ConfigError
+from .config import VARIANTS, Config, ConfigError
 from .contract import load_contract
 from .dataset import DatasetError, ShardDataset, anchors_svg, kmeans_anchors
 from .losses import compute_losses
@@ -60,11 +60,12 @@ class TrainConfig:
 
 
 PRESETS: dict[str, dict[str, Any]] = {
-    # The paper-size network on the 2-core CPU: measured 0.7 samples/s (batch 16, the machine
-    # shared with builds; forward 8.5 s + backward 8.5 s per batch), so this preset's
-    # 12 x 150 steps of 16 take far longer than two hours there. A useful model needs the GPU
-    # preset (or DDP); this is the budget a CPU run gets.
-    "cpu": {"epochs": 12, "batch_size": 16, "max_steps_per_epoch": 150, "max_val_samples": 512, "warmup_steps": 100},
+    # The 2-core CPU with models/configs/cpu.json (D = 64, 2 + 2 layers, 0.88 M parameters):
+    # 4 x 300 steps of 32 = 38,400 samples, about 3.8 passes over the 10k-sample training set.
+    # Measured on the quiet machine: 34 samples/s at 2 threads (about 20 min alone), 20 samples/s
+    # at 1 thread; the four Table V variants side by side at 1 thread each took the time in
+    # models/MODEL_CARD.md. The paper-size network (D = 128) trains at 8 samples/s at 2 threads.
+    "cpu": {"epochs": 4, "batch_size": 32, "max_steps_per_epoch": 300, "max_val_samples": 640, "warmup_steps": 100, "num_threads": 1},
     # CI / tests: seconds
     "smoke": {"epochs": 2, "batch_size": 4, "max_steps_per_epoch": 3, "max_val_samples": 16, "warmup_steps": 1, "log_every": 1},
     # a GPU: the whole data each epoch
@@ -172,6 +173,8 @@ def _progress(epoch: int, step: int, steps: int, losses: dict[str, float], lr: f
 
 def train(args: argparse.Namespace) -> dict[str, Any]:
     cfg, tc = load_config(args.config, args.preset)
+    if getattr(args, "variant", None):
+        cfg = dataclasses.replace(cfg, model=cfg.model.with_variant(args.variant))
     contract = load_contract()
     cfg = cfg.resolved(contract)
     world = int(os.environ.get("WORLD_SIZE", "1"))
@@ -278,6 +281,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", required=True, help="run folder: checkpoints, metrics.jsonl, anchors")
     ap.add_argument("--config", help="JSON with optional 'model', 'loss' and 'train' objects")
     ap.add_argument("--preset", choices=sorted(PRESETS), help="training budget preset")
+    ap.add_argument("--variant", choices=VARIANTS, help="train this ablation of the config's model (paper Table V)")
     ap.add_argument("--device", default="cpu", help="cpu or cuda")
     ap.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
     args = ap.parse_args(argv)

@@ -191,3 +191,59 @@ def test_default_overhang_puts_the_reference_point_at_the_box_centre(contract):
     assert torch.allclose(centres[0, :, 0], torch.tensor([-2.0, -1.0, 0.0, 1.0, 2.0]))
     assert LossConfig().ego_rear_overhang_m is None
     LossConfig().validate()
+
+
+def _crowd(contract, n_agents, near):
+    """One sample, 24 modes fanned out, ``n_agents`` agents of which the first ``near`` sit on the
+    modes' paths (within reach) and the rest 60 m or more away."""
+    g = torch.Generator().manual_seed(0)
+    traj_ch = contract.num_channels("model_traj")
+    ix, iy = contract.channel("model_traj", "x"), contract.channel("model_traj", "y")
+    ic = contract.channel("model_traj", "cos_h")
+    k, t = 24, 8
+    steps = torch.arange(1.0, t + 1)
+    traj = torch.zeros(1, k, t, traj_ch)
+    traj[0, :, :, ix] = steps
+    traj[0, :, :, iy] = torch.linspace(-3, 3, k)[:, None] * steps / t
+    traj[0, :, :, ic] = 1.0
+    traj.requires_grad_(True)
+    agent_fut = torch.zeros(1, n_agents, t, 3)
+    agent_fut[0, :near, :, 0] = steps + torch.rand(near, 1, generator=g) * 4
+    agent_fut[0, :near, :, 1] = torch.rand(near, 1, generator=g) * 4 - 2
+    agent_fut[0, near:, :, 0] = 60.0 + 10 * torch.rand(n_agents - near, 1, generator=g)
+    agents = torch.zeros(1, n_agents, 2, contract.num_channels("agent"))
+    agents[..., contract.channel("agent", "length")] = 4.5
+    agents[..., contract.channel("agent", "width")] = 2.0
+    ego = torch.zeros(1, contract.num_channels("ego"))
+    ego[0, contract.channel("ego", "length")] = 5.0
+    ego[0, contract.channel("ego", "width")] = 2.0
+    gt = torch.zeros(1, t, 4)
+    gt[0, :, contract.channel("traj", "x")] = steps
+    out = {"trajectories": traj, "mode_logits": torch.zeros(1, k), "scene_logits": torch.zeros(1, 7), "predictions": torch.zeros(1, n_agents, t, 4)}
+    inputs = {"ego_state": ego, "agents": agents, "agents_mask": torch.ones(1, n_agents, 2, dtype=torch.uint8)}
+    targets = {
+        "gt_ego_future": gt,
+        "gt_ego_future_mask": torch.ones(1, t, dtype=torch.uint8),
+        "gt_agent_future": agent_fut,
+        "gt_agent_future_mask": torch.ones(1, n_agents, t, dtype=torch.uint8),
+        "scene_label": torch.tensor([3]),
+        "interaction_interval": torch.tensor([[0, 0]]),
+        "interaction_labels": torch.zeros(1, n_agents, dtype=torch.uint8),
+    }
+    return out, inputs, targets
+
+
+def test_collision_pairs_only_the_nearest_agents_and_is_exact_while_they_are_few(contract):
+    out, inputs, targets = _crowd(contract, n_agents=30, near=5)
+    full = compute_losses(out, inputs, targets, LossConfig(collision_agents=0), contract=contract)["collision"]
+    (g_full,) = torch.autograd.grad(full, out["trajectories"])
+    capped = compute_losses(out, inputs, targets, LossConfig(collision_agents=8), contract=contract)["collision"]
+    (g_capped,) = torch.autograd.grad(capped, out["trajectories"])
+    assert full.item() > 0.1
+    assert capped.item() == pytest.approx(full.item(), rel=1e-6)
+    assert torch.allclose(g_full, g_capped, atol=1e-7)
+    # more agents within reach than the cap: the capped term leaves some out, never adds any
+    out, inputs, targets = _crowd(contract, n_agents=30, near=20)
+    full = compute_losses(out, inputs, targets, LossConfig(collision_agents=0), contract=contract)["collision"].item()
+    capped = compute_losses(out, inputs, targets, LossConfig(collision_agents=8), contract=contract)["collision"].item()
+    assert 0 < capped < full

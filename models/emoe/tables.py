@@ -1,0 +1,192 @@
+"""The paper's result tables (Tables II-V) from the closed-loop and open-loop result files.
+
+    python -m emoe.tables --real R.json --generated G.json --manifest DATASET/manifest.json \
+        [--ablation VARIANT=CLOSED_LOOP.json ...] [--open-loop OPEN.json] --out docs/results/tables.md
+
+R.json / G.json are ``eval-planners`` outputs (log replay, IDM, PDM-Closed, emoe, emoe_pp on the
+real and the generated test scenarios); each ``--ablation`` is an ``eval-planners --planners emoe``
+output for one Table V variant on the generated set; OPEN.json is ``python -m emoe.evaluate``'s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+PLANNER_NAMES = {
+    "log_replay": "Log replay (expert)",
+    "idm": "IDM",
+    "pdm_closed": "PDM-Closed-style",
+    "emoe": "EMoE (w/o post-processing)",
+    "emoe_pp": "EMoE (w/ post-processing)",
+    "emoe_top1": "EMoE top-1, unchecked (diagnostic)",
+}
+METRICS = [
+    ("no_at_fault_collisions", "NC"),
+    ("drivable_area_compliance", "DAC"),
+    ("driving_direction_compliance", "DDC"),
+    ("making_progress", "MP"),
+    ("progress", "EP"),
+    ("time_to_collision", "TTC"),
+    ("speed_limit", "SLC"),
+    ("comfort", "C"),
+]
+VARIANT_NAMES = {
+    "full": "EMoE (full)",
+    "no_emoe": "w/o EMoE (one shared FFN)",
+    "no_scene_query": "w/o scene-specific query",
+    "no_interaction": "w/o interaction loss & prediction",
+}
+
+
+def _load(path: str) -> dict[str, Any]:
+    try:
+        return json.loads(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        sys.exit(f"error: {path} not found")
+    except json.JSONDecodeError as e:
+        sys.exit(f"error: {path} is not JSON: {e}")
+
+
+def _rows(result: dict[str, Any]) -> dict[tuple[str, str], dict[str, Any]]:
+    return {(r["planner"], r["scene_type"]): r for r in result["summary"]["rows"]}
+
+
+def _planners(result: dict[str, Any]) -> list[str]:
+    seen: list[str] = []
+    for r in result["summary"]["rows"]:
+        if r["planner"] not in seen:
+            seen.append(r["planner"])
+    return seen
+
+
+def table_ii(real: dict, gen: dict) -> str:
+    rr, gr = _rows(real), _rows(gen)
+    n_real = next((r["count"] for (p, s), r in rr.items() if s == "overall"), 0)
+    n_gen = next((r["count"] for (p, s), r in gr.items() if s == "overall"), 0)
+    out = [
+        "## Table II: closed-loop CLS-NR score",
+        "",
+        f"| planner | generated test ({n_gen}) | real AV2 ({n_real}) |",
+        "| --- | ---: | ---: |",
+    ]
+    for p in _planners(gen):
+        g = gr.get((p, "overall"))
+        r = rr.get((p, "overall"))
+        out.append(f"| {PLANNER_NAMES.get(p, p)} | {g['score']:.2f} | {r['score']:.2f} |" if g and r else f"| {PLANNER_NAMES.get(p, p)} | {g['score'] if g else '-'} | {r['score'] if r else '-'} |")
+    return "\n".join(out)
+
+
+def table_iii(result: dict, title: str) -> str:
+    rows = _rows(result)
+    out = [f"## Table III: per-metric CLS-NR, {title}", "", "| planner | score | " + " | ".join(m for _, m in METRICS) + " |", "| --- | ---: | " + " | ".join("---:" for _ in METRICS) + " |"]
+    for p in _planners(result):
+        r = rows[(p, "overall")]
+        out.append(f"| {PLANNER_NAMES.get(p, p)} | {r['score']:.2f} | " + " | ".join(f"{r[k]:.1f}" for k, _ in METRICS) + " |")
+    return "\n".join(out)
+
+
+def table_iv(gen: dict, train_counts: dict[str, int], planners: list[str]) -> str:
+    rows = _rows(gen)
+    scenes = sorted({s for (_, s) in rows if s != "overall"})
+    out = [
+        "## Table IV: CLS-NR score per scene type (generated test set)",
+        "",
+        "| scene type | training samples | test scenarios | " + " | ".join(PLANNER_NAMES.get(p, p) for p in planners) + " |",
+        "| --- | ---: | ---: | " + " | ".join("---:" for _ in planners) + " |",
+    ]
+    for s in scenes + ["overall"]:
+        n = next((rows[(p, s)]["count"] for p in planners if (p, s) in rows), 0)
+        cells = []
+        best = max((rows[(p, s)]["score"] for p in planners if (p, s) in rows and p != "log_replay"), default=None)
+        for p in planners:
+            r = rows.get((p, s))
+            if r is None:
+                cells.append("-")
+                continue
+            v = f"{r['score']:.2f}"
+            cells.append(f"**{v}**" if p != "log_replay" and r["score"] == best else v)
+        count = sum(train_counts.values()) if s == "overall" else train_counts.get(s, 0)
+        out.append(f"| {s} | {count} | {n} | " + " | ".join(cells) + " |")
+    return "\n".join(out)
+
+
+def table_v(ablations: dict[str, dict], open_loop: dict | None) -> str:
+    out = [
+        "## Table V: ablations (same data, same budget)",
+        "",
+        "| variant | CLS-NR (generated) | NC | DAC | EP | ADE (m) | FDE (m) | miss@2 m | router acc. | pred. ADE (m) | train steps | train time (min) |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    runs = (open_loop or {}).get("runs", {})
+    by_variant = {v.get("variant"): v for v in runs.values()}
+    for variant, result in ablations.items():
+        r = _rows(result).get(("emoe", "overall"))
+        o = by_variant.get(variant, {})
+        cl = f"{r['score']:.2f} | {r['no_at_fault_collisions']:.1f} | {r['drivable_area_compliance']:.1f} | {r['progress']:.1f}" if r else "- | - | - | -"
+        ol = (
+            f"{o['ade_m']:.3f} | {o['fde_m']:.3f} | {o['miss_rate_2m']:.3f} | {o['router_accuracy']:.3f} | {o['prediction_ade_m']:.3f} | {o.get('steps', '-')} | {o.get('train_elapsed_s', 0) / 60:.0f}"
+            if o
+            else "- | - | - | - | - | - | -"
+        )
+        out.append(f"| {VARIANT_NAMES.get(variant, variant)} | {cl} | {ol} |")
+    if open_loop:
+        out += ["", f"Open-loop columns: the most probable mode on the dataset's {open_loop['split']} split ({open_loop['samples']} samples, `python -m emoe.evaluate`)."]
+    return "\n".join(out)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m emoe.tables", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--real", required=True)
+    ap.add_argument("--generated", required=True)
+    ap.add_argument("--manifest", required=True, help="the training dataset's manifest.json (training counts per scene type)")
+    ap.add_argument("--ablation", action="append", default=[], metavar="VARIANT=JSON")
+    ap.add_argument("--open-loop")
+    ap.add_argument("--out", required=True)
+    args = ap.parse_args(argv)
+    real, gen, manifest = _load(args.real), _load(args.generated), _load(args.manifest)
+    counts: dict[str, int] = {}
+    for sc in manifest.get("scenarios", []):
+        if sc.get("split") == "train":
+            for scene, n in sc.get("per_scene", {}).items():
+                counts[scene] = counts.get(scene, 0) + int(n)
+    if not counts:
+        sys.exit(f"error: {args.manifest} has no training counts per scene type")
+    ablations: dict[str, dict] = {}
+    for a in args.ablation:
+        variant, sep, path = a.partition("=")
+        if not sep or variant not in VARIANT_NAMES:
+            sys.exit(f"error: --ablation wants VARIANT=JSON with VARIANT one of {sorted(VARIANT_NAMES)}, got {a!r}")
+        ablations[variant] = _load(path)
+    open_loop = _load(args.open_loop) if args.open_loop else None
+    planners = [p for p in _planners(gen) if p != "emoe_top1"]
+    parts = [
+        "# Results like the paper's Tables II-V",
+        "",
+        f"Generated by `python -m emoe.tables` from `{args.real}`, `{args.generated}`"
+        + (f", `{args.open_loop}`" if args.open_loop else "")
+        + "".join(f", `{a.partition('=')[2]}`" for a in args.ablation)
+        + ". Each source file ends with the command that made it.",
+        "",
+        f"Model of the EMoE rows: {gen.get('model_note') or 'see the source files'}",
+        "",
+        table_ii(real, gen),
+        "",
+        table_iii(gen, "generated test set"),
+        "",
+        table_iii(real, "real AV2 scenarios"),
+        "",
+        table_iv(gen, counts, planners),
+    ]
+    if ablations:
+        parts += ["", table_v(ablations, open_loop)]
+    Path(args.out).write_text("\n".join(parts) + "\n", encoding="utf-8")
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
