@@ -262,3 +262,76 @@ pub const SCENE_NAMES: [&str; 7] = [
     "u_turn",
     "other",
 ];
+
+/// One iceoryx2 service of the pipeline: the `[services]` config key that names it, the
+/// default name, the messaging pattern and the message types (the `#[type_name]`s). Every
+/// publish-subscribe and request-response service is paired with an event service of the same
+/// name, so a receiver (a subscriber, the server) sleeps in a WaitSet until something arrives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub struct ServiceSpec {
+    pub key: &'static str,
+    pub default_name: &'static str,
+    /// `publish_subscribe` or `request_response`
+    pub pattern: &'static str,
+    /// The payload (publish-subscribe) or the request (request-response).
+    pub request: &'static str,
+    /// The response type of a request-response service; empty for publish-subscribe.
+    pub response: &'static str,
+    /// Which stage publishes (or serves) it.
+    pub provider: &'static str,
+}
+
+/// Default name of the inference stage's control service (`[services].inference_control`).
+pub const INFERENCE_CONTROL_SERVICE: &str = "emoe/inference_control";
+
+/// The pipeline's services, in chain order, then the control service.
+///
+/// | key | default name | pattern | messages | provider |
+/// |-----|--------------|---------|----------|----------|
+/// | perception_frame | emoe/perception_frame | publish-subscribe | PerceptionFrame | perception-adapter |
+/// | feature_tensors | emoe/feature_tensors | publish-subscribe | FeatureTensors | tensorizer |
+/// | plan_candidates | emoe/plan_candidates | publish-subscribe | PlanCandidates | inference |
+/// | safe_trajectory | emoe/safe_trajectory | publish-subscribe | SafeTrajectory | safety |
+/// | inference_control | emoe/inference_control | request-response | ControlRequest -> ControlResponse | inference (server) |
+pub const SERVICES: [ServiceSpec; 5] = [
+    ServiceSpec {
+        key: "perception_frame",
+        default_name: "emoe/perception_frame",
+        pattern: "publish_subscribe",
+        request: "emoe::PerceptionFrame",
+        response: "",
+        provider: "perception-adapter",
+    },
+    ServiceSpec {
+        key: "feature_tensors",
+        default_name: "emoe/feature_tensors",
+        pattern: "publish_subscribe",
+        request: "emoe::FeatureTensors",
+        response: "",
+        provider: "tensorizer",
+    },
+    ServiceSpec {
+        key: "plan_candidates",
+        default_name: "emoe/plan_candidates",
+        pattern: "publish_subscribe",
+        request: "emoe::PlanCandidates",
+        response: "",
+        provider: "inference",
+    },
+    ServiceSpec {
+        key: "safe_trajectory",
+        default_name: "emoe/safe_trajectory",
+        pattern: "publish_subscribe",
+        request: "emoe::SafeTrajectory",
+        response: "",
+        provider: "safety",
+    },
+    ServiceSpec {
+        key: "inference_control",
+        default_name: INFERENCE_CONTROL_SERVICE,
+        pattern: "request_response",
+        request: "emoe::ControlRequest",
+        response: "emoe::ControlResponse",
+        provider: "inference",
+    },
+];

@@ -3,6 +3,7 @@
 
 use crate::capacity::*;
 use crate::channels::*;
+use crate::control::*;
 use crate::messages::*;
 use core::mem::size_of;
 use serde_json::{Value, json};
@@ -121,6 +122,22 @@ fn description_without_hash() -> Value {
             "FeatureTensors": size_of::<FeatureTensors>(),
             "PlanCandidates": size_of::<PlanCandidates>(),
             "SafeTrajectory": size_of::<SafeTrajectory>(),
+            "ControlRequest": size_of::<ControlRequest>(),
+            "ControlResponse": size_of::<ControlResponse>(),
+        },
+        "services": SERVICES,
+        "control": {
+            "path_cap": CONTROL_PATH_CAP,
+            "message_cap": CONTROL_MESSAGE_CAP,
+            "kinds": { "status": control_kind::STATUS, "load_model": control_kind::LOAD_MODEL },
+            "status": { "ok": ControlStatus::Ok as u32, "refused": ControlStatus::Refused as u32, "bad_request": ControlStatus::BadRequest as u32 },
+            "errors": ControlErrorKind::ALL.iter().map(|k| (k.name().to_string(), Value::from(*k as u32))).collect::<serde_json::Map<_, _>>(),
+        },
+        "header_flags": {
+            "TRUNCATED": flags::TRUNCATED, "PROVIDER_CPU": flags::PROVIDER_CPU,
+            "PROVIDER_CUDA": flags::PROVIDER_CUDA, "FALLBACK": flags::FALLBACK,
+            "DEADLINE_MISSED": flags::DEADLINE_MISSED, "ROUTE_DERIVED": flags::ROUTE_DERIVED,
+            "INFERENCE_SKIPPED": flags::INFERENCE_SKIPPED,
         },
     })
 }

@@ -4,6 +4,7 @@
 
 use crate::capacity::*;
 use crate::channels::*;
+use crate::control::*;
 use crate::messages::*;
 use core::mem::{align_of, offset_of, size_of};
 
@@ -128,17 +129,30 @@ pub fn layouts() -> Vec<StructLayout> {
             _pad: "u8", [3]; candidate_index: "i32", []; reasons: "u32", [];
             probability: "f32", [];
         }),
+        layout!(ControlRequest, "ControlRequest", {
+            contract_hash: "u64", []; kind: "u32", []; path_len: "u32", [];
+            path: "u8", [CONTROL_PATH_CAP];
+        }),
+        layout!(ControlResponse, "ControlResponse", {
+            contract_hash: "u64", []; kind: "u32", []; status: "u32", []; error: "u32", [];
+            provider_flags: "u32", []; last_frame_id: "u64", []; frames: "u64", [];
+            swaps: "u64", []; refusals: "u64", []; bad_requests: "u64", [];
+            model_version: "u8", [MODEL_VERSION_LEN]; message_len: "u32", []; _pad: "u32", [];
+            message: "u8", [CONTROL_MESSAGE_CAP];
+        }),
     ]);
     v
 }
 
 /// The iceoryx2 type name of each message (the `#[type_name]` of its struct), which a
 /// subscriber in another language must declare to connect.
-pub const MESSAGE_TYPE_NAMES: [(&str, &str); 4] = [
+pub const MESSAGE_TYPE_NAMES: [(&str, &str); 6] = [
     ("PerceptionFrame", "emoe::PerceptionFrame"),
     ("FeatureTensors", "emoe::FeatureTensors"),
     ("PlanCandidates", "emoe::PlanCandidates"),
     ("SafeTrajectory", "emoe::SafeTrajectory"),
+    ("ControlRequest", "emoe::ControlRequest"),
+    ("ControlResponse", "emoe::ControlResponse"),
 ];
 
 #[cfg(test)]
@@ -165,10 +179,28 @@ mod tests {
                 FeatureTensors::type_name(),
                 PlanCandidates::type_name(),
                 SafeTrajectory::type_name(),
+                ControlRequest::type_name(),
+                ControlResponse::type_name(),
             ]
         };
         for ((_, name), d) in MESSAGE_TYPE_NAMES.iter().zip(derived) {
             assert_eq!(*name, d);
+        }
+    }
+
+    #[test]
+    fn service_table_names_known_message_types() {
+        for s in crate::SERVICES {
+            for t in [s.request, s.response]
+                .into_iter()
+                .filter(|t| !t.is_empty())
+            {
+                assert!(
+                    MESSAGE_TYPE_NAMES.iter().any(|(_, n)| *n == t),
+                    "service {}: {t} is not a contract message",
+                    s.key
+                );
+            }
         }
     }
 

@@ -12,6 +12,7 @@
 mod capacity;
 mod channels;
 mod contract;
+mod control;
 mod layout;
 mod messages;
 mod validate;
@@ -22,6 +23,7 @@ pub use contract::{
     CONTRACT_JSON_PATH, CONTRACT_VERSION, TensorSpec, contract_hash, contract_hash_hex,
     contract_json, model_inputs, model_outputs,
 };
+pub use control::*;
 pub use layout::{FieldLayout, MESSAGE_TYPE_NAMES, StructLayout, layouts};
 pub use messages::*;
 pub use validate::*;
@@ -34,6 +36,7 @@ pub mod prelude {
     pub use crate::capacity::*;
     pub use crate::channels::*;
     pub use crate::contract::{contract_hash, contract_hash_hex};
+    pub use crate::control::*;
     pub use crate::messages::*;
     pub use crate::validate::*;
 }

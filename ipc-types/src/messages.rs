@@ -63,6 +63,14 @@ pub mod flags {
     pub const DEADLINE_MISSED: u32 = 1 << 4;
     /// The route was derived from the ego's logged path (the feed had none).
     pub const ROUTE_DERIVED: u32 = 1 << 5;
+    /// Set by the inference stage on PlanCandidates it answered without running the model:
+    /// the input failed validation, the frame was already past its deadline, or a newer frame
+    /// was waiting (load shedding). `candidate_count` is then 0 and the model version empty.
+    /// The safety stage refuses such candidates with reason [`super::reason::INFERENCE_SKIPPED`]
+    /// and publishes its fallback at once instead of waiting for the deadline. A model run
+    /// that failed (non-finite output, an ONNX Runtime error) is not a skip: count 0, no flag,
+    /// reason `NO_CANDIDATES`.
+    pub const INFERENCE_SKIPPED: u32 = 1 << 6;
 }
 
 /// Length of the model-version string in [`Header::model_version`].
@@ -365,6 +373,9 @@ pub mod reason {
     pub const UPSTREAM_SILENT: u32 = 1 << 9;
     /// The plan drives against the lanes' direction (nuPlan's driving-direction check).
     pub const WRONG_WAY: u32 = 1 << 10;
+    /// The inference stage did not run the model for this frame (header flag
+    /// [`super::flags::INFERENCE_SKIPPED`]).
+    pub const INFERENCE_SKIPPED: u32 = 1 << 11;
 }
 
 /// The plan the controller drives, in the map frame.

@@ -49,6 +49,11 @@ pub enum ValidationError {
         min: f32,
         max: f32,
     },
+    #[error("header flag {flag}: {detail}")]
+    FlagConflict {
+        flag: &'static str,
+        detail: &'static str,
+    },
 }
 
 type Result<T = ()> = core::result::Result<T, ValidationError>;
@@ -275,10 +280,17 @@ pub fn validate_feature_tensors(f: &FeatureTensors, previous: Option<&Header>) -
 }
 
 /// Validates PlanCandidates: finite trajectories and probabilities within [0, 1], a scene index
-/// in range, masks 0/1. An empty candidate set is valid here (the safety stage falls back).
+/// in range, masks 0/1, no candidates where the header says inference was skipped. An empty
+/// candidate set is valid here (the safety stage falls back).
 pub fn validate_plan_candidates(p: &PlanCandidates, previous: Option<&Header>) -> Result {
     validate_header(&p.header, previous)?;
     count("candidate_count", p.candidate_count, K_A)?;
+    if p.header.flags & flags::INFERENCE_SKIPPED != 0 && p.candidate_count != 0 {
+        return Err(ValidationError::FlagConflict {
+            flag: "INFERENCE_SKIPPED",
+            detail: "set on candidates with candidate_count > 0",
+        });
+    }
     let k = p.candidate_count as usize;
     finite_all64("map_from_ego", &p.map_from_ego)?;
     finite_all(
