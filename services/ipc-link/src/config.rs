@@ -110,7 +110,8 @@ impl IpcSettings {
     }
 }
 
-/// The four links' service names.
+/// The four links' service names and the inference stage's control service
+/// (`ipc_types::SERVICES` lists them with their message types).
 #[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ServiceNames {
@@ -118,6 +119,13 @@ pub struct ServiceNames {
     pub feature_tensors: String,
     pub plan_candidates: String,
     pub safe_trajectory: String,
+    /// Request-response: load a model, ask for the status. Optional in the file.
+    #[serde(default = "default_inference_control")]
+    pub inference_control: String,
+}
+
+fn default_inference_control() -> String {
+    ipc_types::INFERENCE_CONTROL_SERVICE.to_string()
 }
 
 /// Settings of the whole chain.
@@ -295,6 +303,10 @@ impl PlannerConfig {
             ("services.feature_tensors", &self.services.feature_tensors),
             ("services.plan_candidates", &self.services.plan_candidates),
             ("services.safe_trajectory", &self.services.safe_trajectory),
+            (
+                "services.inference_control",
+                &self.services.inference_control,
+            ),
         ] {
             if name.is_empty() {
                 return Err((key, "must not be empty".into()));

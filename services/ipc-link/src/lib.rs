@@ -1,5 +1,6 @@
 //! The iceoryx2 links between stages: publish-subscribe plus event services, WaitSet loops,
-//! loan-in-place helpers, signals. The only crate that names iceoryx2 API details; the stage
+//! loan-in-place helpers, signals; request-response control services ([`ControlServer`],
+//! [`ControlClient`]). The only crate that names iceoryx2 API details; the stage
 //! binaries open [`Ipc`], create [`LinkPublisher`]s and [`LinkSubscriber`]s and run
 //! [`run_event_loop`].
 //!
@@ -22,6 +23,7 @@
 //! ```
 
 mod config;
+mod control;
 mod counters;
 mod error;
 mod event_loop;
@@ -32,6 +34,10 @@ mod shm;
 pub use config::{
     AdapterConfig, ConfigError, InferenceConfig, IpcSettings, PipelineConfig, PlannerConfig,
     SafetyConfig, ServiceNames, TensorizerSection,
+};
+pub use control::{
+    ControlClient, ControlMessage, ControlServer, HeldRequest, MAX_ACTIVE_REQUESTS_PER_CLIENT,
+    MAX_CONTROL_CLIENTS, PendingReply,
 };
 pub use counters::StageCounters;
 pub use error::LinkError;

@@ -123,7 +123,11 @@ impl Ipc {
         &self.settings
     }
 
-    fn service_name(name: &str) -> Result<ServiceName, LinkError> {
+    pub(crate) fn node(&self) -> &Node<Srv> {
+        &self.node
+    }
+
+    pub(crate) fn service_name(name: &str) -> Result<ServiceName, LinkError> {
         ServiceName::new(name).map_err(|e| LinkError::InvalidName {
             what: "service name",
             value: name.to_string(),

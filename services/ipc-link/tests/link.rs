@@ -3,6 +3,7 @@
 //! they run in parallel without seeing each other's services.
 
 use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::Duration;
 
 use ipc_link::{Ipc, IpcSettings, LinkError, LoopControl, LoopExit, mapping_of, run_event_loop};
 use ipc_types::{SafeTrajectory, monotonic_ns};
@@ -207,4 +208,67 @@ fn a_bad_prefix_is_refused_with_its_key() {
         Err(e) => e.to_string(),
     };
     assert!(err.contains("ipc.prefix"), "{err}");
+}
+
+#[test]
+fn a_control_request_is_held_until_answered_and_the_client_wakes_for_the_reply() {
+    use ipc_types::{ControlRequest, ControlResponse, control_kind};
+    let prefix = unique_prefix("ctl");
+    let settings = IpcSettings::default().with_prefix(&prefix);
+    {
+        let server_ipc = Ipc::open(&settings, "server").expect("node");
+        let client_ipc = Ipc::open(&settings, "client").expect("node");
+        let server = server_ipc
+            .control_server::<ControlRequest, ControlResponse>("test/control")
+            .expect("server");
+        let client = client_ipc
+            .control_client::<ControlRequest, ControlResponse>("test/control")
+            .expect("client");
+        assert_eq!(client.server_count(), 1);
+        let pending = client
+            .send(|r| *r = ControlRequest::status())
+            .expect("send");
+        // the server wakes in its loop for the request and holds it over several wakes
+        let mut held = None;
+        let exit = run_event_loop(
+            &[&server],
+            || Some(monotonic_ns() + 5_000_000_000),
+            |wake| {
+                assert!(wake.has_data(0), "woken by the request, not the timeout");
+                server.consume_events()?;
+                held = server.take()?;
+                Ok(LoopControl::Stop)
+            },
+        )
+        .expect("loop");
+        assert_eq!(exit, LoopExit::Stopped);
+        let held = held.expect("a request");
+        assert_eq!(held.kind, control_kind::STATUS);
+        assert!(held.client_connected());
+        assert!(pending.try_take().expect("poll").is_none(), "no reply yet");
+        assert!(server.take().expect("take").is_none(), "one request only");
+        assert!(
+            server
+                .reply(held, |resp| {
+                    resp.kind = control_kind::STATUS;
+                    resp.frames = 42;
+                })
+                .expect("reply")
+        );
+        let reply = client
+            .wait(&pending, Duration::from_secs(5))
+            .expect("the reply arrives");
+        assert_eq!((reply.kind, reply.frames), (control_kind::STATUS, 42));
+        assert_eq!(reply.swaps, 0, "the rest of the reply is zeroed");
+
+        // a request the server drops unanswered: the client is told, not left waiting
+        let pending = client.send(|r| r.kind = 99).expect("send");
+        let dropped = server.take().expect("take").expect("the second request");
+        drop(dropped);
+        let err = client
+            .wait(&pending, Duration::from_secs(5))
+            .expect_err("no reply");
+        assert!(err.to_string().contains("without a reply"), "{err}");
+    }
+    assert_domain_gone(&settings);
 }
