@@ -5,10 +5,12 @@
 //! on frames from `FrameBuilder::build_logged`, whose ego history is the logged point as is, so
 //! its ego frame and its trajectories are about that point. To show the network in closed loop
 //! the input it was trained on, the simulated ego is handed over at the logged point, and the
-//! answer is moved back to the rear axle for the tracker.
+//! answer is moved back to the rear axle for the tracker. The conversion itself is sim's
+//! ([`sim::VehicleParams::rear_axle_from_center`], [`sim::TrajectoryPoint::from_center`]), the
+//! same one the scoring post-processor uses.
 
 use ipc_types::{MapState, SafeTrajectory, T_F, TRAJ_CH};
-use sim::{EgoState, Pose2, Trajectory, TrajectoryPoint, VehicleParams};
+use sim::{EgoState, Trajectory, TrajectoryPoint, VehicleParams};
 
 /// The simulated ego as the log would have recorded it: box centre, centre velocity in the map
 /// frame (rear-axle speed plus yaw rate x lever arm), heading wrapped to (-pi, pi].
@@ -25,18 +27,6 @@ pub fn logged_point_state(ego: &EgoState, params: &VehicleParams) -> MapState {
     }
 }
 
-/// A map-frame point of the logged reference (x, y, heading, speed) moved to the rear axle.
-pub fn rear_axle_point(p: [f64; TRAJ_CH], params: &VehicleParams) -> TrajectoryPoint {
-    let pose = Pose2::new(p[0], p[1], p[2]);
-    let r = pose.offset(-params.rear_axle_to_center_m(), 0.0);
-    TrajectoryPoint {
-        x_m: r[0],
-        y_m: r[1],
-        heading_rad: p[2],
-        speed_mps: p[3],
-    }
-}
-
 /// The published plan (map frame, logged reference point, t = 1..T_F) as the tracker's
 /// rear-axle trajectory, written into `out` (its allocation is reused).
 pub fn safe_to_trajectory(
@@ -48,7 +38,7 @@ pub fn safe_to_trajectory(
     out.dt_s = dt_s;
     out.points.clear();
     out.points
-        .extend(safe.points.iter().map(|p| rear_axle_point(*p, params)));
+        .extend(safe.points.iter().map(|p| TrajectoryPoint::from_center(*p, params)));
     debug_assert_eq!(out.points.len(), T_F);
 }
 
@@ -61,7 +51,7 @@ pub fn candidate_to_trajectory(
 ) -> Trajectory {
     let points = candidate
         .iter()
-        .map(|p| rear_axle_point(safety::ego_to_map(map_from_ego, *p), params))
+        .map(|p| TrajectoryPoint::from_center(safety::ego_to_map(map_from_ego, *p), params))
         .collect();
     Trajectory { dt_s, points }
 }
@@ -69,6 +59,7 @@ pub fn candidate_to_trajectory(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use sim::Pose2;
 
     #[test]
     fn the_logged_point_is_ahead_of_the_rear_axle_and_comes_back() {
@@ -86,7 +77,7 @@ mod tests {
         // centre velocity: 5 m/s along +y plus 0.2 * d to the left of +y, i.e. along -x
         assert!((m.vy - 5.0).abs() < 1e-9, "{m:?}");
         assert!((m.vx + 0.2 * d).abs() < 1e-9, "{m:?}");
-        let back = rear_axle_point([m.x, m.y, m.heading, 5.0], &params);
+        let back = TrajectoryPoint::from_center([m.x, m.y, m.heading, 5.0], &params);
         assert!((back.x_m - 10.0).abs() < 1e-9 && (back.y_m - 5.0).abs() < 1e-9);
         assert_eq!(back.speed_mps, 5.0);
     }

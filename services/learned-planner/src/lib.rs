@@ -22,9 +22,7 @@ mod evaluation;
 mod planner;
 mod top1;
 
-pub use convert::{
-    candidate_to_trajectory, logged_point_state, rear_axle_point, safe_to_trajectory,
-};
+pub use convert::{candidate_to_trajectory, logged_point_state, safe_to_trajectory};
 pub use evaluation::{
     EvalError, EvalOptions, EvalOutcome, LearnedReport, PlannerSpec, RenderedRun, SpeedRow,
     check_specs, evaluate_set, safe_name, scenario_files,

@@ -69,7 +69,8 @@ pub use planner::{
 pub use planners::pdm::{ProposalScore, score_rollout};
 pub use render::{RenderConfig, RenderError, default_snapshot, render_run};
 pub use tracker::{
-    Controller, LqrConfig, LqrTracker, TrackError, TrackingReference, Trajectory, TrajectoryPoint,
+    Controller, LqrConfig, LqrTracker, RolloutBuffers, TrackError, TrackingReference, Trajectory,
+    TrajectoryPoint,
 };
 pub use vehicle::{Command, EgoState, KinematicBicycle, VehicleParams};
 pub use world::{AgentState, AgentTrack, MapIndex, MapLane, TrackedObject, World, WorldError};

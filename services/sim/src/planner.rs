@@ -101,9 +101,8 @@ pub enum SimError {
 /// yaw rate and steering estimated by finite differences of the log.
 pub fn logged_ego_state(world: &World, t: usize, params: &VehicleParams) -> Option<EgoState> {
     let s = world.ego_log.state(t)?;
-    let d = params.rear_axle_to_center_m();
     let h = s.heading_rad;
-    let pose = Pose2::new(s.x_m - d * h.cos(), s.y_m - d * h.sin(), h);
+    let pose = params.rear_axle_from_center(Pose2::new(s.x_m, s.y_m, h));
     let speed = s.vx_mps * h.cos() + s.vy_mps * h.sin();
     let next = world.ego_log.state(t + 1);
     let (accel, yaw_rate) = match next {

@@ -20,6 +20,20 @@ impl TrajectoryPoint {
     pub fn pose(&self) -> Pose2 {
         Pose2::new(self.x_m, self.y_m, self.heading_rad)
     }
+
+    /// The rear-axle point the tracker follows for a box-centre plan point `[x, y, heading,
+    /// speed]` (map frame; the pipeline's reference point, see
+    /// [`VehicleParams::rear_axle_from_center`]). The speed is kept as given: the tracker
+    /// estimates its own speed profile from the poses.
+    pub fn from_center(center: [f64; 4], params: &VehicleParams) -> Self {
+        let r = params.rear_axle_from_center(Pose2::new(center[0], center[1], center[2]));
+        Self {
+            x_m: r.x_m,
+            y_m: r.y_m,
+            heading_rad: r.heading_rad,
+            speed_mps: center[3],
+        }
+    }
 }
 
 /// A planned trajectory in the map frame. `points[k]` is the rear-axle state `(k + 1) * dt_s`
@@ -98,32 +112,68 @@ impl TrackingReference {
     /// Builds the reference. The pose at t = 0 is extrapolated back from the first two points,
     /// so a trajectory that does not start at the ego (log replay) still shows its offset.
     pub fn new(trajectory: &Trajectory, config: &LqrConfig) -> Result<Self, TrackError> {
-        let n = trajectory.points.len();
+        let mut reference = Self::empty();
+        reference.rebuild(
+            &trajectory.points,
+            trajectory.dt_s,
+            config,
+            &mut FitScratch::default(),
+        )?;
+        Ok(reference)
+    }
+
+    /// A reference with nothing in it, to be filled by [`TrackingReference::rebuild`].
+    fn empty() -> Self {
+        Self {
+            dt_s: 0.0,
+            poses: Vec::new(),
+            speed_mps: Vec::new(),
+            curvature_1pm: Vec::new(),
+        }
+    }
+
+    /// Refits the reference to `points` (at `dt_s`) in place: once its vectors and `scratch`
+    /// have grown to a trajectory's length, refitting one as long allocates nothing. On error
+    /// the reference is left unusable until the next successful rebuild.
+    fn rebuild(
+        &mut self,
+        points: &[TrajectoryPoint],
+        dt_s: f64,
+        config: &LqrConfig,
+        scratch: &mut FitScratch,
+    ) -> Result<(), TrackError> {
+        let n = points.len();
         if n < 2 {
             return Err(TrackError::TooShort(n));
         }
-        let dt = trajectory.dt_s;
+        let dt = dt_s;
         if !(dt.is_finite() && dt > 0.0) {
             return Err(TrackError::BadTimeStep(dt));
         }
-        for (i, p) in trajectory.points.iter().enumerate() {
+        for (i, p) in points.iter().enumerate() {
             if !(p.x_m.is_finite() && p.y_m.is_finite() && p.heading_rad.is_finite()) {
                 return Err(TrackError::NotFinite(i));
             }
         }
-        let p0 = trajectory.points[0];
-        let p1 = trajectory.points[1];
-        let mut poses = Vec::with_capacity(n + 1);
+        let p0 = points[0];
+        let p1 = points[1];
+        let poses = &mut self.poses;
+        poses.clear();
         poses.push(Pose2::new(
             2.0 * p0.x_m - p1.x_m,
             2.0 * p0.y_m - p1.y_m,
             wrap_angle(p0.heading_rad - wrap_angle(p1.heading_rad - p0.heading_rad)),
         ));
-        poses.extend(trajectory.points.iter().map(|p| p.pose()));
+        poses.extend(points.iter().map(|p| p.pose()));
 
         let m = poses.len() - 1;
-        let mut speed_raw = Vec::with_capacity(m);
-        let mut yaw_rate_raw = Vec::with_capacity(m);
+        let FitScratch {
+            speed_raw,
+            yaw_rate_raw,
+            band,
+        } = scratch;
+        speed_raw.clear();
+        yaw_rate_raw.clear();
         for k in 0..m {
             let a = poses[k];
             let b = poses[k + 1];
@@ -133,17 +183,19 @@ impl TrackingReference {
         }
         // Speed: min |v - v_raw|^2 + (jerk_penalty / dt^2) |second difference of v|^2.
         let mu = config.jerk_penalty / (dt * dt);
-        let speed = smooth_second_difference(&speed_raw, mu);
+        smooth_second_difference(speed_raw, mu, band, &mut self.speed_mps);
         // Curvature: min sum (v_k kappa_k - yaw_rate_k)^2 + rho |first difference of kappa|^2;
         // the small ridge keeps it solvable when the whole reference stands still.
         let rho = config.curvature_rate_penalty / (dt * dt);
-        let curvature = fit_curvature(&speed, &yaw_rate_raw, rho);
-        Ok(Self {
-            dt_s: dt,
-            poses,
-            speed_mps: speed,
-            curvature_1pm: curvature,
-        })
+        fit_curvature(
+            &self.speed_mps,
+            yaw_rate_raw,
+            rho,
+            band,
+            &mut self.curvature_1pm,
+        );
+        self.dt_s = dt;
+        Ok(())
     }
 
     pub fn dt_s(&self) -> f64 {
@@ -195,13 +247,24 @@ impl TrackingReference {
     }
 }
 
-/// Solves (I + mu D2^T D2) v = raw, D2 the second-difference operator (pentadiagonal, SPD).
-fn smooth_second_difference(raw: &[f64], mu: f64) -> Vec<f64> {
+/// The fit's working memory, kept between fits so that refitting allocates nothing.
+#[derive(Debug, Clone, Default)]
+struct FitScratch {
+    speed_raw: Vec<f64>,
+    yaw_rate_raw: Vec<f64>,
+    band: BandedSpd,
+}
+
+/// Solves (I + mu D2^T D2) v = raw into `out`, D2 the second-difference operator
+/// (pentadiagonal, SPD).
+fn smooth_second_difference(raw: &[f64], mu: f64, band: &mut BandedSpd, out: &mut Vec<f64>) {
     let n = raw.len();
+    out.clear();
+    out.extend_from_slice(raw);
     if n < 3 || mu <= 0.0 {
-        return raw.to_vec();
+        return;
     }
-    let mut band = BandedSpd::new(n, 2);
+    band.reset(n, 2);
     for i in 0..n {
         band.add(i, i, 1.0);
     }
@@ -215,26 +278,34 @@ fn smooth_second_difference(raw: &[f64], mu: f64) -> Vec<f64> {
             }
         }
     }
-    band.solve(raw.to_vec())
+    band.solve(out);
 }
 
-fn fit_curvature(speed: &[f64], yaw_rate: &[f64], rho: f64) -> Vec<f64> {
+fn fit_curvature(
+    speed: &[f64],
+    yaw_rate: &[f64],
+    rho: f64,
+    band: &mut BandedSpd,
+    out: &mut Vec<f64>,
+) {
     let n = speed.len();
-    let mut band = BandedSpd::new(n, 1);
-    let mut rhs = vec![0.0; n];
+    band.reset(n, 1);
+    out.clear();
+    out.resize(n, 0.0);
     for i in 0..n {
         band.add(i, i, speed[i] * speed[i] + 1e-6);
-        rhs[i] = speed[i] * yaw_rate[i];
+        out[i] = speed[i] * yaw_rate[i];
     }
     for r in 0..n.saturating_sub(1) {
         band.add(r, r, rho);
         band.add(r + 1, r + 1, rho);
         band.add(r + 1, r, -rho);
     }
-    band.solve(rhs)
+    band.solve(out);
 }
 
 /// A symmetric positive-definite banded matrix (lower band stored), solved by Cholesky.
+#[derive(Debug, Clone, Default)]
 struct BandedSpd {
     n: usize,
     b: usize,
@@ -243,12 +314,19 @@ struct BandedSpd {
 }
 
 impl BandedSpd {
+    #[cfg(test)]
     fn new(n: usize, b: usize) -> Self {
-        Self {
-            n,
-            b,
-            a: vec![0.0; n * (b + 1)],
-        }
+        let mut m = Self::default();
+        m.reset(n, b);
+        m
+    }
+
+    /// A zero n x n matrix of half-bandwidth b, in the memory already held.
+    fn reset(&mut self, n: usize, b: usize) {
+        self.n = n;
+        self.b = b;
+        self.a.clear();
+        self.a.resize(n * (b + 1), 0.0);
     }
 
     fn add(&mut self, i: usize, j: usize, v: f64) {
@@ -256,10 +334,12 @@ impl BandedSpd {
         self.a[i * (self.b + 1) + (i - j)] += v;
     }
 
+    /// Factorises in place (A = L L^T) and overwrites `rhs` with the solution.
     // The banded index arithmetic reads best with explicit indices.
     #[allow(clippy::needless_range_loop)]
-    fn solve(mut self, mut rhs: Vec<f64>) -> Vec<f64> {
+    fn solve(&mut self, rhs: &mut [f64]) {
         let (n, b) = (self.n, self.b);
+        debug_assert_eq!(rhs.len(), n);
         let w = b + 1;
         // In-place banded Cholesky: A = L L^T.
         for i in 0..n {
@@ -291,7 +371,6 @@ impl BandedSpd {
             }
             rhs[i] = sum / self.a[i * w];
         }
-        rhs
     }
 }
 
@@ -405,25 +484,86 @@ impl Controller {
         steps: usize,
         dt_s: f64,
     ) -> Result<Vec<EgoState>, TrackError> {
+        let mut out = Vec::with_capacity(steps);
+        self.simulate_into(
+            initial,
+            trajectory,
+            steps,
+            dt_s,
+            &mut RolloutBuffers::default(),
+            &mut out,
+        )?;
+        Ok(out)
+    }
+
+    /// [`Controller::simulate`] into `out` (cleared first), with the tracking reference fitted
+    /// in `buffers`: the same states, and no allocation once `buffers` and `out` have served a
+    /// rollout at least as long (see [`RolloutBuffers::with_capacity`]).
+    pub fn simulate_into(
+        &self,
+        initial: &EgoState,
+        trajectory: &Trajectory,
+        steps: usize,
+        dt_s: f64,
+        buffers: &mut RolloutBuffers,
+        out: &mut Vec<EgoState>,
+    ) -> Result<(), TrackError> {
+        out.clear();
         // Only the part the tracker can look at is fitted: the simulated steps plus one
         // tracking horizon and a margin, which keeps candidate rollouts cheap.
         let needed = steps + self.tracker.config.tracking_horizon + 10;
-        let reference = if trajectory.points.len() > needed {
-            let head = Trajectory {
-                dt_s: trajectory.dt_s,
-                points: trajectory.points[..needed].to_vec(),
-            };
-            TrackingReference::new(&head, &self.tracker.config)?
-        } else {
-            TrackingReference::new(trajectory, &self.tracker.config)?
-        };
-        let mut out = Vec::with_capacity(steps);
+        let points = &trajectory.points[..trajectory.points.len().min(needed)];
+        let RolloutBuffers { reference, scratch } = buffers;
+        reference.rebuild(points, trajectory.dt_s, &self.tracker.config, scratch)?;
         let mut state = *initial;
         for k in 0..steps {
-            state = self.step(&state, &reference, k as f64 * dt_s, dt_s);
+            state = self.step(&state, reference, k as f64 * dt_s, dt_s);
             out.push(state);
         }
-        Ok(out)
+        Ok(())
+    }
+}
+
+/// Memory that [`Controller::simulate_into`] reuses from one rollout to the next: the fitted
+/// tracking reference and the fit's scratch.
+#[derive(Debug, Clone)]
+pub struct RolloutBuffers {
+    reference: TrackingReference,
+    scratch: FitScratch,
+}
+
+impl Default for RolloutBuffers {
+    fn default() -> Self {
+        Self {
+            reference: TrackingReference::empty(),
+            scratch: FitScratch::default(),
+        }
+    }
+}
+
+impl RolloutBuffers {
+    /// Buffers that fit references of up to `points` trajectory points without growing (the
+    /// post-processor sizes them from the contract's T_F).
+    pub fn with_capacity(points: usize) -> Self {
+        let m = points + 1;
+        Self {
+            reference: TrackingReference {
+                dt_s: 0.0,
+                poses: Vec::with_capacity(m),
+                speed_mps: Vec::with_capacity(m),
+                curvature_1pm: Vec::with_capacity(m),
+            },
+            scratch: FitScratch {
+                speed_raw: Vec::with_capacity(m),
+                yaw_rate_raw: Vec::with_capacity(m),
+                band: BandedSpd {
+                    n: 0,
+                    b: 0,
+                    // the speed fit's band (half-bandwidth 2) is the wider one
+                    a: Vec::with_capacity(3 * m),
+                },
+            },
+        }
     }
 }
 
@@ -455,7 +595,8 @@ mod tests {
         }
         m.add(1, 0, -1.0);
         m.add(2, 1, -1.0);
-        let x = m.solve(vec![1.0, 0.0, 1.0]);
+        let mut x = [1.0, 0.0, 1.0];
+        m.solve(&mut x);
         for v in x {
             assert!((v - 1.0).abs() < 1e-12);
         }

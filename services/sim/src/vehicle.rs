@@ -43,6 +43,21 @@ impl VehicleParams {
     pub fn rear_axle_to_center_m(&self) -> f64 {
         0.5 * (self.front_length_m - self.rear_length_m)
     }
+
+    /// The rear-axle pose of this vehicle when its box centre is at `center`: the one
+    /// conversion from the reference point of logs, tracks and the pipeline's contract (box
+    /// centre) to the simulator's (rear axle). The heading is the same at both points.
+    pub fn rear_axle_from_center(&self, center: Pose2) -> Pose2 {
+        let [x, y] = center.offset(-self.rear_axle_to_center_m(), 0.0);
+        Pose2::new(x, y, center.heading_rad)
+    }
+
+    /// The box-centre pose of this vehicle when its rear axle is at `rear_axle`: the inverse of
+    /// [`VehicleParams::rear_axle_from_center`].
+    pub fn center_from_rear_axle(&self, rear_axle: Pose2) -> Pose2 {
+        let [x, y] = rear_axle.offset(self.rear_axle_to_center_m(), 0.0);
+        Pose2::new(x, y, rear_axle.heading_rad)
+    }
 }
 
 impl Default for VehicleParams {
@@ -67,11 +82,17 @@ pub struct EgoState {
 }
 
 impl EgoState {
+    /// The rear-axle state of a vehicle whose box centre is at `center`, moving at `speed_mps`
+    /// along its heading; accelerations, steering and yaw rate zero (set them after). The
+    /// longitudinal speed is the same at both points: the lever arm only adds a lateral part.
+    pub fn from_center(center: Pose2, speed_mps: f64, params: &VehicleParams) -> Self {
+        Self::at(params.rear_axle_from_center(center), speed_mps)
+    }
+
     /// The footprint box.
     pub fn footprint(&self, params: &VehicleParams) -> OrientedBox {
-        let c = self.pose.offset(params.rear_axle_to_center_m(), 0.0);
         OrientedBox::new(
-            Pose2::new(c[0], c[1], self.pose.heading_rad),
+            self.center_pose(params),
             params.length_m(),
             params.width_m,
         )
@@ -79,7 +100,13 @@ impl EgoState {
 
     /// Box centre position.
     pub fn center(&self, params: &VehicleParams) -> [f64; 2] {
-        self.pose.offset(params.rear_axle_to_center_m(), 0.0)
+        let c = self.center_pose(params);
+        [c.x_m, c.y_m]
+    }
+
+    /// Box centre pose (the heading is the rear axle's).
+    pub fn center_pose(&self, params: &VehicleParams) -> Pose2 {
+        params.center_from_rear_axle(self.pose)
     }
 
     /// Velocity of the box centre in the body frame (longitudinal, lateral): the rear axle's
@@ -185,6 +212,22 @@ mod tests {
         let c = s.footprint(&p).corners();
         assert!((c[0][0] - 4.049).abs() < 1e-9 && (c[0][1] - 1.1485).abs() < 1e-9);
         assert!((c[2][0] + 1.127).abs() < 1e-9 && (c[2][1] + 1.1485).abs() < 1e-9);
+    }
+
+    #[test]
+    fn centre_and_rear_axle_convert_both_ways() {
+        let p = VehicleParams::pacifica();
+        let d = p.rear_axle_to_center_m();
+        // heading +y: the rear axle is d behind the centre, along -y
+        let centre = Pose2::new(10.0, 5.0, PI / 2.0);
+        let rear = p.rear_axle_from_center(centre);
+        assert!((rear.x_m - 10.0).abs() < 1e-12 && (rear.y_m - (5.0 - d)).abs() < 1e-12);
+        assert_eq!(rear.heading_rad, centre.heading_rad);
+        let back = p.center_from_rear_axle(rear);
+        assert!((back.x_m - centre.x_m).abs() < 1e-12 && (back.y_m - centre.y_m).abs() < 1e-12);
+        let s = EgoState::from_center(centre, 4.0, &p);
+        assert_eq!((s.pose, s.speed_mps), (rear, 4.0));
+        assert_eq!(s.footprint(&p).center, back);
     }
 
     #[test]

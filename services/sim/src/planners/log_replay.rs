@@ -14,7 +14,6 @@ impl Planner for LogReplay {
 
     fn plan(&mut self, input: &PlannerInput<'_>) -> Result<Plan, PlanError> {
         let world = input.world;
-        let d = input.params.rear_axle_to_center_m();
         let dt = world.dt_s;
         let mut points = Vec::with_capacity(HORIZON_STEPS);
         // Last logged state seen, to carry on at constant velocity past gaps and the log's end.
@@ -44,12 +43,11 @@ impl Planner for LogReplay {
                 }
             };
             let (sn, cs) = s.heading_rad.sin_cos();
-            points.push(TrajectoryPoint {
-                x_m: s.x_m - d * cs,
-                y_m: s.y_m - d * sn,
-                heading_rad: s.heading_rad,
-                speed_mps: s.vx_mps * cs + s.vy_mps * sn,
-            });
+            let speed_mps = s.vx_mps * cs + s.vy_mps * sn;
+            points.push(TrajectoryPoint::from_center(
+                [s.x_m, s.y_m, s.heading_rad, speed_mps],
+                input.params,
+            ));
         }
         Ok(Plan {
             trajectory: Trajectory { dt_s: dt, points },
