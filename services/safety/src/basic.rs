@@ -18,6 +18,23 @@ impl BasicPostProcessor {
     }
 }
 
+/// Writes the indices of the candidates into `order`, most probable first, and returns how many
+/// there are. Stable (equal probabilities keep index order, so the choice is deterministic), and
+/// an insertion sort: 24 entries, and no scratch memory, so no allocation per frame.
+pub(crate) fn rank_by_probability(candidates: &PlanCandidates, order: &mut [usize; K_A]) -> usize {
+    let n = (candidates.candidate_count as usize).min(K_A);
+    let p = &candidates.probabilities;
+    for i in 0..n {
+        order[i] = i;
+        let mut j = i;
+        while j > 0 && p[order[j - 1]].total_cmp(&p[order[j]]).is_lt() {
+            order.swap(j - 1, j);
+            j -= 1;
+        }
+    }
+    n
+}
+
 /// The ego's current speed along its heading from a perception frame.
 pub(crate) fn ego_speed_mps(frame: &PerceptionFrame) -> f64 {
     let s = &frame.ego.history[T_H - 1];
@@ -35,14 +52,9 @@ impl PostProcessor for BasicPostProcessor {
         frame: Option<&PerceptionFrame>,
         out: &mut SafeTrajectory,
     ) -> Result<Choice, NoCandidate> {
-        let n = (candidates.candidate_count as usize).min(K_A);
         let mut order = [0usize; K_A];
-        for (i, o) in order.iter_mut().enumerate() {
-            *o = i;
-        }
-        let order = &mut order[..n];
-        // stable sort: equal probabilities keep index order, so the choice is deterministic
-        order.sort_by(|&a, &b| candidates.probabilities[b].total_cmp(&candidates.probabilities[a]));
+        let n = rank_by_probability(candidates, &mut order);
+        let order = &order[..n];
         let v0 = frame.map(ego_speed_mps);
         let mut reasons = reason::NONE;
         for &k in order.iter() {

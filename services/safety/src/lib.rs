@@ -17,8 +17,10 @@
 //! ```
 //!
 //! Frames: candidates are in the ego frame at the current step (x forward, y left, reference
-//! point = rear-axle centre); the published trajectory is in the map frame, `map_from_ego`
-//! applied. Points are t = 1..T_F at 0.1 s after the header's scenario time.
+//! point = the ego pose the feed reports: the box centre, as in the contract's `frames`); the
+//! published trajectory is in the map frame, `map_from_ego` applied, about the same point.
+//! Points are t = 1..T_F at 0.1 s after the header's scenario time. The "scoring"
+//! post-processor simulates at the rear axle and converts both ways (see its module).
 
 mod basic;
 mod error;

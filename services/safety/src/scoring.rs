@@ -10,19 +10,32 @@
 //! model's own predictions (with the frame's box sizes) and at constant-velocity extrapolations
 //! of the frame's tracks; static objects stand still. Driving direction is a third multiplier
 //! (1 / 0.5 / 0 by the metres driven against the nearest lane's direction within 1 s).
+//!
+//! Reference points: candidates, the frame's ego pose and the published trajectory are about
+//! the ego's box centre (the contract's reference point); the tracker and the bicycle work at
+//! the rear axle. Each candidate is handed to the tracker moved to the rear axle, the rollout
+//! starts from the ego's rear-axle state, and footprints are the boxes around the simulated
+//! centres; all three conversions are `sim`'s ([`sim::VehicleParams::rear_axle_from_center`]).
+//!
+//! Memory: every buffer a frame needs is sized in [`ScoringPostProcessor::new`] from the
+//! contract's capacities and the config, so that `process` allocates nothing
+//! (`tests/no_alloc.rs` counts it).
 
-use crate::basic::ego_speed_mps;
+use crate::basic::{ego_speed_mps, rank_by_probability};
 use crate::limits::{KinematicLimits, check_candidate};
 use crate::stop::{StartState, StopProfile, comfortable_stop};
 use crate::transform::{ego_to_map, wrap_angle};
 use crate::{Choice, NoCandidate, PostProcessor};
 use ipc_types::prelude::*;
-use sim::{Controller, EgoState, OrientedBox, Pose2, Trajectory, TrajectoryPoint, VehicleParams};
+use sim::{
+    Controller, EgoState, OrientedBox, Pose2, RolloutBuffers, TrackError, Trajectory,
+    TrajectoryPoint, VehicleParams,
+};
 
 /// Tuning of the scoring post-processor.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ScoringConfig {
-    /// Candidates simulated, most probable first (default 6).
+    /// Candidates simulated, most probable first (default 6; at most K_A count).
     pub top_k: usize,
     /// Simulated steps of 0.1 s (default 40: 4 s, as PDM-Closed).
     pub horizon_steps: usize,
@@ -61,6 +74,9 @@ const MAX_YAW_ACCEL: f64 = 1.93;
 const MAX_LON_JERK: f64 = 4.13;
 /// Box of an agent whose size the stage does not know (no frame), m.
 const DEFAULT_AGENT_SIZE: (f64, f64) = (4.5, 2.0);
+/// nuPlan's driving-direction window: 1 s of steps.
+const DIRECTION_WINDOW: usize = 10;
+const _: () = assert!((DIRECTION_WINDOW as f64 * DT_S - 1.0).abs() < 1e-9);
 
 /// What one rollout scored.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -77,34 +93,156 @@ struct Rollout {
     direction_multiplier: f64,
 }
 
-/// An obstacle over the horizon: its box at each simulated step.
-struct Obstacle {
-    boxes: Vec<OrientedBox>,
+/// A simulated candidate: its index, score parts and map-frame points (box centre, as
+/// published).
+#[derive(Debug, Clone, Copy)]
+struct Scored {
+    index: usize,
+    rollout: Rollout,
+    points: [[f64; TRAJ_CH]; T_F],
 }
 
-/// See the module docs.
+/// The obstacles of one frame over the horizon, every box in one buffer: obstacle `i` is
+/// `boxes[spans[i].0..][..spans[i].1]`, one box per simulated step, or a single box for one that
+/// stands still.
+#[derive(Debug, Clone, Default)]
+struct Obstacles {
+    boxes: Vec<OrientedBox>,
+    spans: Vec<(usize, usize)>,
+}
+
+impl Obstacles {
+    fn with_capacity(horizon_steps: usize) -> Self {
+        let moving = N_A + FRAME_AGENTS;
+        Obstacles {
+            boxes: Vec::with_capacity(moving * horizon_steps + FRAME_STATICS),
+            spans: Vec::with_capacity(moving + FRAME_STATICS),
+        }
+    }
+
+    fn clear(&mut self) {
+        self.boxes.clear();
+        self.spans.clear();
+    }
+
+    fn push(&mut self, boxes: impl Iterator<Item = OrientedBox>) {
+        let start = self.boxes.len();
+        self.boxes.extend(boxes);
+        self.spans.push((start, self.boxes.len() - start));
+    }
+
+    /// Every obstacle's box at step `t` (a standing one's single box at any step).
+    fn at(&self, t: usize) -> impl Iterator<Item = &OrientedBox> {
+        self.spans.iter().filter_map(move |&(start, len)| match len {
+            1 => Some(&self.boxes[start]),
+            _ if t < len => Some(&self.boxes[start + t]),
+            _ => None,
+        })
+    }
+}
+
+/// What the post-processor holds between frames so that a frame allocates nothing: every buffer
+/// sized in [`ScoringPostProcessor::new`] from the contract's capacities and the config.
+#[derive(Debug, Clone)]
+struct Buffers {
+    obstacles: Obstacles,
+    /// The candidate being simulated, moved to the rear axle for the tracker.
+    reference: Trajectory,
+    rollout: RolloutBuffers,
+    states: Vec<EgoState>,
+    scored: Vec<Scored>,
+}
+
+/// What does not change between frames.
 #[derive(Debug, Clone, Copy)]
-pub struct ScoringPostProcessor {
+struct Settings {
     limits: KinematicLimits,
     config: ScoringConfig,
     controller: Controller,
     params: VehicleParams,
 }
 
+/// See the module docs.
+#[derive(Clone)]
+pub struct ScoringPostProcessor {
+    settings: Settings,
+    buffers: Buffers,
+}
+
+impl core::fmt::Debug for ScoringPostProcessor {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("ScoringPostProcessor")
+            .field("config", &self.settings.config)
+            .field("limits", &self.settings.limits)
+            .finish_non_exhaustive()
+    }
+}
+
 impl ScoringPostProcessor {
     pub fn new(limits: KinematicLimits, config: ScoringConfig) -> Self {
         let params = VehicleParams::pacifica();
         ScoringPostProcessor {
-            limits,
-            config,
-            controller: Controller::default(),
-            params,
+            settings: Settings {
+                limits,
+                config,
+                controller: Controller::default(),
+                params,
+            },
+            buffers: Buffers {
+                obstacles: Obstacles::with_capacity(config.horizon_steps),
+                reference: Trajectory {
+                    dt_s: DT_S,
+                    points: Vec::with_capacity(T_F),
+                },
+                rollout: RolloutBuffers::with_capacity(T_F),
+                states: Vec::with_capacity(config.horizon_steps),
+                scored: Vec::with_capacity(config.top_k.min(K_A)),
+            },
         }
     }
 
-    fn obstacles(&self, c: &PlanCandidates, frame: Option<&PerceptionFrame>) -> Vec<Obstacle> {
+    /// Forward-simulates candidate `k` (its map-frame points, box centre, in `points`) from
+    /// `start` (rear axle) into the buffers' states (rear axle). The tracker follows the rear
+    /// axle, so it is handed the rear-axle equivalent of each point; the footprints built from
+    /// the states are then the candidate's own boxes.
+    fn simulate(
+        &mut self,
+        points: &[[f64; TRAJ_CH]; T_F],
+        start: &EgoState,
+    ) -> Result<&[EgoState], TrackError> {
+        let Settings {
+            controller,
+            params,
+            config,
+            ..
+        } = &self.settings;
+        let b = &mut self.buffers;
+        b.reference.dt_s = DT_S;
+        b.reference.points.clear();
+        b.reference
+            .points
+            .extend(points.iter().map(|p| TrajectoryPoint::from_center(*p, params)));
+        controller.simulate_into(
+            start,
+            &b.reference,
+            config.horizon_steps,
+            DT_S,
+            &mut b.rollout,
+            &mut b.states,
+        )?;
+        Ok(&b.states)
+    }
+}
+
+impl Settings {
+    fn fill_obstacles(
+        &self,
+        c: &PlanCandidates,
+        frame: Option<&PerceptionFrame>,
+        out: &mut Obstacles,
+    ) {
         let n = self.config.horizon_steps;
-        let mut out = Vec::new();
+        out.clear();
         let size_of = |track_id: u64| -> (f64, f64) {
             frame
                 .and_then(|f| {
@@ -121,17 +259,14 @@ impl ScoringPostProcessor {
                 continue;
             }
             let (l, w) = size_of(c.agent_track_ids[a]);
-            let boxes = (0..n)
-                .map(|t| {
-                    let p = c.predictions[a][t.min(T_F - 1)];
-                    let m = ego_to_map(c.map_from_ego, [p[0], p[1], p[2], 0.0]);
-                    OrientedBox::new(Pose2::new(m[0], m[1], m[2]), l, w)
-                })
-                .collect();
-            out.push(Obstacle { boxes });
+            out.push((0..n).map(|t| {
+                let p = c.predictions[a][t.min(T_F - 1)];
+                let m = ego_to_map(c.map_from_ego, [p[0], p[1], p[2], 0.0]);
+                OrientedBox::new(Pose2::new(m[0], m[1], m[2]), l, w)
+            }));
         }
         let Some(f) = frame else {
-            return out;
+            return;
         };
         // constant-velocity extrapolations of the tracks
         for a in &f.agents[..(f.agent_count as usize).min(FRAME_AGENTS)] {
@@ -140,54 +275,57 @@ impl ScoringPostProcessor {
             }
             let s = a.history[T_H - 1];
             let (l, w) = (f64::from(a.length_m), f64::from(a.width_m));
-            let boxes = (0..n)
-                .map(|t| {
-                    let dt = (t + 1) as f64 * DT_S;
-                    OrientedBox::new(
-                        Pose2::new(s.x + s.vx * dt, s.y + s.vy * dt, s.heading),
-                        l,
-                        w,
-                    )
-                })
-                .collect();
-            out.push(Obstacle { boxes });
+            out.push((0..n).map(|t| {
+                let dt = (t + 1) as f64 * DT_S;
+                OrientedBox::new(
+                    Pose2::new(s.x + s.vx * dt, s.y + s.vy * dt, s.heading),
+                    l,
+                    w,
+                )
+            }));
         }
+        // static objects stand still: one box each
         for s in &f.statics[..(f.static_count as usize).min(FRAME_STATICS)] {
-            let b = OrientedBox::new(
+            out.push(std::iter::once(OrientedBox::new(
                 Pose2::new(s.x, s.y, s.heading),
                 f64::from(s.length_m),
                 f64::from(s.width_m),
-            );
-            out.push(Obstacle { boxes: vec![b; n] });
+            )));
         }
-        out
     }
 
+    /// The ego's rear-axle state now: the frame's ego pose is the box centre (the contract's
+    /// reference point), moved back to the rear axle the tracker and bicycle work at.
     fn initial_state(&self, c: &PlanCandidates, frame: Option<&PerceptionFrame>) -> EgoState {
         match frame {
             Some(f) => {
                 let s = f.ego.history[T_H - 1];
                 EgoState {
-                    pose: Pose2::new(s.x, s.y, s.heading),
-                    speed_mps: ego_speed_mps(f),
                     accel_mps2: f.ego.ax_mps2,
                     steering_angle_rad: f.ego.steering_rad,
                     yaw_rate_radps: f.ego.yaw_rate_radps,
-                    ..Default::default()
+                    ..EgoState::from_center(
+                        Pose2::new(s.x, s.y, s.heading),
+                        ego_speed_mps(f),
+                        &self.params,
+                    )
                 }
             }
             None => {
                 let [x, y, h] = c.map_from_ego;
-                EgoState::at(Pose2::new(x, y, h), 0.0)
+                EgoState::from_center(Pose2::new(x, y, h), 0.0, &self.params)
             }
         }
     }
 
+    /// Scores the rear-axle `states` simulated from `start`. Footprints, progress, the lane
+    /// look-ups and the driving direction are about the box (centre); the at-fault test is
+    /// about the rear axle, as nuPlan's.
     fn rollout(
         &self,
         states: &[EgoState],
         start: &EgoState,
-        obstacles: &[Obstacle],
+        obstacles: &Obstacles,
         frame: Option<&PerceptionFrame>,
     ) -> Rollout {
         let mut r = Rollout {
@@ -199,19 +337,19 @@ impl ScoringPostProcessor {
             comfortable: true,
             direction_multiplier: 1.0,
         };
-        // metres driven against the lane direction per step, summed over the last 1 s
-        let window = (1.0 / DT_S).round() as usize;
-        let mut against = vec![0.0f64; states.len()];
+        let d_center = self.params.rear_axle_to_center_m();
+        // metres driven against the lane direction per step, the last 1 s of them
+        let mut against = [0.0f64; DIRECTION_WINDOW];
         let mut worst_against: f64 = 0.0;
-        let mut prev = *start;
+        let mut prev_center = start.center(&self.params);
         let mut prev_accel = start.accel_mps2;
         let mut worst_overspeed: f64 = 0.0;
         for (t, s) in states.iter().enumerate() {
-            r.progress_m += (s.pose.x_m - prev.pose.x_m).hypot(s.pose.y_m - prev.pose.y_m);
             let ego = s.footprint(&self.params);
+            let center = [ego.center.x_m, ego.center.y_m];
+            r.progress_m += (center[0] - prev_center[0]).hypot(center[1] - prev_center[1]);
             let moving = s.speed_mps > 0.05;
-            for o in obstacles {
-                let Some(b) = o.boxes.get(t) else { continue };
+            for b in obstacles.at(t) {
                 if r.collision_step.is_none() && moving && ego.intersects(b) {
                     // at fault unless hit from behind: the obstacle's centre ahead of the rear axle
                     let (hs, hc) = s.pose.heading_rad.sin_cos();
@@ -227,7 +365,7 @@ impl ScoringPostProcessor {
                             break;
                         }
                         let d = s.speed_mps * tau;
-                        let c = s.pose.offset(self.params.rear_axle_to_center_m() + d, 0.0);
+                        let c = s.pose.offset(d_center + d, 0.0);
                         let pushed = OrientedBox::new(
                             Pose2::new(c[0], c[1], s.pose.heading_rad),
                             ego.length_m,
@@ -240,22 +378,24 @@ impl ScoringPostProcessor {
                     }
                 }
             }
+            against[t % DIRECTION_WINDOW] = 0.0;
             if let Some(f) = frame {
                 // every 5th step: drivable-area checks are the costly part
                 if t % 5 == 4 && f.lane_count > 0 && !ego.corners().iter().all(|&p| on_a_lane(p, f))
                 {
                     r.off_road = true;
                 }
-                if let Some((lane, dir)) = nearest_lane([s.pose.x_m, s.pose.y_m], f) {
+                if let Some((lane, dir)) = nearest_lane(center, f) {
                     if lane.has_speed_limit == 1 {
                         worst_overspeed =
                             worst_overspeed.max(s.speed_mps - f64::from(lane.speed_limit_mps));
                     }
-                    let along = (s.pose.x_m - prev.pose.x_m) * dir[0]
-                        + (s.pose.y_m - prev.pose.y_m) * dir[1];
-                    against[t] = (-along).max(0.0);
-                    let from = (t + 1).saturating_sub(window);
-                    worst_against = worst_against.max(against[from..=t].iter().sum());
+                    let along = (center[0] - prev_center[0]) * dir[0]
+                        + (center[1] - prev_center[1]) * dir[1];
+                    against[t % DIRECTION_WINDOW] = (-along).max(0.0);
+                    let from = (t + 1).saturating_sub(DIRECTION_WINDOW);
+                    let in_window: f64 = (from..=t).map(|i| against[i % DIRECTION_WINDOW]).sum();
+                    worst_against = worst_against.max(in_window);
                 }
             }
             let lat = s.speed_mps * s.yaw_rate_radps;
@@ -269,7 +409,7 @@ impl ScoringPostProcessor {
                 r.comfortable = false;
             }
             prev_accel = s.accel_mps2;
-            prev = *s;
+            prev_center = center;
         }
         r.speed_score = (1.0 - worst_overspeed.max(0.0) / self.config.max_overspeed_mps).max(0.0);
         // nuPlan's driving_direction_compliance thresholds: 2 m and 6 m within 1 s
@@ -374,140 +514,156 @@ impl PostProcessor for ScoringPostProcessor {
         frame: Option<&PerceptionFrame>,
         out: &mut SafeTrajectory,
     ) -> Result<Choice, NoCandidate> {
-        let n = (candidates.candidate_count as usize).min(K_A);
-        let mut order: Vec<usize> = (0..n).collect();
-        order.sort_by(|&a, &b| candidates.probabilities[b].total_cmp(&candidates.probabilities[a]));
+        let mut order = [0usize; K_A];
+        let n = rank_by_probability(candidates, &mut order);
+        let settings = self.settings;
+        let top_k = settings.config.top_k.min(K_A);
         let v0 = frame.map(ego_speed_mps);
-        let start = self.initial_state(candidates, frame);
-        let obstacles = self.obstacles(candidates, frame);
+        let start = settings.initial_state(candidates, frame);
+        // the buffers are taken out for the frame so that `simulate` can borrow `self`
+        let mut obstacles = std::mem::take(&mut self.buffers.obstacles);
+        let mut scored = std::mem::take(&mut self.buffers.scored);
+        settings.fill_obstacles(candidates, frame, &mut obstacles);
+        scored.clear();
         let mut reasons = reason::NONE;
-        let mut scored: Vec<(usize, Rollout, [[f64; 4]; T_F])> = Vec::new();
-        for &k in &order {
-            if scored.len() == self.config.top_k {
+        for &k in &order[..n] {
+            if scored.len() == top_k {
                 break;
             }
-            if let Err(v) = check_candidate(&candidates.trajectories[k], v0, &self.limits) {
+            if let Err(v) = check_candidate(&candidates.trajectories[k], v0, &settings.limits) {
                 reasons |= v.reason();
                 continue;
             }
-            let mut map_points = [[0.0f64; 4]; T_F];
-            for (dst, src) in map_points.iter_mut().zip(&candidates.trajectories[k]) {
+            let mut points = [[0.0f64; TRAJ_CH]; T_F];
+            for (dst, src) in points.iter_mut().zip(&candidates.trajectories[k]) {
                 *dst = ego_to_map(candidates.map_from_ego, *src);
             }
-            let trajectory = Trajectory {
-                dt_s: DT_S,
-                points: map_points
-                    .iter()
-                    .map(|p| TrajectoryPoint {
-                        x_m: p[0],
-                        y_m: p[1],
-                        heading_rad: p[2],
-                        speed_mps: p[3],
-                    })
-                    .collect(),
-            };
-            let Ok(states) =
-                self.controller
-                    .simulate(&start, &trajectory, self.config.horizon_steps, DT_S)
-            else {
+            let Ok(states) = self.simulate(&points, &start) else {
                 reasons |= reason::KINEMATIC_LIMIT;
                 continue;
             };
-            let r = self.rollout(&states, &start, &obstacles, frame);
-            scored.push((k, r, map_points));
-        }
-        if scored.is_empty() {
-            if n == 0 {
-                reasons |= reason::NO_CANDIDATES;
-            }
-            return Err(NoCandidate { reasons });
-        }
-        let max_progress = scored.iter().map(|s| s.1.progress_m).fold(0.0, f64::max);
-        let p_max = scored
-            .iter()
-            .map(|s| f64::from(candidates.probabilities[s.0]))
-            .fold(0.0, f64::max);
-        let score = |k: usize, r: &Rollout| -> f64 {
-            let multiplier = if r.collision_step.is_some() || r.off_road {
-                0.0
-            } else {
-                1.0
-            };
-            let progress = if max_progress > 5.0 {
-                r.progress_m / max_progress
-            } else {
-                1.0
-            };
-            let weighted = (5.0 * progress
-                + 5.0 * f64::from(u8::from(r.ttc_ok))
-                + 4.0 * r.speed_score
-                + 2.0 * f64::from(u8::from(r.comfortable)))
-                / 16.0;
-            let p = if p_max > 0.0 {
-                f64::from(candidates.probabilities[k]) / p_max
-            } else {
-                0.0
-            };
-            multiplier * weighted + self.config.probability_weight * p
-        };
-        let mut best = 0;
-        let mut best_score = f64::NEG_INFINITY;
-        for (i, (k, r, _)) in scored.iter().enumerate() {
-            let s = score(*k, r);
-            tracing::trace!(candidate = k, score = s, "scored");
-            if r.collision_step.is_some() {
-                reasons |= reason::COLLISION_RISK;
-            }
-            // ipc-types has no wrong-way bit yet: driving against the lane is reported as
-            // leaving the drivable area (both are nuPlan multipliers on the map)
-            if r.off_road || r.direction_multiplier == 0.0 {
-                reasons |= reason::OFF_ROAD;
-            }
-            if s > best_score {
-                (best, best_score) = (i, s);
-            }
-        }
-        let (k, r, points) = &scored[best];
-        if r.collision_step.is_none() && !r.off_road && r.direction_multiplier > 0.0 {
-            out.points = *points;
-            return Ok(Choice {
-                status: plan_status::CANDIDATE,
-                candidate_index: *k as i32,
-                probability: candidates.probabilities[*k],
-                reasons,
+            let rollout = settings.rollout(states, &start, &obstacles, frame);
+            scored.push(Scored {
+                index: k,
+                rollout,
+                points,
             });
         }
-        let imminent = (self.config.emergency_horizon_s / DT_S).round() as usize;
-        if scored
-            .iter()
-            .all(|(_, r, _)| r.collision_step.is_some_and(|t| t < imminent))
-        {
-            // Every rollout hits something within the emergency horizon: brake hard along the
-            // most probable candidate's path.
-            let (_, _, path) = &scored[0];
-            let s = start;
-            let from = StartState {
-                x: s.pose.x_m,
-                y: s.pose.y_m,
-                heading: wrap_angle(s.pose.heading_rad),
-                v_mps: s.speed_mps,
-                a_mps2: s.accel_mps2,
-            };
-            let hard = StopProfile {
-                decel_mps2: self.config.emergency_decel_mps2,
-                jerk_mps3: 30.0,
-                max_path_offset_m: 2.0,
-            };
-            comfortable_stop(&from, Some(&path[..]), &hard, &mut out.points);
-            return Ok(Choice {
-                status: plan_status::EMERGENCY_STOP,
-                candidate_index: -1,
-                probability: 0.0,
-                reasons: reasons | reason::COLLISION_RISK,
-            });
-        }
-        Err(NoCandidate { reasons })
+        let result = choose(&settings, candidates, &start, &scored, n, reasons, out);
+        self.buffers.obstacles = obstacles;
+        self.buffers.scored = scored;
+        result
     }
+}
+
+/// The best of the `scored` rollouts of the `n` candidates (see the module docs), written into
+/// `out`; or the emergency stop; or none.
+fn choose(
+    settings: &Settings,
+    candidates: &PlanCandidates,
+    start: &EgoState,
+    scored: &[Scored],
+    n: usize,
+    mut reasons: u32,
+    out: &mut SafeTrajectory,
+) -> Result<Choice, NoCandidate> {
+    let config = &settings.config;
+    if scored.is_empty() {
+        if n == 0 {
+            reasons |= reason::NO_CANDIDATES;
+        }
+        return Err(NoCandidate { reasons });
+    }
+    let max_progress = scored
+        .iter()
+        .map(|s| s.rollout.progress_m)
+        .fold(0.0, f64::max);
+    let p_max = scored
+        .iter()
+        .map(|s| f64::from(candidates.probabilities[s.index]))
+        .fold(0.0, f64::max);
+    let score = |k: usize, r: &Rollout| -> f64 {
+        let multiplier = if r.collision_step.is_some() || r.off_road {
+            0.0
+        } else {
+            1.0
+        };
+        let progress = if max_progress > 5.0 {
+            r.progress_m / max_progress
+        } else {
+            1.0
+        };
+        let weighted = (5.0 * progress
+            + 5.0 * f64::from(u8::from(r.ttc_ok))
+            + 4.0 * r.speed_score
+            + 2.0 * f64::from(u8::from(r.comfortable)))
+            / 16.0;
+        let p = if p_max > 0.0 {
+            f64::from(candidates.probabilities[k]) / p_max
+        } else {
+            0.0
+        };
+        multiplier * weighted + config.probability_weight * p
+    };
+    let mut best = 0;
+    let mut best_score = f64::NEG_INFINITY;
+    for (i, s) in scored.iter().enumerate() {
+        let (k, r) = (s.index, &s.rollout);
+        let value = score(k, r);
+        tracing::trace!(candidate = k, score = value, "scored");
+        if r.collision_step.is_some() {
+            reasons |= reason::COLLISION_RISK;
+        }
+        // ipc-types has no wrong-way bit yet: driving against the lane is reported as
+        // leaving the drivable area (both are nuPlan multipliers on the map)
+        if r.off_road || r.direction_multiplier == 0.0 {
+            reasons |= reason::OFF_ROAD;
+        }
+        if value > best_score {
+            (best, best_score) = (i, value);
+        }
+    }
+    let chosen = &scored[best];
+    let r = &chosen.rollout;
+    if r.collision_step.is_none() && !r.off_road && r.direction_multiplier > 0.0 {
+        out.points = chosen.points;
+        return Ok(Choice {
+            status: plan_status::CANDIDATE,
+            candidate_index: chosen.index as i32,
+            probability: candidates.probabilities[chosen.index],
+            reasons,
+        });
+    }
+    let imminent = (config.emergency_horizon_s / DT_S).round() as usize;
+    if scored
+        .iter()
+        .all(|s| s.rollout.collision_step.is_some_and(|t| t < imminent))
+    {
+        // Every rollout hits something within the emergency horizon: brake hard along the
+        // most probable candidate's path, from the ego's box centre (the published reference).
+        let path = &scored[0].points;
+        let c = start.center_pose(&settings.params);
+        let from = StartState {
+            x: c.x_m,
+            y: c.y_m,
+            heading: wrap_angle(c.heading_rad),
+            v_mps: start.speed_mps,
+            a_mps2: start.accel_mps2,
+        };
+        let hard = StopProfile {
+            decel_mps2: config.emergency_decel_mps2,
+            jerk_mps3: 30.0,
+            max_path_offset_m: 2.0,
+        };
+        comfortable_stop(&from, Some(&path[..]), &hard, &mut out.points);
+        return Ok(Choice {
+            status: plan_status::EMERGENCY_STOP,
+            candidate_index: -1,
+            probability: 0.0,
+            reasons: reasons | reason::COLLISION_RISK,
+        });
+    }
+    Err(NoCandidate { reasons })
 }
 
 #[cfg(test)]
@@ -654,6 +810,121 @@ mod tests {
         );
         let (r, _) = run(&candidates(), &frame());
         assert!(r.is_ok());
+    }
+
+    /// Simulates candidate `k` the way `process` does and returns, per simulated step, the
+    /// box-centre pose and the footprint, next to the candidate's own map-frame point.
+    fn simulated_boxes(
+        c: &PlanCandidates,
+        k: usize,
+        f: &PerceptionFrame,
+    ) -> Vec<(Pose2, OrientedBox, [f64; TRAJ_CH])> {
+        let mut p = ScoringPostProcessor::new(KinematicLimits::default(), ScoringConfig::default());
+        let start = p.settings.initial_state(c, Some(f));
+        let params = p.settings.params;
+        let mut points = [[0.0f64; TRAJ_CH]; T_F];
+        for (dst, src) in points.iter_mut().zip(&c.trajectories[k]) {
+            *dst = ego_to_map(c.map_from_ego, *src);
+        }
+        let states = p.simulate(&points, &start).expect("tracked");
+        states
+            .iter()
+            .zip(&points)
+            .map(|(s, q)| (s.center_pose(&params), s.footprint(&params), *q))
+            .collect()
+    }
+
+    #[test]
+    fn a_straight_candidate_is_tracked_by_its_box_centre() {
+        // the ego's box centre on the lane centreline, a 10 m/s candidate straight along it: the
+        // simulated box centre stays on the candidate (a rear-axle tracker handed the box-centre
+        // points as they are ran 1.46 m ahead of them)
+        let f = frame();
+        let c = candidates();
+        let boxes = simulated_boxes(&c, 0, &f);
+        assert_eq!(boxes.len(), ScoringConfig::default().horizon_steps);
+        for (t, (centre, footprint, q)) in boxes.iter().enumerate() {
+            assert!(centre.y_m.abs() < 0.02, "step {t}: lateral {}", centre.y_m);
+            assert!(
+                (centre.x_m - q[0]).abs() < 0.05,
+                "step {t}: box centre at {} m, candidate at {} m",
+                centre.x_m,
+                q[0]
+            );
+            for p in footprint.corners() {
+                assert!(on_a_lane(p, &f), "step {t}: corner {p:?} off the lane");
+            }
+        }
+    }
+
+    #[test]
+    fn the_footprint_checked_is_the_candidates_box() {
+        // The lane ends 43.3 m ahead of the ego's centre. The 10 m/s candidates' centres reach
+        // 40 m in the 4 s simulated, their box's front 42.59 m: on the lane. Scored 1.46 m too
+        // far ahead, the front would cross the lane's end, and only the braking candidate 1
+        // would be left.
+        let mut f = frame();
+        let lane = &mut f.lanes[0];
+        lane.centerline.points[1] = [43.3, 0.0];
+        lane.left_boundary.points[1] = [43.3, 1.75];
+        lane.right_boundary.points[1] = [43.3, -1.75];
+        let c = candidates();
+        let boxes = simulated_boxes(&c, 0, &f);
+        let (_, last, _) = boxes.last().expect("steps");
+        let front = last.corners()[0][0];
+        let expected = 40.0 + 0.5 * VehicleParams::pacifica().length_m();
+        assert!((front - expected).abs() < 0.05, "front bumper at {front} m");
+        let (r, _) = run(&c, &f);
+        let choice = r.expect("a candidate");
+        assert_eq!(
+            (choice.status, choice.candidate_index),
+            (plan_status::CANDIDATE, 0)
+        );
+        assert_eq!(choice.reasons, reason::NONE);
+    }
+
+    #[test]
+    fn a_turning_candidate_is_tracked_by_its_box_centre() {
+        // A bicycle driving a 20 m radius left turn at 6 m/s, its rear axle on the circle: the
+        // candidate is its box centre (1.46 m ahead of the rear axle, on a wider circle, heading
+        // the vehicle's). The ego starts in that steady turn; the simulated box centre stays on
+        // the candidate.
+        let params = VehicleParams::pacifica();
+        let d = params.rear_axle_to_center_m();
+        let (radius, v) = (20.0f64, 6.0f64);
+        let yaw_rate = v / radius;
+        let mut f = frame();
+        f.lane_count = 0;
+        f.ego.history[T_H - 1] = MapState {
+            x: 0.0,
+            y: 0.0,
+            heading: 0.0,
+            vx: v,
+            vy: yaw_rate * d,
+        };
+        f.ego.yaw_rate_radps = yaw_rate;
+        f.ego.steering_rad = (params.wheel_base_m / radius).atan();
+        let mut c = candidates();
+        for (t, p) in c.trajectories[0].iter_mut().enumerate() {
+            let th = yaw_rate * (t + 1) as f64 * DT_S;
+            // rear axle starts at (-d, 0), circle centre (-d, radius)
+            let rear = [-d + radius * th.sin(), radius * (1.0 - th.cos())];
+            *p = [
+                (rear[0] + d * th.cos()) as f32,
+                (rear[1] + d * th.sin()) as f32,
+                th as f32,
+                v as f32,
+            ];
+        }
+        let boxes = simulated_boxes(&c, 0, &f);
+        let mut worst: f64 = 0.0;
+        for (centre, _, q) in &boxes {
+            worst = worst.max((centre.x_m - q[0]).hypot(centre.y_m - q[1]));
+            assert!((centre.heading_rad - q[2]).abs() < 0.03);
+        }
+        // what is left is the bicycle's forward-Euler step and the tracker's lag (0.15 m after
+        // 4 s); the box centre taken for the rear axle was 1.46 m off
+        assert!(worst < 0.3, "box centre up to {worst} m off the candidate");
     }
 
     #[test]
