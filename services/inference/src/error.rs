@@ -94,3 +94,25 @@ pub enum InferError {
     #[error("output `{output}`[{index}] is NaN or infinite")]
     NonFiniteOutput { output: &'static str, index: usize },
 }
+
+impl LoadError {
+    /// The refusal kind a control reply carries (one per variant; a refused rename logs the
+    /// same error).
+    pub fn kind(&self) -> ipc_types::ControlErrorKind {
+        use ipc_types::ControlErrorKind as K;
+        match self {
+            LoadError::Runtime(_) => K::ModelRuntime,
+            LoadError::NotAFile { .. } => K::ModelNotAFile,
+            LoadError::Read { .. } => K::ModelRead,
+            LoadError::NotOnnx { .. } => K::ModelNotOnnx,
+            LoadError::Truncated { .. } => K::ModelTruncated,
+            LoadError::UnsupportedFormat { .. } => K::ModelUnsupportedFormat,
+            LoadError::MissingMetadata { .. } => K::ModelMissingMetadata,
+            LoadError::ContractHash { .. } => K::ModelContractHash,
+            LoadError::BadVersion { .. } => K::ModelBadVersion,
+            LoadError::WrongIo { .. } => K::ModelWrongIo,
+            LoadError::NonFiniteOutput { .. } => K::ModelNonFiniteOutput,
+            LoadError::Ort { .. } => K::ModelOrt,
+        }
+    }
+}

@@ -2,8 +2,9 @@
 //! thread swaps it in only between two frames.
 //!
 //! A new model arrives by atomic rename over the configured path (the side thread polls the
-//! file's identity: device, inode, size, mtime) or by an explicit [`SwapRequester::request`]
-//! (a control service). It goes through the whole of [`Model::load`] on the side thread: file
+//! file's identity: device, inode, size, mtime) or by an explicit request: [`ModelSlot::request_load`]
+//! (the stage's control service; the swap event names the request) or [`SwapRequester::request`]
+//! (any thread). It goes through the whole of [`Model::load`] on the side thread: file
 //! structure, contract hash, inputs and outputs, warm-up on the golden input. Only a model that
 //! passed is handed over; a refused file is reported and the old model keeps serving. The old
 //! model is dropped on the side thread too, so releasing a session never lands on a frame.
@@ -36,6 +37,10 @@ impl Default for HotSwapConfig {
     }
 }
 
+/// Names one load asked for with [`ModelSlot::request_load`]; its [`SwapEvent`] carries it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct LoadId(pub u64);
+
 /// What happened to a candidate model, reported on the serving thread.
 #[derive(Debug, Clone, PartialEq)]
 pub enum SwapEvent {
@@ -44,9 +49,15 @@ pub enum SwapEvent {
         old_version: String,
         new_version: String,
         path: PathBuf,
+        /// The request it answers; `None` for a rename (or a [`SwapRequester`] request).
+        request: Option<LoadId>,
     },
     /// The file was refused; the old model keeps serving.
-    Refused { path: PathBuf, error: LoadError },
+    Refused {
+        path: PathBuf,
+        error: LoadError,
+        request: Option<LoadId>,
+    },
 }
 
 /// Why a swap request could not be sent.
@@ -63,14 +74,22 @@ enum Command {
     Load {
         path: PathBuf,
         reply: Option<Sender<SwapVerdict>>,
+        id: Option<LoadId>,
     },
     Dispose(Box<Model>),
     Stop,
 }
 
 enum Ready {
-    Model(Box<Model>),
-    Refused { path: PathBuf, error: LoadError },
+    Model {
+        model: Box<Model>,
+        id: Option<LoadId>,
+    },
+    Refused {
+        path: PathBuf,
+        error: LoadError,
+        id: Option<LoadId>,
+    },
 }
 
 /// A cloneable handle that asks the side thread to load a model (from a control service, say).
@@ -92,6 +111,7 @@ impl SwapRequester {
             .send(Command::Load {
                 path: path.unwrap_or_default(),
                 reply: Some(reply),
+                id: None,
             })
             .map_err(|_| SwapRequestError::LoaderGone)?;
         Ok(verdict)
@@ -117,6 +137,8 @@ pub struct ModelSlot {
     // Preallocated so recording an event does not allocate on a frame.
     events: VecDeque<SwapEvent>,
     swaps: u64,
+    refusals: u64,
+    next_load_id: u64,
 }
 
 const MAX_QUEUED_EVENTS: usize = 64;
@@ -151,14 +173,18 @@ fn loader_thread(
     let mut attempted = loaded;
     let mut seen = loaded;
     let poll = hot.poll_interval_ms.map(Duration::from_millis);
-    let load = |path: &Path| -> Ready {
+    let load = |path: &Path, id: Option<LoadId>| -> Ready {
         match Model::load_path(&config, path) {
-            Ok(m) => Ready::Model(Box::new(m)),
+            Ok(m) => Ready::Model {
+                model: Box::new(m),
+                id,
+            },
             Err(error) => {
                 tracing::error!(path = %path.display(), "model refused, the old one keeps serving: {error}");
                 Ready::Refused {
                     path: path.to_path_buf(),
                     error,
+                    id,
                 }
             }
         }
@@ -169,7 +195,7 @@ fn loader_thread(
             None => cmd_rx.recv().map_err(|_| RecvTimeoutError::Disconnected),
         };
         match cmd {
-            Ok(Command::Load { path, reply }) => {
+            Ok(Command::Load { path, reply, id }) => {
                 let path = if path.as_os_str().is_empty() {
                     config.model_path.clone()
                 } else {
@@ -179,9 +205,9 @@ fn loader_thread(
                     attempted = identity(&path);
                     seen = attempted;
                 }
-                let ready = load(&path);
+                let ready = load(&path, id);
                 let verdict = match &ready {
-                    Ready::Model(m) => Ok(m.version().to_string()),
+                    Ready::Model { model, .. } => Ok(model.version().to_string()),
                     Ready::Refused { error, .. } => Err(error.clone()),
                 };
                 // Hand over before replying: once the requester has its verdict, the very next
@@ -203,7 +229,7 @@ fn loader_thread(
                 if stable && now != attempted {
                     attempted = now;
                     tracing::info!(path = %config.model_path.display(), "model file changed, loading it");
-                    if ready_tx.send(load(&config.model_path)).is_err() {
+                    if ready_tx.send(load(&config.model_path, None)).is_err() {
                         return;
                     }
                 }
@@ -234,7 +260,26 @@ impl ModelSlot {
             thread: Some(thread),
             events: VecDeque::with_capacity(MAX_QUEUED_EVENTS),
             swaps: 0,
+            refusals: 0,
+            next_load_id: 1,
         })
+    }
+
+    /// Asks the side thread to load and validate `path` (`None`: the configured path). Returns
+    /// at once; the outcome is the [`SwapEvent`] with this id, recorded by the
+    /// [`ModelSlot::begin_frame`] that swaps the model in (or records the refusal), so the
+    /// caller knows exactly between which two frames the swap happened.
+    pub fn request_load(&mut self, path: Option<PathBuf>) -> Result<LoadId, SwapRequestError> {
+        let id = LoadId(self.next_load_id);
+        self.next_load_id += 1;
+        self.cmd_tx
+            .send(Command::Load {
+                path: path.unwrap_or_default(),
+                reply: None,
+                id: Some(id),
+            })
+            .map_err(|_| SwapRequestError::LoaderGone)?;
+        Ok(id)
     }
 
     /// A handle for explicit load requests.
@@ -251,7 +296,7 @@ impl ModelSlot {
         let mut swapped = false;
         while let Ok(ready) = self.ready_rx.try_recv() {
             let event = match ready {
-                Ready::Model(new) => {
+                Ready::Model { model: new, id } => {
                     let old = std::mem::replace(&mut self.current, *new);
                     self.swaps += 1;
                     swapped = true;
@@ -259,6 +304,7 @@ impl ModelSlot {
                         old_version: old.version().to_string(),
                         new_version: self.current.version().to_string(),
                         path: self.current.path().to_path_buf(),
+                        request: id,
                     };
                     tracing::info!(
                         old = old.version(),
@@ -273,7 +319,14 @@ impl ModelSlot {
                     }
                     event
                 }
-                Ready::Refused { path, error } => SwapEvent::Refused { path, error },
+                Ready::Refused { path, error, id } => {
+                    self.refusals += 1;
+                    SwapEvent::Refused {
+                        path,
+                        error,
+                        request: id,
+                    }
+                }
             };
             if self.events.len() == MAX_QUEUED_EVENTS {
                 self.events.pop_front();
@@ -301,6 +354,12 @@ impl ModelSlot {
     /// Swaps done since start.
     pub fn swap_count(&self) -> u64 {
         self.swaps
+    }
+
+    /// Model files refused since start (renames and requests), as recorded by
+    /// [`ModelSlot::begin_frame`].
+    pub fn refusal_count(&self) -> u64 {
+        self.refusals
     }
 
     /// Takes the swap events recorded since the last call (at most the newest 64).

@@ -27,8 +27,9 @@
 //! One ONNX Runtime library and one environment per process ([`init_runtime`], called by
 //! [`Model::load`]); sessions are created on whatever thread loads them and run on the thread that
 //! owns the [`Model`]. [`ModelSlot`] keeps one model serving while a side thread loads and validates
-//! the next.
+//! the next; [`ControlService`] lets a client ask for a load (or the status) over iceoryx2.
 
+mod control;
 mod error;
 mod golden;
 mod hotswap;
@@ -36,10 +37,15 @@ mod model;
 mod onnx_file;
 mod runtime;
 
+pub use control::{
+    CONTROL_VERDICT_POLL_NS, Control, ControlCallError, ControlError, ControlOutcome, ControlReply,
+    ControlService, FrameMark, InferenceControlServer, call_control, describe_reply, mark_skipped,
+    open_control_server,
+};
 pub use error::{InferError, LoadError, RuntimeError};
 pub use golden::golden_features;
 pub use hotswap::{
-    HotSwapConfig, ModelSlot, SwapEvent, SwapRequestError, SwapRequester, SwapVerdict,
+    HotSwapConfig, LoadId, ModelSlot, SwapEvent, SwapRequestError, SwapRequester, SwapVerdict,
 };
 pub use model::{InferStats, InferenceConfig, Model, Provider, ProviderChoice};
 pub use onnx_file::{FileCheck, check_model_file};

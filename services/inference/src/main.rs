@@ -5,13 +5,21 @@
 //! back at once instead of waiting for the deadline. A frame already past its deadline when it
 //! arrives is not run (the safety stage has answered it), and when several frames wait only
 //! the newest is run: a model slower than the feed then skips frames instead of building a
-//! queue.
+//! queue. Every frame answered without running the model carries the header flag
+//! `INFERENCE_SKIPPED`.
+//!
+//! Between frames the stage serves its control service (`[services].inference_control`): load a
+//! model at a path (validated on the side thread, swapped in between two frames), or report the
+//! status. Requests are polled on every wake, never waited for.
 
 use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Parser;
-use inference::{HotSwapConfig, InferenceConfig, ModelSlot, SwapEvent};
+use inference::{
+    CONTROL_VERDICT_POLL_NS, ControlService, FrameMark, HotSwapConfig, InferenceConfig, ModelSlot,
+    mark_skipped, open_control_server,
+};
 use ipc_link::{Ipc, LoopControl, PlannerConfig, StageCounters, run_event_loop};
 use ipc_types::{
     FeatureTensors, Header, PlanCandidates, Stage, monotonic_ns, validate_feature_tensors,
@@ -70,6 +78,8 @@ fn main() -> anyhow::Result<()> {
     );
     let tensors = ipc.subscriber::<FeatureTensors>(&config.services.feature_tensors)?;
     let candidates = ipc.publisher::<PlanCandidates>(&config.services.plan_candidates)?;
+    let control_server = open_control_server(&ipc, &config.services.inference_control)?;
+    let mut control = ControlService::new();
     tensors.connect()?;
     tracing::info!(stage = STAGE, prefix = %ipc_settings.prefix, "ready");
 
@@ -77,13 +87,22 @@ fn main() -> anyhow::Result<()> {
     let mut previous: Option<Header> = None;
     let mut skipped_past_deadline: u64 = 0;
     let mut superseded: u64 = 0;
+    let mut mark = FrameMark::default();
+    let wake_for_verdict = std::cell::Cell::new(false);
     let max_held = ipc_settings.subscriber_max_borrowed;
     // reused every wake: no allocation per frame
     let mut waiting = Vec::with_capacity(max_held);
     let exit = run_event_loop(
-        &[&tensors],
-        || None,
+        &[&tensors, &control_server],
+        // while a requested load is validated, wake for its verdict even without frames
+        || {
+            wake_for_verdict
+                .get()
+                .then(|| monotonic_ns() + CONTROL_VERDICT_POLL_NS)
+        },
         |_wake| {
+            // between frames: control requests, and the verdict of a requested load
+            control.poll(&control_server, &mut slot, mark);
             tensors.consume_events()?;
             loop {
                 // Everything waiting now (up to the hold limit): only the newest is run, the
@@ -114,14 +133,13 @@ fn main() -> anyhow::Result<()> {
                         }
                         tracing::debug!(stage = STAGE, frame_id, past_deadline, "not run");
                         out = candidates.loan_zeroed()?;
-                        out.header = features.header;
+                        mark_skipped(&mut out, &features.header);
                     } else {
                         match validate_feature_tensors(features, previous.as_ref()) {
                             Ok(()) => {
                                 previous = Some(features.header);
                                 // a validated replacement model takes over here, between frames
-                                slot.begin_frame();
-                                log_swaps(&mut slot);
+                                control.begin_frame(&control_server, &mut slot, mark);
                                 // infer writes the whole sample (candidate_count 0 on failure)
                                 out = candidates.loan_for_overwrite()?;
                                 if let Err(e) = slot.infer(features, &mut out) {
@@ -131,7 +149,7 @@ fn main() -> anyhow::Result<()> {
                             Err(e) => {
                                 counters.reject(STAGE, frame_id, &e);
                                 out = candidates.loan_zeroed()?;
-                                out.header = features.header;
+                                mark_skipped(&mut out, &features.header);
                             }
                         }
                     }
@@ -140,40 +158,29 @@ fn main() -> anyhow::Result<()> {
                     stamp.published_ns = monotonic_ns();
                     out.send()?;
                     counters.published += 1;
+                    mark = FrameMark {
+                        last_frame_id: frame_id,
+                        frames: counters.published,
+                    };
                 }
                 // hands the samples back to the tensorizer's segment
                 waiting.clear();
             }
+            wake_for_verdict.set(control.control().load_in_flight());
             Ok(LoopControl::Continue)
         },
     )?;
-    slot.begin_frame();
-    log_swaps(&mut slot);
+    control.begin_frame(&control_server, &mut slot, mark);
     tracing::info!(
         stage = STAGE,
         ?exit,
         swaps = slot.swap_count(),
+        refusals = slot.refusal_count(),
+        bad_control_requests = control.control().bad_requests(),
         skipped_past_deadline,
         superseded,
         "{}",
         counters.summary()
     );
     Ok(())
-}
-
-/// Reports the model loader's refusals since the last frame: a refused file keeps the old model
-/// serving and is logged with its reason.
-fn log_swaps(slot: &mut ModelSlot) {
-    for event in slot.drain_events() {
-        match event {
-            // the library logs each swap as it makes it
-            SwapEvent::Swapped { .. } => {}
-            SwapEvent::Refused { path, error } => tracing::warn!(
-                stage = STAGE,
-                path = %path.display(),
-                %error,
-                "new model file refused; the old model keeps serving"
-            ),
-        }
-    }
 }

@@ -52,6 +52,7 @@ fn a_requested_model_swaps_in_at_the_next_frame_only() {
             old_version: "test-a".into(),
             new_version: "test-b".into(),
             path: fixture("valid-b.onnx"),
+            request: None,
         }]
     );
     // nothing waiting: the next frame start changes nothing
