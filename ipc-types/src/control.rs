@@ -18,7 +18,7 @@
 //! # Ok::<(), ControlRequestError>(())
 //! ```
 
-use crate::messages::{MODEL_VERSION_LEN, Zeroable};
+use crate::messages::{MODEL_VERSION_LEN, Zeroable, nul_padded_str, write_nul_padded};
 use iceoryx2_bb_derive_macros::ZeroCopySend;
 use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 
@@ -378,33 +378,17 @@ impl ControlResponse {
 
     /// Sets the message, truncated to [`CONTROL_MESSAGE_CAP`] bytes at a char boundary.
     pub fn set_message(&mut self, text: &str) {
-        let mut n = text.len().min(CONTROL_MESSAGE_CAP);
-        while !text.is_char_boundary(n) {
-            n -= 1;
-        }
-        self.message = [0; CONTROL_MESSAGE_CAP];
-        self.message[..n].copy_from_slice(&text.as_bytes()[..n]);
-        self.message_len = n as u32;
+        self.message_len = write_nul_padded(&mut self.message, text) as u32;
     }
 
     /// The model version as text (up to the first NUL), or `None` when it is not UTF-8.
     pub fn model_version_str(&self) -> Option<&str> {
-        let end = self
-            .model_version
-            .iter()
-            .position(|&b| b == 0)
-            .unwrap_or(MODEL_VERSION_LEN);
-        core::str::from_utf8(&self.model_version[..end]).ok()
+        nul_padded_str(&self.model_version)
     }
 
     /// Sets the model version, truncated to [`MODEL_VERSION_LEN`] bytes at a char boundary.
     pub fn set_model_version(&mut self, version: &str) {
-        let mut n = version.len().min(MODEL_VERSION_LEN);
-        while !version.is_char_boundary(n) {
-            n -= 1;
-        }
-        self.model_version = [0; MODEL_VERSION_LEN];
-        self.model_version[..n].copy_from_slice(&version.as_bytes()[..n]);
+        write_nul_padded(&mut self.model_version, version);
     }
 }
 

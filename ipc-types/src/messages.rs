@@ -100,22 +100,12 @@ pub struct Header {
 impl Header {
     /// The model version as text (up to the first NUL), or `None` when it is not UTF-8.
     pub fn model_version_str(&self) -> Option<&str> {
-        let end = self
-            .model_version
-            .iter()
-            .position(|&b| b == 0)
-            .unwrap_or(MODEL_VERSION_LEN);
-        core::str::from_utf8(&self.model_version[..end]).ok()
+        nul_padded_str(&self.model_version)
     }
 
     /// Sets the model version, truncated to [`MODEL_VERSION_LEN`] bytes at a char boundary.
     pub fn set_model_version(&mut self, version: &str) {
-        let mut n = version.len().min(MODEL_VERSION_LEN);
-        while !version.is_char_boundary(n) {
-            n -= 1;
-        }
-        self.model_version = [0; MODEL_VERSION_LEN];
-        self.model_version[..n].copy_from_slice(&version.as_bytes()[..n]);
+        write_nul_padded(&mut self.model_version, version);
     }
 
     pub fn stamp(&self, stage: Stage) -> &StageStamp {
@@ -125,6 +115,23 @@ impl Header {
     pub fn stamp_mut(&mut self, stage: Stage) -> &mut StageStamp {
         &mut self.stamps[stage as usize]
     }
+}
+
+/// The text of a NUL-padded UTF-8 field (up to the first NUL), or `None` when it is not UTF-8.
+pub(crate) fn nul_padded_str(bytes: &[u8]) -> Option<&str> {
+    let end = bytes.iter().position(|&b| b == 0).unwrap_or(bytes.len());
+    core::str::from_utf8(&bytes[..end]).ok()
+}
+
+/// Writes `text` into a NUL-padded field, truncated at a char boundary; returns the bytes used.
+pub(crate) fn write_nul_padded(field: &mut [u8], text: &str) -> usize {
+    let mut n = text.len().min(field.len());
+    while !text.is_char_boundary(n) {
+        n -= 1;
+    }
+    field.fill(0);
+    field[..n].copy_from_slice(&text.as_bytes()[..n]);
+    n
 }
 
 /// Agent type codes (`FrameAgent::agent_type`).
