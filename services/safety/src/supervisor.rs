@@ -178,6 +178,9 @@ impl Supervisor {
         if candidates.candidate_count == 0 {
             reasons |= reason::NO_CANDIDATES;
         }
+        if header.flags & flags::INFERENCE_SKIPPED != 0 {
+            reasons |= reason::INFERENCE_SKIPPED;
+        }
         if !already_answered {
             self.answered_frame_id = Some(header.frame_id);
         }
