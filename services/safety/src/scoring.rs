@@ -424,8 +424,9 @@ impl Settings {
     }
 }
 
-/// Distance from `p` to the segment a-b.
-fn segment_distance(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> (f64, f64) {
+/// Squared distance from `p` to the segment a-b. Squared: the lane look-ups only compare
+/// distances, and libm's `hypot` took two thirds of a frame when they took roots.
+fn segment_distance2(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
     let (ux, uy) = (b[0] - a[0], b[1] - a[1]);
     let len2 = ux * ux + uy * uy;
     let t = if len2 > 0.0 {
@@ -433,7 +434,8 @@ fn segment_distance(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> (f64, f64) {
     } else {
         0.0
     };
-    ((p[0] - a[0] - t * ux).hypot(p[1] - a[1] - t * uy), t)
+    let (dx, dy) = (p[0] - a[0] - t * ux, p[1] - a[1] - t * uy);
+    dx * dx + dy * dy
 }
 
 /// Ray casting: a ray from `p` towards +x crosses the closed polygon's border an odd number of
@@ -471,7 +473,7 @@ fn lane_polygon_contains(p: [f64; 2], lane: &FrameLane) -> bool {
     c.points[..n].windows(2).any(|w| {
         let a = [f64::from(w[0][0]), f64::from(w[0][1])];
         let b = [f64::from(w[1][0]), f64::from(w[1][1])];
-        segment_distance(p, a, b).0 <= 1.75
+        segment_distance2(p, a, b) <= 1.75 * 1.75
     })
 }
 
@@ -490,17 +492,21 @@ fn nearest_lane(p: [f64; 2], f: &PerceptionFrame) -> Option<(&FrameLane, [f64; 2
         for w in c.points[..n].windows(2) {
             let a = [f64::from(w[0][0]), f64::from(w[0][1])];
             let b = [f64::from(w[1][0]), f64::from(w[1][1])];
-            let len = (b[0] - a[0]).hypot(b[1] - a[1]);
-            if len <= 1e-9 {
+            let (ux, uy) = (b[0] - a[0], b[1] - a[1]);
+            if ux * ux + uy * uy <= 1e-18 {
                 continue;
             }
-            let d = segment_distance(p, a, b).0;
-            if d <= 5.0 && best.is_none_or(|(bd, _, _)| d < bd) {
-                best = Some((d, lane, [(b[0] - a[0]) / len, (b[1] - a[1]) / len]));
+            let d2 = segment_distance2(p, a, b);
+            if d2 <= 5.0 * 5.0 && best.is_none_or(|(bd2, _, _)| d2 < bd2) {
+                best = Some((d2, lane, [ux, uy]));
             }
         }
     }
-    best.map(|(_, l, dir)| (l, dir))
+    // one root, for the segment chosen
+    best.map(|(_, l, [ux, uy])| {
+        let len = (ux * ux + uy * uy).sqrt();
+        (l, [ux / len, uy / len])
+    })
 }
 
 impl PostProcessor for ScoringPostProcessor {
