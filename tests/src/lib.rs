@@ -77,9 +77,18 @@ pub fn bin_dir() -> &'static Path {
     })
 }
 
+/// Where the exported models are: `EMOE_MODEL_DIR`, else `models/build` (the untrained export
+/// `emoe-untrained.onnx` and its seed-1 twin `emoe-untrained-seed1.onnx`).
+pub fn model_dir() -> PathBuf {
+    std::env::var_os("EMOE_MODEL_DIR")
+        .filter(|d| !d.is_empty())
+        .map(PathBuf::from)
+        .unwrap_or_else(|| repo_root().join("models/build"))
+}
+
 /// The model and ONNX Runtime the pipeline needs, or a panic that says how to get them.
 pub fn require_model_and_ort() -> PathBuf {
-    let model = repo_root().join("models/build/emoe-untrained.onnx");
+    let model = model_dir().join("emoe-untrained.onnx");
     let ort = std::env::var_os("ORT_DYLIB_PATH").map(PathBuf::from);
     let ort_ok = ort.as_ref().is_some_and(|p| p.is_file());
     assert!(
@@ -94,6 +103,29 @@ pub fn require_model_and_ort() -> PathBuf {
         if model.is_file() { "ok" } else { "missing" },
     );
     model
+}
+
+/// The two valid models the hot-swap tests alternate (the untrained export and its seed-1 twin)
+/// with their versions, read through the library that serves them; panics saying how to get
+/// them when one is missing.
+pub fn two_models() -> ((PathBuf, String), (PathBuf, String)) {
+    let model_a = require_model_and_ort();
+    let model_b = model_dir().join("emoe-untrained-seed1.onnx");
+    assert!(
+        model_b.is_file(),
+        "{} is missing: `bash scripts/setup.sh` exports it (or `python -m emoe.export --out {} --seed 1`)",
+        model_b.display(),
+        model_b.display()
+    );
+    inference::init_runtime(None).expect("ONNX Runtime");
+    let version = |path: &Path| {
+        let model = inference::Model::load(&inference::InferenceConfig::new(path))
+            .unwrap_or_else(|e| panic!("{} must be a valid model: {e}", path.display()));
+        model.version().to_string()
+    };
+    let (version_a, version_b) = (version(&model_a), version(&model_b));
+    assert_ne!(version_a, version_b);
+    ((model_a, version_a), (model_b, version_b))
 }
 
 /// A prefix no other test (or test run) uses.
@@ -189,7 +221,7 @@ warmup_runs = 1
 "#,
             ice = root.join("config/iceoryx2.toml").display(),
             runs = dir.join("runs").display(),
-            model = root.join("models/build/emoe-untrained.onnx").display(),
+            model = model_dir().join("emoe-untrained.onnx").display(),
         );
         let path = dir.join("planner.toml");
         std::fs::write(&path, text).expect("write test config");

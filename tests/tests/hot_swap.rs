@@ -12,17 +12,9 @@ use std::time::Duration;
 
 use ipc_link::{PlannerConfig, read_run_file};
 use process_tests::{
-    LauncherProcess, TestConfig, assert_domain_clean, real_scenarios, replayed_steps, repo_root,
-    require_model_and_ort, unique_prefix,
+    LauncherProcess, TestConfig, assert_domain_clean, real_scenarios, replayed_steps, two_models,
+    unique_prefix,
 };
-
-fn model_version(path: &Path) -> String {
-    // the version is in the file's metadata; the test reads it through the library that serves
-    let cfg = inference::InferenceConfig::new(path);
-    let model = inference::Model::load(&cfg)
-        .unwrap_or_else(|e| panic!("{} must be a valid model: {e}", path.display()));
-    model.version().to_string()
-}
 
 /// Writes `bytes` next to `target` and renames it over `target` (what a deployment does).
 fn rename_into(dir: &Path, target: &Path, n: usize, bytes: &[u8]) {
@@ -33,17 +25,7 @@ fn rename_into(dir: &Path, target: &Path, n: usize, bytes: &[u8]) {
 
 #[test]
 fn models_swap_between_frames_during_a_20hz_replay_and_bad_files_are_refused() {
-    let model_a = require_model_and_ort();
-    let model_b = repo_root().join("models/build/emoe-untrained-seed1.onnx");
-    assert!(
-        model_b.is_file(),
-        "{} is missing: `bash scripts/setup.sh` exports it (or `python -m emoe.export --out {} --seed 1`)",
-        model_b.display(),
-        model_b.display()
-    );
-    inference::init_runtime(None).expect("ONNX Runtime");
-    let (version_a, version_b) = (model_version(&model_a), model_version(&model_b));
-    assert_ne!(version_a, version_b);
+    let ((model_a, version_a), (model_b, version_b)) = two_models();
     let bytes_a = std::fs::read(&model_a).expect("model a");
     let bytes_b = std::fs::read(&model_b).expect("model b");
 

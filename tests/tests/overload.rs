@@ -1,7 +1,7 @@
 //! A feed faster than the model: frames are still answered exactly once and in order (the
 //! adapter checks that and fails the run otherwise); the inference stage runs the newest
-//! waiting frame and answers the older ones empty, so the safety stage falls back for them
-//! instead of the queue growing.
+//! waiting frame and answers the older ones empty (flag `INFERENCE_SKIPPED`), so the safety
+//! stage falls back for them (reason `inference_skipped`) instead of the queue growing.
 
 use std::time::Duration;
 
@@ -46,6 +46,23 @@ fn a_feed_faster_than_the_model_is_still_answered_frame_by_frame() {
         .filter(|r| r.reasons.iter().any(|x| x == "no_candidates"))
         .count();
     let ran = answers.iter().filter(|r| r.ort_us.is_some()).count();
+    // a frame answered without the model says so: the inference stage's flag, the safety
+    // stage's reason; a frame that ran has neither
+    for r in &answers {
+        let flagged = r.flags & ipc_types::flags::INFERENCE_SKIPPED != 0;
+        let reason = r.reasons.iter().any(|x| x == "inference_skipped");
+        assert_eq!(
+            flagged, reason,
+            "frame {}: flag and reason disagree",
+            r.frame_id
+        );
+        assert_eq!(
+            flagged,
+            r.ort_us.is_none(),
+            "frame {}: skipped exactly when the model did not run",
+            r.frame_id
+        );
+    }
     println!("overload: {ran} frames ran the model, {superseded} were answered without it");
     assert!(ran >= 1, "the newest frame is always run");
     assert_domain_clean(&config.settings);
