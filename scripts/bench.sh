@@ -8,11 +8,8 @@ cd "$root"
 # shellcheck source=env.sh
 source "$root/scripts/env.sh"
 cargo build --release -p perception-adapter -p tensorizer -p inference -p safety -p launcher
-model="$root/models/build/emoe-untrained.onnx"
-if [ ! -f "$model" ]; then
-  mkdir -p "$(dirname "$model")"
-  python -m emoe.export --out "$model" --seed 0
-fi
+# the configured model (models/build/emoe.onnx, installed from models/release/ by setup.sh)
+[ -f "$root/models/build/emoe.onnx" ] || bash "$root/scripts/setup.sh"
 scenario=${1:-$(ls "$root"/../shared/data/real/*.json | sed -n 3p)}
 frames=()
 [ -n "${2:-}" ] && frames=(--frames "$2")

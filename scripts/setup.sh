@@ -49,4 +49,17 @@ for seed in 0 1; do
     python -m emoe.export --out "$model" --seed "$seed"
   fi
 done
+# The default model: the trained release (models/release/emoe.onnx, committed) copied to
+# models/build/emoe.onnx, where hot-swap may rename over it. When the contract changed since the
+# release was exported, it is re-exported from the committed weights (models/release/emoe-full.pt).
+model="$root/models/build/emoe.onnx"
+if stale_or_missing "$model"; then
+  if ! stale_or_missing "$root/models/release/emoe.onnx"; then
+    echo "setup: installing the trained model models/release/emoe.onnx as $model"
+    cp "$root/models/release/emoe.onnx" "$model.tmp" && mv "$model.tmp" "$model"
+  else
+    echo "setup: the contract changed since models/release/emoe.onnx: re-exporting it from models/release/emoe-full.pt"
+    python -m emoe.export --checkpoint "$root/models/release/emoe-full.pt" --out "$model"
+  fi
+fi
 echo "setup: done"

@@ -48,7 +48,16 @@ def run_history(run: Path) -> dict[str, Any]:
     if not epochs:
         return {}
     last = epochs[-1]
-    return {"epochs": last["epoch"], "steps": last["step"], "train_elapsed_s": last["elapsed_s"], "val_fde_by_epoch": [e["val"].get("fde_m") for e in epochs]}
+    # best.pt is the epoch with the lowest validation FDE (emoe.train keeps it)
+    best = min(epochs, key=lambda e: e["val"].get("fde_m", float("inf")))
+    return {
+        "epochs": last["epoch"],
+        "steps": last["step"],
+        "checkpoint_epoch": best["epoch"],
+        "checkpoint_steps": best["step"],
+        "train_elapsed_s": last["elapsed_s"],
+        "val_fde_by_epoch": [e["val"].get("fde_m") for e in epochs],
+    }
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -118,23 +118,25 @@ def table_v(ablations: dict[str, dict], open_loop: dict | None) -> str:
     out = [
         "## Table V: ablations (same data, same budget)",
         "",
-        "| variant | CLS-NR (generated) | NC | DAC | EP | ADE (m) | FDE (m) | miss@2 m | router acc. | pred. ADE (m) | train steps | train time (min) |",
-        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+        "| variant | CLS-NR (generated) | NC | DAC | EP | ADE (m) | FDE (m) | minADE (m) | minFDE (m) | miss@2 m | router acc. | pred. ADE (m) | checkpoint (epoch / steps) | train time (min) |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     runs = (open_loop or {}).get("runs", {})
+    # the equal-budget runs are scripts/train-cpu.sh's cpu-<variant> folders
     by_variant = {v.get("variant"): v for v in runs.values()}
+    by_variant.update({name[len("cpu-"):]: v for name, v in runs.items() if name.startswith("cpu-") and name[len("cpu-"):] in VARIANT_NAMES})
     for variant, result in ablations.items():
         r = _rows(result).get(("emoe", "overall"))
         o = by_variant.get(variant, {})
         cl = f"{r['score']:.2f} | {r['no_at_fault_collisions']:.1f} | {r['drivable_area_compliance']:.1f} | {r['progress']:.1f}" if r else "- | - | - | -"
         ol = (
-            f"{o['ade_m']:.3f} | {o['fde_m']:.3f} | {o['miss_rate_2m']:.3f} | {o['router_accuracy']:.3f} | {o['prediction_ade_m']:.3f} | {o.get('steps', '-')} | {o.get('train_elapsed_s', 0) / 60:.0f}"
+            f"{o['ade_m']:.3f} | {o['fde_m']:.3f} | {o.get('min_ade_m', float('nan')):.3f} | {o.get('min_fde_m', float('nan')):.3f} | {o['miss_rate_2m']:.3f} | {o['router_accuracy']:.3f} | {o['prediction_ade_m']:.3f} | {o.get('checkpoint_epoch', '-')} of {o.get('epochs', '-')} / {o.get('checkpoint_steps', '-')} | {o.get('train_elapsed_s', 0) / 60:.0f}"
             if o
-            else "- | - | - | - | - | - | -"
+            else "- | - | - | - | - | - | - | - | -"
         )
         out.append(f"| {VARIANT_NAMES.get(variant, variant)} | {cl} | {ol} |")
     if open_loop:
-        out += ["", f"Open-loop columns: the most probable mode on the dataset's {open_loop['split']} split ({open_loop['samples']} samples, `python -m emoe.evaluate`)."]
+        out += ["", f"Open-loop columns: the most probable mode (ADE, FDE, miss rate) and the best of the 24 modes (minADE, minFDE) of each run's best.pt (the epoch with the lowest validation FDE) on the dataset's {open_loop['split']} split ({open_loop['samples']} samples, `python -m emoe.evaluate`)."]
     return "\n".join(out)
 
 

@@ -61,11 +61,11 @@ class TrainConfig:
 
 PRESETS: dict[str, dict[str, Any]] = {
     # The 2-core CPU with models/configs/cpu.json (D = 64, 2 + 2 layers, 0.88 M parameters):
-    # 4 x 300 steps of 32 = 38,400 samples, about 3.8 passes over the 10k-sample training set.
+    # 3 x 300 steps of 32 = 28,800 samples, about 2.9 passes over the 10k-sample training set.
     # Measured on the quiet machine: 34 samples/s at 2 threads (about 20 min alone), 20 samples/s
     # at 1 thread; the four Table V variants side by side at 1 thread each took the time in
     # models/MODEL_CARD.md. The paper-size network (D = 128) trains at 8 samples/s at 2 threads.
-    "cpu": {"epochs": 4, "batch_size": 32, "max_steps_per_epoch": 300, "max_val_samples": 640, "warmup_steps": 100, "num_threads": 1},
+    "cpu": {"epochs": 3, "batch_size": 32, "max_steps_per_epoch": 300, "max_val_samples": 640, "warmup_steps": 100, "num_threads": 1},
     # CI / tests: seconds
     "smoke": {"epochs": 2, "batch_size": 4, "max_steps_per_epoch": 3, "max_val_samples": 16, "warmup_steps": 1, "log_every": 1},
     # a GPU: the whole data each epoch
@@ -113,7 +113,7 @@ def evaluate(model: EMoEPlanner, ds: ShardDataset, batch_size: int, device: torc
     n = len(ds) if not limit else min(limit, len(ds))
     n_scene = c.cap("N_SCENE")
     conf = np.zeros((n_scene, n_scene), dtype=np.int64)
-    ade_sum = fde_sum = miss = 0.0
+    ade_sum = fde_sum = miss = min_ade_sum = min_fde_sum = 0.0
     count = 0
     p_ade_sum = p_fde_sum = 0.0
     p_steps = p_agents = 0
@@ -131,6 +131,11 @@ def evaluate(model: EMoEPlanner, ds: ShardDataset, batch_size: int, device: torc
         ade = (err * m).sum(-1) / m.sum(-1).clamp(min=1)
         last = m.shape[1] - 1 - torch.flip(m, dims=[1]).float().argmax(-1)
         fde = err[torch.arange(len(idx), device=device), last]
+        # best of the K modes (minADE / minFDE): how good the modes are, apart from choosing one
+        err_k = (traj - gt.unsqueeze(1)).norm(dim=-1)  # [B, K, T]
+        mk = m.unsqueeze(1).to(err_k.dtype)
+        min_ade_sum += float(((err_k * mk).sum(-1) / mk.sum(-1).clamp(min=1)).amin(-1)[valid].sum())
+        min_fde_sum += float(err_k.gather(-1, last[:, None, None].expand(-1, err_k.shape[1], 1)).squeeze(-1).amin(-1)[valid].sum())
         ade_sum += float(ade[valid].sum())
         fde_sum += float(fde[valid].sum())
         miss += float((fde[valid] > 2.0).sum())
@@ -155,6 +160,8 @@ def evaluate(model: EMoEPlanner, ds: ShardDataset, batch_size: int, device: torc
         "ade_m": ade_sum / max(1, count),
         "fde_m": fde_sum / max(1, count),
         "miss_rate_2m": miss / max(1, count),
+        "min_ade_m": min_ade_sum / max(1, count),
+        "min_fde_m": min_fde_sum / max(1, count),
         "router_accuracy": float(np.trace(conf) / max(1, conf.sum())),
         "router_accuracy_per_scene": per_scene,
         "router_confusion": conf.tolist(),
@@ -209,6 +216,15 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
         state = ckpt["state"]
         rng = np.random.default_rng(ckpt.get("rng_seed", tc.seed) + state["epoch"])
         print(f"resumed from {last} at epoch {state['epoch']}, step {state['step']}", flush=True)
+    elif getattr(args, "init_from", None):
+        # warm start: another run's weights (anchors included), a fresh optimizer and schedule
+        init = torch.load(args.init_from, map_location=device, weights_only=False)
+        if init.get("config") != cfg.to_dict():
+            raise ConfigError(f"{args.init_from} was trained with another config; --init-from needs the same model and loss config")
+        model.load_state_dict(init["state_dict"])
+        print(f"initialised from {args.init_from}", flush=True)
+        if rank == 0:
+            (out_dir / "init_from.txt").write_text(str(Path(args.init_from).resolve()) + "\n")
     else:
         anchors = kmeans_anchors(train_ds, seed=tc.seed)
         model.set_anchors(torch.from_numpy(anchors))
@@ -284,6 +300,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--variant", choices=VARIANTS, help="train this ablation of the config's model (paper Table V)")
     ap.add_argument("--device", default="cpu", help="cpu or cuda")
     ap.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    ap.add_argument("--init-from", help="start from this checkpoint's weights (same config) with a fresh optimizer and schedule")
     args = ap.parse_args(argv)
     try:
         result = train(args)

@@ -12,8 +12,9 @@ use sim::{Plan, PlanError, Planner, PlannerInput, Trajectory, World};
 use std::path::PathBuf;
 use tensorizer::{Tensorizer, TensorizerConfig};
 
-/// Where the untrained default model is exported to (see `docs/interfaces.md`).
-pub const DEFAULT_MODEL_PATH: &str = "models/build/emoe-untrained.onnx";
+/// The trained default model, installed there from `models/release/` by `scripts/setup.sh`
+/// (see `docs/interfaces.md`).
+pub const DEFAULT_MODEL_PATH: &str = "models/build/emoe.onnx";
 
 /// How to build an [`EmoePlanner`].
 #[derive(Debug, Clone, PartialEq)]
@@ -61,9 +62,8 @@ impl EmoePlannerConfig {
 #[derive(Debug, thiserror::Error)]
 pub enum EmoePlannerError {
     #[error(
-        "model {path} does not exist: export the untrained default with \
-         `source scripts/env.sh && (cd models && python -m emoe.export --out ../{DEFAULT_MODEL_PATH} --seed 0)` \
-         or pass the path of a trained model"
+        "model {path} does not exist: `bash scripts/setup.sh` installs the trained default \
+         {DEFAULT_MODEL_PATH} from models/release/, or pass the path of another model"
     )]
     ModelMissing { path: String },
     #[error(

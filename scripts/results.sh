@@ -1,0 +1,92 @@
+#!/usr/bin/env bash
+# The paper-style results (Tables II-V, renders) of the trained models.
+#
+#   bash scripts/results.sh [all | ablations | main | tables]
+#
+# Environment (defaults): RUNS=/work/runs (scripts/train-cpu.sh's cpu-<variant>/ folders, plus
+# cpu-full-long/ when the deployed model was trained on from cpu-full), DATA=/work/data (ds2/:
+# the training shards, whose test split gives the open-loop columns; test-scen/: the closed-loop
+# test set, scenario-gen --count 700 --seed 5000000 --cap-per-type 100, made here when missing),
+# COUNT=140 (first test scenarios driven for Tables II-IV: 20 per family), ABLATION_COUNT=70.
+#
+#   ablations: the four equal-budget variants exported to models/build/ablation-<v>.onnx and
+#              driven on the first ABLATION_COUNT test scenarios -> docs/results/ablations/
+#   main:      the deployed run exported to models/release/emoe.onnx (the pipeline's default;
+#              its weights and training record beside it), driven with the baselines on the
+#              real and the generated scenarios -> docs/results/closed-loop-{real,generated}.*
+#   tables:    open-loop metrics (docs/results/open-loop.json) and docs/results/tables.md
+set -euo pipefail
+root=$(cd "$(dirname "$0")/.." && pwd)
+what="${1:-all}"
+runs="${RUNS:-/work/runs}"
+data="${DATA:-/work/data}"
+count="${COUNT:-140}"
+ablation_count="${ABLATION_COUNT:-70}"
+variants=(full no_emoe no_scene_query no_interaction)
+cd "$root"
+source "$root/scripts/env.sh"
+deploy="$runs/cpu-full-long"
+[ -f "$deploy/best.pt" ] || deploy="$runs/cpu-full"
+for v in "${variants[@]}"; do
+  [ -f "$runs/cpu-$v/best.pt" ] || { echo "error: $runs/cpu-$v/best.pt missing: run scripts/train-cpu.sh first" >&2; exit 2; }
+done
+if [ -z "${NO_BUILD:-}" ]; then
+  cargo build --release -q -p learned-planner -p scenario-gen
+fi
+if [ ! -d "$data/test-scen" ]; then
+  target/release/scenario-gen generate --out "$data/test-scen" --count 700 --seed 5000000 --cap-per-type 100 --bin-only
+fi
+# which checkpoint best.pt is: the epoch with the lowest validation FDE (emoe.train keeps it)
+steps_of() {
+  python - "$1/metrics.jsonl" <<'PY'
+import json, sys
+rows = [json.loads(x) for x in open(sys.argv[1]) if x.strip()]
+best = min(rows, key=lambda r: r["val"]["fde_m"])
+print(f"epoch {best['epoch']} of {rows[-1]['epoch']} ({best['step']} steps of 32, the lowest validation FDE)")
+PY
+}
+gen_title() { echo "Closed-loop CLS-NR on the generated test set (first $1 of scenario-gen generate --count 700 --seed 5000000 --cap-per-type 100)"; }
+mkdir -p models/build models/release docs/results/ablations
+
+if [ "$what" = all ] || [ "$what" = ablations ]; then
+  for v in "${variants[@]}"; do
+    (cd models && python -m emoe.export --variant "$v" --checkpoint "$runs/cpu-$v/best.pt" --out "$root/models/build/ablation-$v.onnx")
+    target/release/eval-planners --scenarios "$data/test-scen" --limit "$ablation_count" --out "docs/results/ablations/$v" \
+      --planners emoe --model "models/build/ablation-$v.onnx" --threads 2 \
+      --title "Ablation $v: $(gen_title "$ablation_count")" \
+      --model-note "$v variant, $(steps_of "$runs/cpu-$v") (scripts/train-cpu.sh: same data and budget for the four variants)"
+  done
+fi
+
+if [ "$what" = all ] || [ "$what" = main ]; then
+  rel="$root/models/release"
+  (cd models && python -m emoe.export --checkpoint "$deploy/best.pt" --out "$rel/emoe.onnx")
+  python - "$deploy/best.pt" "$rel/emoe-full.pt" <<'PY'
+import sys, torch
+ckpt = torch.load(sys.argv[1], map_location="cpu", weights_only=False)
+torch.save({"state_dict": ckpt["state_dict"], "config": ckpt["config"]}, sys.argv[2])
+PY
+  cat "$runs/cpu-full/metrics.jsonl" > "$rel/training-metrics.jsonl"
+  [ "$deploy" = "$runs/cpu-full" ] || cat "$deploy/metrics.jsonl" >> "$rel/training-metrics.jsonl"
+  cp "$runs/cpu-full/anchors.svg" "$runs/cpu-full/anchors.json" "$rel/"
+  note="trained on the 2-core CPU (models/release/MODEL_CARD.md): D = 64, $(steps_of "$deploy")"
+  [ "$deploy" = "$runs/cpu-full" ] || note="$note, warm-started from cpu-full"
+  target/release/eval-planners --scenarios ../shared/data/real --out docs/results/closed-loop-real \
+    --planners log_replay,idm,pdm_closed,emoe,emoe_pp,emoe_top1 --model "$rel/emoe.onnx" --threads 2 \
+    --render-dir docs/results/renders --render-per-type 1 --render-planners pdm_closed,emoe \
+    --title "Closed-loop CLS-NR on the real scenarios (shared/data/real)" --model-note "$note"
+  target/release/eval-planners --scenarios "$data/test-scen" --limit "$count" --out docs/results/closed-loop-generated \
+    --planners log_replay,idm,pdm_closed,emoe,emoe_pp --model "$rel/emoe.onnx" --threads 2 \
+    --render-dir docs/results/renders --render-per-type 1 --render-planners pdm_closed,emoe \
+    --title "$(gen_title "$count")" --model-note "$note"
+fi
+
+if [ "$what" = all ] || [ "$what" = tables ]; then
+  runs_list=("$runs/cpu-full" "$runs/cpu-no_emoe" "$runs/cpu-no_scene_query" "$runs/cpu-no_interaction")
+  [ "$deploy" = "$runs/cpu-full" ] || runs_list+=("$deploy")
+  (cd models && python -m emoe.evaluate --data "$data/ds2" --split test --out ../docs/results/open-loop.json "${runs_list[@]}")
+  abl=()
+  for v in "${variants[@]}"; do abl+=(--ablation "$v=../docs/results/ablations/$v.json"); done
+  (cd models && python -m emoe.tables --real ../docs/results/closed-loop-real.json --generated ../docs/results/closed-loop-generated.json \
+    --manifest "$data/ds2/manifest.json" --open-loop ../docs/results/open-loop.json "${abl[@]}" --out ../docs/results/tables.md)
+fi
