@@ -203,9 +203,6 @@ fn drive(
 }
 
 #[test]
-#[ignore = "open: in the pipeline the stage receives the first request only when the replay ends \
-            (a cross-process iceoryx2 request-response delivery issue, see services/inference/README.md); \
-            run with --ignored"]
 fn models_swap_over_the_control_service_between_frames_and_bad_requests_are_answered() {
     let ((model_a, version_a), (model_b, version_b)) = two_models();
 

@@ -10,7 +10,7 @@
 //!
 //! Between frames the stage serves its control service (`[services].inference_control`): load a
 //! model at a path (validated on the side thread, swapped in between two frames), or report the
-//! status. Requests are polled on every wake, never waited for.
+//! status. Requests are polled before every batch of frames, never waited for.
 
 use std::path::PathBuf;
 
@@ -101,10 +101,13 @@ fn main() -> anyhow::Result<()> {
                 .then(|| monotonic_ns() + CONTROL_VERDICT_POLL_NS)
         },
         |_wake| {
-            // between frames: control requests, and the verdict of a requested load
-            control.poll(&control_server, &mut slot, mark);
             tensors.consume_events()?;
             loop {
+                // Between batches of frames: control requests, and the verdict of a requested
+                // load. Here and not once per wake: while the model is slower than the feed
+                // this loop never runs dry, so a wake lasts as long as the frames keep coming
+                // (a whole replay) and a request would wait for the end of the stream.
+                control.poll(&control_server, &mut slot, mark);
                 // Everything waiting now (up to the hold limit): only the newest is run, the
                 // older ones are answered empty. When the model is slower than the feed this
                 // sheds load instead of queueing frames that would miss their deadlines.
