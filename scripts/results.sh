@@ -52,7 +52,7 @@ if [ "$what" = all ] || [ "$what" = ablations ]; then
   for v in "${variants[@]}"; do
     (cd models && python -m emoe.export --variant "$v" --checkpoint "$runs/cpu-$v/best.pt" --out "$root/models/build/ablation-$v.onnx")
     target/release/eval-planners --scenarios "$data/test-scen" --limit "$ablation_count" --out "docs/results/ablations/$v" \
-      --planners emoe --model "models/build/ablation-$v.onnx" --threads 2 \
+      --planners emoe_top1 --model "models/build/ablation-$v.onnx" --threads 2 \
       --title "Ablation $v: $(gen_title "$ablation_count")" \
       --model-note "$v variant, $(steps_of "$runs/cpu-$v") (scripts/train-cpu.sh: same data and budget for the four variants)"
   done
@@ -72,12 +72,12 @@ PY
   note="trained on the 2-core CPU (models/release/MODEL_CARD.md): D = 64, $(steps_of "$deploy")"
   [ "$deploy" = "$runs/cpu-full" ] || note="$note, warm-started from cpu-full"
   target/release/eval-planners --scenarios ../shared/data/real --out docs/results/closed-loop-real \
-    --planners log_replay,idm,pdm_closed,emoe,emoe_pp,emoe_top1 --model "$rel/emoe.onnx" --threads 2 \
-    --render-dir docs/results/renders --render-per-type 1 --render-planners pdm_closed,emoe \
+    --planners log_replay,idm,pdm_closed,emoe_top1,emoe,emoe_pp --model "$rel/emoe.onnx" --threads 2 \
+    --render-dir docs/results/renders --render-per-type 1 --render-planners pdm_closed,emoe_top1 \
     --title "Closed-loop CLS-NR on the real scenarios (shared/data/real)" --model-note "$note"
   target/release/eval-planners --scenarios "$data/test-scen" --limit "$count" --out docs/results/closed-loop-generated \
-    --planners log_replay,idm,pdm_closed,emoe,emoe_pp --model "$rel/emoe.onnx" --threads 2 \
-    --render-dir docs/results/renders --render-per-type 1 --render-planners pdm_closed,emoe \
+    --planners log_replay,idm,pdm_closed,emoe_top1,emoe,emoe_pp --model "$rel/emoe.onnx" --threads 2 \
+    --render-dir docs/results/renders --render-per-type 1 --render-planners pdm_closed,emoe_top1 \
     --title "$(gen_title "$count")" --model-note "$note"
 fi
 

@@ -20,9 +20,11 @@ PLANNER_NAMES = {
     "log_replay": "Log replay (expert)",
     "idm": "IDM",
     "pdm_closed": "PDM-Closed-style",
-    "emoe": "EMoE (w/o post-processing)",
-    "emoe_pp": "EMoE (w/ post-processing)",
-    "emoe_top1": "EMoE top-1, unchecked (diagnostic)",
+    # the paper's "without post-processing": the most probable trajectory straight to the tracker
+    "emoe_top1": "EMoE w/o post-processing (top-1 to the tracker)",
+    # the pipeline's safety stage: kinematic checks on the raw candidates, else a fallback
+    "emoe": "EMoE + basic validator (safety stage)",
+    "emoe_pp": "EMoE w/ post-processing (scoring)",
 }
 METRICS = [
     ("no_at_fault_collisions", "NC"),
@@ -34,6 +36,8 @@ METRICS = [
     ("speed_limit", "SLC"),
     ("comfort", "C"),
 ]
+# Table V drives each variant without post-processing, like the paper's ablations
+ABLATION_PLANNER = "emoe_top1"
 VARIANT_NAMES = {
     "full": "EMoE (full)",
     "no_emoe": "w/o EMoE (one shared FFN)",
@@ -116,7 +120,7 @@ def table_iv(gen: dict, train_counts: dict[str, int], planners: list[str]) -> st
 
 def table_v(ablations: dict[str, dict], open_loop: dict | None) -> str:
     out = [
-        "## Table V: ablations (same data, same budget)",
+        "## Table V: ablations (same data, same budget; closed loop without post-processing)",
         "",
         "| variant | CLS-NR (generated) | NC | DAC | EP | ADE (m) | FDE (m) | minADE (m) | minFDE (m) | miss@2 m | router acc. | pred. ADE (m) | checkpoint (epoch / steps) | train time (min) |",
         "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
@@ -126,7 +130,7 @@ def table_v(ablations: dict[str, dict], open_loop: dict | None) -> str:
     by_variant = {v.get("variant"): v for v in runs.values()}
     by_variant.update({name[len("cpu-"):]: v for name, v in runs.items() if name.startswith("cpu-") and name[len("cpu-"):] in VARIANT_NAMES})
     for variant, result in ablations.items():
-        r = _rows(result).get(("emoe", "overall"))
+        r = _rows(result).get((ABLATION_PLANNER, "overall"))
         o = by_variant.get(variant, {})
         cl = f"{r['score']:.2f} | {r['no_at_fault_collisions']:.1f} | {r['drivable_area_compliance']:.1f} | {r['progress']:.1f}" if r else "- | - | - | -"
         ol = (
@@ -164,7 +168,7 @@ def main(argv: list[str] | None = None) -> int:
             sys.exit(f"error: --ablation wants VARIANT=JSON with VARIANT one of {sorted(VARIANT_NAMES)}, got {a!r}")
         ablations[variant] = _load(path)
     open_loop = _load(args.open_loop) if args.open_loop else None
-    planners = [p for p in _planners(gen) if p != "emoe_top1"]
+    planners = _planners(gen)
     parts = [
         "# Results like the paper's Tables II-V",
         "",
