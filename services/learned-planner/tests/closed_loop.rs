@@ -108,7 +108,7 @@ fn emoe_with_the_scoring_post_processor_plans_the_last_three_seconds() {
 }
 
 #[test]
-fn a_missing_model_is_refused_with_how_to_export_it() {
+fn a_missing_model_is_refused_with_how_to_install_it() {
     let missing = workspace_root().join("models/build/no-such-model.onnx");
     let err = EmoePlanner::new(EmoePlannerConfig::new(&missing)).expect_err("no model");
     assert!(
@@ -117,7 +117,7 @@ fn a_missing_model_is_refused_with_how_to_export_it() {
     );
     let text = err.to_string();
     assert!(text.contains("no-such-model.onnx"), "{text}");
-    assert!(text.contains("python -m emoe.export"), "{text}");
+    assert!(text.contains("scripts/setup.sh"), "{text}");
 }
 
 #[test]
