@@ -33,6 +33,14 @@ pub fn real_scenarios() -> Vec<PathBuf> {
     v
 }
 
+/// The real scenario whose file name contains `id` (e.g. `3bffdcff`).
+pub fn real_scenario(id: &str) -> PathBuf {
+    real_scenarios()
+        .into_iter()
+        .find(|p| p.to_string_lossy().contains(id))
+        .unwrap_or_else(|| panic!("no real scenario {id}"))
+}
+
 /// The directory of the stage binaries and the launcher, built once per test binary with the
 /// profile the tests were built with (a no-op when they are up to date). `cargo test` builds
 /// other packages' binaries only for their own tests, so the tests build them here.

@@ -21,7 +21,7 @@ use ipc_types::{
     PlanCandidates, control_kind, flags, monotonic_ns,
 };
 use process_tests::{
-    LauncherProcess, TestConfig, assert_domain_clean, real_scenarios, replayed_steps, two_models,
+    LauncherProcess, TestConfig, assert_domain_clean, real_scenario, replayed_steps, two_models,
     unique_prefix,
 };
 
@@ -297,10 +297,7 @@ fn models_swap_over_the_control_service_between_frames_and_bad_requests_are_answ
         ok_load("b again", &model_b, &version_b),
     ];
 
-    let scenario_path = real_scenarios()
-        .into_iter()
-        .find(|p| p.to_string_lossy().contains("3bffdcff"))
-        .expect("the real scenario 3bffdcff");
+    let scenario_path = real_scenario("3bffdcff");
     let scenario = scenario::Scenario::load(&scenario_path).expect("scenario");
     let expected = replayed_steps(&scenario, planner.adapter.start_step).len();
     let run_file = config.dir.join("control.jsonl");

@@ -12,7 +12,7 @@ use std::time::Duration;
 
 use ipc_link::{PlannerConfig, read_run_file};
 use process_tests::{
-    LauncherProcess, TestConfig, assert_domain_clean, real_scenarios, replayed_steps, two_models,
+    LauncherProcess, TestConfig, assert_domain_clean, real_scenario, replayed_steps, two_models,
     unique_prefix,
 };
 
@@ -42,10 +42,7 @@ fn models_swap_between_frames_during_a_20hz_replay_and_bad_files_are_refused() {
     let serving: PathBuf = config.dir.join("serving.onnx");
     std::fs::write(&serving, &bytes_a).expect("serving model");
 
-    let scenario_path = real_scenarios()
-        .into_iter()
-        .find(|p| p.to_string_lossy().contains("3bffdcff"))
-        .expect("the real scenario 3bffdcff");
+    let scenario_path = real_scenario("3bffdcff");
     let scenario = scenario::Scenario::load(&scenario_path).expect("scenario");
     let expected = replayed_steps(&scenario, planner.adapter.start_step).len();
     let run_file = config.dir.join("swap.jsonl");
