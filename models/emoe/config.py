@@ -43,6 +43,12 @@ class ModelConfig:
     # this many metres: Adam moves each weight by about the learning rate per step, so heads in
     # raw metres need hundreds of steps just to reach the 30-80 m scale of an 8 s future
     output_scale: float = 10.0
+    # the heads' time parameterisation. 0: one regressed value per future step and channel (the
+    # paper's MLP head). n > 0: each mode is a Bezier curve of degree n over the horizon, starting
+    # at the agent's current position; the heading is a Bezier curve of its own and the ego speed
+    # is the curve's analytic speed, so positions, heading and speed are smooth and consistent by
+    # construction (degree 9 reproduces the dataset's ground-truth futures within 4 cm at p95)
+    trajectory_basis_degree: int = 0
     # the contract's sizes: None means "take the contract's value"; a value must agree with it
     history_steps: int | None = None  # T_H
     future_steps: int | None = None  # T_F
@@ -95,6 +101,9 @@ class ModelConfig:
                 raise ConfigError(f"config {name} must be a positive integer, got {v!r}")
         if cfg.d_model % cfg.num_heads != 0:
             raise ConfigError(f"config d_model = {cfg.d_model} is not divisible by num_heads = {cfg.num_heads}")
+        d = cfg.trajectory_basis_degree
+        if isinstance(d, bool) or not isinstance(d, int) or d < 0 or (d > 0 and d >= cfg.future_steps):
+            raise ConfigError(f"config trajectory_basis_degree must be 0 (per step) or 1..{cfg.future_steps - 1}, got {d!r}")
         if isinstance(cfg.output_scale, bool) or not isinstance(cfg.output_scale, (int, float)) or not cfg.output_scale > 0:
             raise ConfigError(f"config output_scale must be a number > 0, got {cfg.output_scale!r}")
         for name in ("dropout", "state_dropout", "router_mix_prob"):

@@ -8,6 +8,11 @@ heads, and the interaction-aware prediction decoder (section III-E).
 - Eq. 6: ``Q_mode = Q_learnable[K_a, D] + FoPE(G[scene])`` with the anchor buffer
   ``G[N_scene, K_a, 2]`` (ego-frame endpoints, m). Until training fills G with the k-means of
   ground-truth endpoints per scene, it holds :func:`placeholder_anchors`, a deterministic grid.
+- Time parameterisation (``trajectory_basis_degree``): 0 regresses every future step on its own
+  (the paper's MLP head); n > 0 regresses the control points of a degree-n Bezier curve per
+  channel (:func:`bezier_basis`), positions starting at the current position, and the ego speed
+  is the curve's analytic speed: independent per-step outputs jitter from step to step (apparent
+  speeds between consecutive points swing by metres per second), a low-degree curve cannot.
 - Prediction decoder ("planning-first"): agent tokens cross-attend to the final ego mode queries
   before regressing each agent's future; the ``use_interaction = False`` ablation drops that
   cross-attention.
@@ -51,6 +56,71 @@ def placeholder_anchors(scenes: list[str], num_anchors: int) -> Tensor:
             g[s, k, 0] = x - off * math.sin(turn)
             g[s, k, 1] = y + off * math.cos(turn)
     return g
+
+
+def bezier_basis(num_steps: int, degree: int, dt_s: float) -> tuple[Tensor, Tensor]:
+    """Bernstein basis of a degree-n Bezier curve sampled at the future steps t = 1..T
+    (``tau = t / T``): ``B [T, n+1]`` and its time derivative ``dB [T, n+1]`` in 1/s, so that
+    ``B @ c`` is the curve and ``dB @ c`` its velocity for control points ``c [n+1, C]``. At
+    ``tau = 0`` (now) the curve is at ``c[0]``."""
+    n = degree
+    tau = torch.arange(1, num_steps + 1, dtype=torch.float64) / num_steps
+
+    def bern(j: int, m: int) -> Tensor:
+        if j < 0 or j > m:
+            return torch.zeros_like(tau)
+        return math.comb(m, j) * tau**j * (1 - tau) ** (m - j)
+
+    b = torch.stack([bern(j, n) for j in range(n + 1)], dim=1)
+    db = torch.stack([n * (bern(j - 1, n - 1) - bern(j, n - 1)) for j in range(n + 1)], dim=1)
+    return b.float(), (db / (num_steps * dt_s)).float()
+
+
+class CurveHead(nn.Module):
+    """Control points of a Bezier curve per output channel, from a token ``[..., D]``.
+
+    ``channels`` raw channels (positions and speeds in units of ``scale``, the angle at
+    ``angle_index`` in radians). The position channels ``xy_index, xy_index + 1`` start at 0 (the
+    current position); with ``zero_start_angle`` the angle starts at 0 too (the ego frame's
+    heading). Given ``start_velocity [..., 2]`` (m/s), the curve leaves with exactly that
+    velocity (``c1 = c0 + v0 T dt / n``) and the head regresses the second differences of the
+    control polygon, so that zero outputs drive on at constant velocity: the plan continues the
+    vehicle's current motion instead of guessing it (the state dropout hides the speed from the
+    encoder in most training samples, not from this kinematic start). ``forward`` returns
+    ``(values [..., T, channels], xy_velocity [..., T, 2])`` with velocities in m/s."""
+
+    def __init__(self, d_model: int, hidden: int, num_steps: int, degree: int, dt_s: float,
+                 channels: int, angle_index: int, xy_index: int, scale: float, zero_start_angle: bool = False):
+        super().__init__()
+        self.channels = channels
+        self.xy_index = xy_index
+        self.degree = degree
+        self.horizon_s = num_steps * dt_s
+        self.mlp = Mlp(d_model, hidden, (degree + 1) * channels)
+        b, db = bezier_basis(num_steps, degree, dt_s)
+        self.register_buffer("basis", b, persistent=False)
+        self.register_buffer("basis_dt", db[:, 1:], persistent=False)
+        coef_scale = _head_scale(channels, angle_index, scale).expand(degree + 1, -1).clone()
+        coef_scale[0, xy_index : xy_index + 2] = 0.0  # positions start where the agent is now
+        if zero_start_angle:
+            coef_scale[0, angle_index] = 0.0
+        self.register_buffer("coef_scale", coef_scale, persistent=False)
+
+    def forward(self, x: Tensor, start_velocity: Tensor | None = None) -> tuple[Tensor, Tensor]:
+        coef = self.mlp(x).reshape(*x.shape[:-1], self.basis.shape[1], self.channels) * self.coef_scale
+        i = self.xy_index
+        if start_velocity is not None:
+            # The control polygon of the positions from its second differences: the head's
+            # outputs at rows 2..n are the changes of the polygon's step (an output of 0 keeps
+            # the velocity), the first step is the current velocity, B'(0) = n (c1 - c0) / horizon.
+            d1 = (start_velocity * (self.horizon_s / self.degree)).unsqueeze(-2)  # [..., 1, 2]
+            d1 = d1.expand(*coef.shape[:-2], 1, 2)
+            steps = torch.cat([d1, d1 + torch.cumsum(coef[..., 2:, i : i + 2], dim=-2)], dim=-2)  # [..., n, 2]
+            xy = torch.cat([torch.zeros_like(d1), torch.cumsum(steps, dim=-2)], dim=-2)  # [..., n+1, 2]
+            coef = torch.cat([coef[..., :i], xy, coef[..., i + 2 :]], dim=-1)
+        values = torch.matmul(self.basis, coef)  # [..., T, C]
+        velocity = torch.matmul(self.basis_dt, coef[..., 1:, i : i + 2])  # c[0] of positions is 0
+        return values, velocity
 
 
 class ExpertFFN(nn.Module):
@@ -130,19 +200,30 @@ class PlanningDecoder(nn.Module):
     """Scene-specific queries (eq. 6) through L_d EMoE layers; per mode a trajectory of T_F steps
     of (x, y, cos h, sin h, v) (the contract's ``model_traj`` table) and a score."""
 
-    def __init__(self, cfg: ModelConfig, scenes: list[str], traj_channels: int, cos_index: int):
+    def __init__(self, cfg: ModelConfig, scenes: list[str], traj_channels: int, cos_index: int,
+                 xy_index: int = 0, v_index: int | None = None, dt_s: float = 0.1):
         super().__init__()
         self.cfg = cfg
         d = cfg.d_model
         self.traj_channels = traj_channels
         self.cos_index = cos_index
+        self.xy_index = xy_index
+        self.v_index = traj_channels - 1 if v_index is None else v_index
         self.query = nn.Parameter(torch.randn(cfg.num_anchors, d) * 0.02)
         self.register_buffer("anchors", placeholder_anchors(scenes, cfg.num_anchors))
         self.anchor_embed = FourierEmbedding(2, d, cfg.fourier_bands) if cfg.use_scene_query else None
         self.layers = nn.ModuleList([DecoderLayer(cfg) for _ in range(cfg.decoder_layers)])
         self.norm = nn.LayerNorm(d)
-        self.traj_head = Mlp(d, 2 * d, cfg.future_steps * (traj_channels - 1))  # (cos, sin) from one angle
-        self.register_buffer("traj_scale", _head_scale(traj_channels - 1, cos_index, cfg.output_scale), persistent=False)
+        if cfg.trajectory_basis_degree:
+            # curves of (x, y, angle); the speed is the curve's own (the raw v index drops out)
+            self.curve: CurveHead | None = CurveHead(
+                d, 2 * d, cfg.future_steps, cfg.trajectory_basis_degree, dt_s, 3, 2, 0, cfg.output_scale,
+                zero_start_angle=True,
+            )
+        else:
+            self.curve = None
+            self.traj_head = Mlp(d, 2 * d, cfg.future_steps * (traj_channels - 1))  # (cos, sin) from one angle
+            self.register_buffer("traj_scale", _head_scale(traj_channels - 1, cos_index, cfg.output_scale), persistent=False)
         self.score_head = Mlp(d, d, 1)
 
     def mode_queries(self, scene: Tensor) -> Tensor:
@@ -152,14 +233,25 @@ class PlanningDecoder(nn.Module):
             q = q + self.anchor_embed(self.anchors.index_select(0, scene))
         return q
 
-    def forward(self, memory: Tensor, memory_mask: Tensor, scene: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    def forward(self, memory: Tensor, memory_mask: Tensor, scene: Tensor, start_velocity: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:
+        """``start_velocity [B, 2]``: the ego's current (vx, vy) in its frame, m/s; the curve head
+        (``trajectory_basis_degree > 0``) starts every mode with it; the per-step head ignores it."""
         q = self.mode_queries(scene)
         for layer in self.layers:
             q = layer(q, memory, memory_mask, scene)
         q = self.norm(q)
         b, k, _ = q.shape
-        traj = self.traj_head(q).reshape(b, k, self.cfg.future_steps, self.traj_channels - 1) * self.traj_scale
-        traj = _heading_from_angle(traj, self.cos_index)
+        if self.curve is not None:
+            v0 = None if start_velocity is None else start_velocity.unsqueeze(1).expand(b, k, 2)
+            xya, vel = self.curve(q, v0)  # [B, K, T, 3] (x, y, angle), [B, K, T, 2]
+            speed = torch.sqrt((vel * vel).sum(-1, keepdim=True) + 1e-6)
+            h = xya[..., 2:3]
+            ch = {self.xy_index: xya[..., 0:1], self.xy_index + 1: xya[..., 1:2], self.cos_index: h.cos(),
+                  self.cos_index + 1: h.sin(), self.v_index: speed}
+            traj = torch.cat([ch[i] for i in range(self.traj_channels)], dim=-1)
+        else:
+            traj = self.traj_head(q).reshape(b, k, self.cfg.future_steps, self.traj_channels - 1) * self.traj_scale
+            traj = _heading_from_angle(traj, self.cos_index)
         logits = self.score_head(q)[..., 0]  # [B, K] (indexing, not squeeze: no If node in the graph)
         return traj, logits, q
 
@@ -168,7 +260,7 @@ class PredictionDecoder(nn.Module):
     """Agents' futures (T_F steps of x, y, cos h, sin h, ego frame) from their scene tokens,
     after cross-attending to the ego mode queries (planning-first interaction)."""
 
-    def __init__(self, cfg: ModelConfig, pred_channels: int, xy_index: int, cos_index: int):
+    def __init__(self, cfg: ModelConfig, pred_channels: int, xy_index: int, cos_index: int, dt_s: float = 0.1):
         super().__init__()
         d = cfg.d_model
         self.cfg = cfg
@@ -183,8 +275,15 @@ class PredictionDecoder(nn.Module):
         self.norm_ffn = nn.LayerNorm(d)
         self.ffn = Mlp(d, cfg.ffn_hidden, d, cfg.dropout)
         self.norm = nn.LayerNorm(d)
-        self.head = Mlp(d, 2 * d, cfg.future_steps * (pred_channels - 1))  # (cos, sin) from one angle
-        self.register_buffer("pred_scale", _head_scale(pred_channels - 1, cos_index, cfg.output_scale), persistent=False)
+        raw = pred_channels - 1  # (cos, sin) from one angle
+        if cfg.trajectory_basis_degree:
+            self.curve: CurveHead | None = CurveHead(
+                d, 2 * d, cfg.future_steps, cfg.trajectory_basis_degree, dt_s, raw, cos_index, xy_index, cfg.output_scale
+            )
+        else:
+            self.curve = None
+            self.head = Mlp(d, 2 * d, cfg.future_steps * raw)
+            self.register_buffer("pred_scale", _head_scale(raw, cos_index, cfg.output_scale), persistent=False)
 
     def forward(self, agent_tokens: Tensor, agent_pose: Tensor, agent_valid: Tensor, ego_queries: Tensor) -> Tensor:
         a = agent_tokens
@@ -192,7 +291,10 @@ class PredictionDecoder(nn.Module):
             a = a + self.cross_attn(self.norm_q(a), self.norm_kv(ego_queries))
         a = a + self.ffn(self.norm_ffn(a))
         b, n, _ = a.shape
-        out = self.head(self.norm(a)).reshape(b, n, self.cfg.future_steps, self.pred_channels - 1) * self.pred_scale
+        if self.curve is not None:
+            out, _ = self.curve(self.norm(a))
+        else:
+            out = self.head(self.norm(a)).reshape(b, n, self.cfg.future_steps, self.pred_channels - 1) * self.pred_scale
         # positions as offsets from the agent's current position (pose = x, y, cos, sin)
         i = self.xy_index
         xy = out[..., i : i + 2] + agent_pose[..., None, :2]

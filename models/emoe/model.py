@@ -47,6 +47,8 @@ class EMoEPlanner(nn.Module):
                 f"{[s.name for s in c.model_outputs]} are not the ones this model implements "
                 f"({list(INPUT_NAMES)} -> {list(OUTPUT_NAMES)})"
             )
+        if c.channel("ego", "vy") != c.channel("ego", "vx") + 1:
+            raise ValueError(f"{c.path}: the ego channels vx, vy must be adjacent (the curve head reads them as one slice)")
         self.cfg = cfg
         self.contract = c
         self.scenes = c.scenes
@@ -56,9 +58,12 @@ class EMoEPlanner(nn.Module):
         self.map = MapEncoder(cfg, c)
         self.encoder = SceneEncoder(cfg)
         self.router = SceneRouter(cfg)
-        self.planner = PlanningDecoder(cfg, c.scenes, c.num_channels("model_traj"), c.channel("model_traj", "cos_h"))
+        self.planner = PlanningDecoder(
+            cfg, c.scenes, c.num_channels("model_traj"), c.channel("model_traj", "cos_h"),
+            c.channel("model_traj", "x"), c.channel("model_traj", "v"), c.dt_s,
+        )
         self.predictor = PredictionDecoder(
-            cfg, c.num_channels("prediction"), c.channel("prediction", "x"), c.channel("prediction", "cos_h")
+            cfg, c.num_channels("prediction"), c.channel("prediction", "x"), c.channel("prediction", "cos_h"), c.dt_s
         )
         n_a, n_s, n_m = cfg.num_agents, cfg.num_static, cfg.num_polylines
         types = torch.tensor([SceneEncoder.EGO] + [SceneEncoder.AGENT] * n_a + [SceneEncoder.STATIC] * n_s + [SceneEncoder.MAP] * n_m)
@@ -121,7 +126,9 @@ class EMoEPlanner(nn.Module):
 
         scene_logits = self.router(enc, valid)
         scene = choose_scene(scene_logits, scene_label, self.cfg.router_mix_prob, self.training)
-        traj, mode_logits, ego_q = self.planner(enc, valid, scene)
+        # the raw current velocity (never state-dropped): the curve head starts every mode with it
+        vx = self.contract.channel("ego", "vx")
+        traj, mode_logits, ego_q = self.planner(enc, valid, scene, ego_state[:, vx : vx + 2])
         n_a = self.cfg.num_agents
         pred = self.predictor(enc[:, 1 : 1 + n_a], agent_pose, a_valid, ego_q)
         return {

@@ -1,5 +1,6 @@
 """ONNX export: the contract's interface, metadata, and parity with onnxruntime (<= 1e-4)."""
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -49,10 +50,13 @@ def exported(tmp_path_factory, small_cfg):
     cfg = Config().resolved()
     model = build_model(cfg.model, seed=0)
     out["paper"] = (model, export_model(model, d / "paper.onnx", cfg, seed=0))
+    cfg = Config(model=dataclasses.replace(small_cfg.model, trajectory_basis_degree=9), loss=small_cfg.loss).resolved()
+    model = build_model(cfg.model, seed=12)
+    out["curve"] = (model, export_model(model, d / "curve.onnx", cfg, seed=12))
     return out
 
 
-@pytest.mark.parametrize("name", list(VARIANTS) + ["paper"])
+@pytest.mark.parametrize("name", list(VARIANTS) + ["paper", "curve"])
 def test_parity_with_onnxruntime(exported, name):
     model, info = exported[name]
     sess = _session(info["path"])
@@ -61,7 +65,7 @@ def test_parity_with_onnxruntime(exported, name):
         assert max(errs.values()) <= 1e-4, errs
 
 
-@pytest.mark.parametrize("name", list(VARIANTS) + ["paper"])
+@pytest.mark.parametrize("name", list(VARIANTS) + ["paper", "curve"])
 def test_interface_and_metadata(exported, name, contract):
     model, info = exported[name]
     proto = onnx.load(info["path"])
@@ -84,7 +88,8 @@ def test_interface_and_metadata(exported, name, contract):
     assert np.allclose(anchors, model.anchors.numpy(), atol=1e-5)
     cfg = json.loads(meta["emoe.config"])
     assert cfg["model"]["num_agents"] == contract.cap("N_A")
-    assert Config.from_dict(cfg).model.variant() == (name if name != "paper" else "full")
+    assert Config.from_dict(cfg).model.variant() == (name if name not in ("paper", "curve") else "full")
+    assert cfg["model"]["trajectory_basis_degree"] == (9 if name == "curve" else 0)
 
 
 def test_model_versions_are_distinct(exported):

@@ -3,7 +3,10 @@
 import torch
 
 from emoe.config import ModelConfig
-from emoe.decoder import ExpertFFN, placeholder_anchors
+import dataclasses
+import math
+
+from emoe.decoder import ExpertFFN, bezier_basis, placeholder_anchors
 from emoe.model import OUTPUT_NAMES, build_model
 from emoe.sample import as_torch, random_inputs
 
@@ -175,3 +178,65 @@ def test_masked_softmax_fully_masked_row_is_zero_not_nan():
     assert w[1].abs().max() == 0
     assert w[0, 1] == 0 and torch.allclose(w[0].sum(), torch.tensor(1.0))
     assert torch.allclose(w[0, 2] / w[0, 0], torch.exp(torch.tensor(2.0)))
+
+
+def test_bezier_basis_is_a_partition_of_unity_with_the_right_derivative():
+    b, db = bezier_basis(80, 9, 0.1)
+    assert b.shape == (80, 10) and db.shape == (80, 10)
+    assert torch.allclose(b.sum(1), torch.ones(80), atol=1e-5)
+    assert torch.allclose(db.sum(1), torch.zeros(80), atol=1e-4)  # a constant curve does not move
+    # control points on a line at equal spacing trace x = 8 tau * 10 m = 10 m/s * t
+    c = torch.linspace(0, 80.0, 10).unsqueeze(1)
+    t = torch.arange(1, 81) * 0.1
+    assert torch.allclose((b @ c)[:, 0], 10.0 * t, atol=1e-3)
+    assert torch.allclose((db @ c)[:, 0], torch.full((80,), 10.0), atol=1e-3)
+
+
+def test_curve_heads_are_smooth_start_here_and_speed_is_the_curves(small_cfg, contract):
+    cfg = dataclasses.replace(small_cfg.model, trajectory_basis_degree=9)
+    model = build_model(cfg, seed=3, contract=contract).eval()
+    # the raw head weights are small at init: scale them up so the curves travel tens of metres
+    with torch.no_grad():
+        model.planner.curve.mlp[-1].weight.mul_(4.0)
+    x = as_torch(random_inputs(batch=2, seed=4))
+    out = _run(model, x)
+    traj = out["trajectories"]
+    ix, iv = contract.channel("model_traj", "x"), contract.channel("model_traj", "v")
+    xy = torch.cat([torch.zeros_like(traj[..., :1, ix : ix + 2]), traj[..., ix : ix + 2]], dim=-2)
+    step_speed = xy.diff(dim=-2).norm(dim=-1) / contract.dt_s  # [B, K, T]
+    v = traj[..., iv]
+    # the speed channel is the curve's own: between consecutive points the mean speed lies
+    # within the speeds at both ends, up to the curve's bend inside one 0.1 s step
+    lo, hi = torch.minimum(v[..., :-1], v[..., 1:]), torch.maximum(v[..., :-1], v[..., 1:])
+    mid = step_speed[..., 1:]
+    assert v.max() > 5.0  # the curves do travel
+    assert (mid <= hi + 0.05).all()  # a chord is never longer than the arc
+    moving = lo > 1.0  # (below that a curve may turn on the spot inside a step: chord << arc)
+    assert (mid[moving] >= lo[moving] - 0.02 * hi[moving]).all()
+    assert (v >= 0).all()
+    # degree 9: no step-to-step jitter, the second difference of positions is tiny next to a step
+    acc = xy.diff(dim=-2).diff(dim=-2).norm(dim=-1)
+    assert acc.max() <= 0.2 * xy.diff(dim=-2).norm(dim=-1).max() + 1e-3
+    assert torch.isfinite(out["predictions"]).all()
+
+
+def test_curve_plan_continues_the_current_motion(small_cfg, contract):
+    """Every mode leaves along the ego's heading (0) with its current velocity, whatever the
+    state dropout hides from the encoder: the first step cannot jump in speed or heading."""
+    cfg = dataclasses.replace(small_cfg.model, trajectory_basis_degree=9)
+    model = build_model(cfg, seed=5, contract=contract).eval()
+    xi = random_inputs(batch=2, seed=6)
+    ivx = contract.channel("ego", "vx")
+    xi["ego_state"][:, ivx] = [12.0, 3.0]
+    xi["ego_state"][:, ivx + 1] = 0.0
+    for training in (False, True):  # in training the SDE drops vx from the encoder's view
+        model.train(training)
+        torch.manual_seed(0)
+        out = _run(model, as_torch(xi))
+        traj = out["trajectories"]
+        v1 = traj[:, :, 0, contract.channel("model_traj", "v")]
+        h1 = torch.atan2(traj[:, :, 0, contract.channel("model_traj", "sin_h")], traj[:, :, 0, contract.channel("model_traj", "cos_h")])
+        x1 = traj[:, :, 0, contract.channel("model_traj", "x")]
+        assert torch.allclose(v1, torch.tensor([12.0, 3.0])[:, None].expand_as(v1), atol=0.3), v1
+        assert torch.allclose(x1, torch.tensor([1.2, 0.3])[:, None].expand_as(x1), atol=0.05), x1
+        assert h1.abs().max() < 0.05
