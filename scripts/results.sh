@@ -4,7 +4,8 @@
 #   bash scripts/results.sh [all | ablations | main | tables]
 #
 # Environment (defaults): RUNS=/work/runs (scripts/train-cpu.sh's cpu-<variant>/ folders, plus
-# cpu-full-long/ when the deployed model was trained on from cpu-full), DATA=/work/data (ds2/:
+# curve-full/ from scripts/train-deploy.sh), DEPLOY (the run that becomes the default model:
+# RUNS/curve-full, else RUNS/cpu-full-long, else RUNS/cpu-full), DATA=/work/data (ds2/:
 # the training shards, whose test split gives the open-loop columns; test-scen/: the closed-loop
 # test set, scenario-gen --count 700 --seed 5000000 --cap-per-type 100, made here when missing),
 # COUNT=140 (first test scenarios driven for Tables II-IV: 20 per family), ABLATION_COUNT=70.
@@ -12,8 +13,10 @@
 #   ablations: the four equal-budget variants exported to models/build/ablation-<v>.onnx and
 #              driven on the first ABLATION_COUNT test scenarios -> docs/results/ablations/
 #   main:      the deployed run exported to models/release/emoe.onnx (the pipeline's default;
-#              its weights and training record beside it), driven with the baselines on the
-#              real and the generated scenarios -> docs/results/closed-loop-{real,generated}.*
+#              its weights, training record and MODEL_CARD.md beside it; DEPLOY_CONFIG and
+#              DEPLOY_COMMAND name its config file and training command in the card), driven
+#              with the baselines on the real and the generated scenarios
+#              -> docs/results/closed-loop-{real,generated}.*
 #   tables:    open-loop metrics (docs/results/open-loop.json) and docs/results/tables.md
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
@@ -25,8 +28,13 @@ ablation_count="${ABLATION_COUNT:-70}"
 variants=(full no_emoe no_scene_query no_interaction)
 cd "$root"
 source "$root/scripts/env.sh"
-deploy="$runs/cpu-full-long"
-[ -f "$deploy/best.pt" ] || deploy="$runs/cpu-full"
+deploy="${DEPLOY:-}"
+if [ -z "$deploy" ]; then
+  for d in "$runs/curve-full" "$runs/cpu-full-long" "$runs/cpu-full"; do
+    [ -f "$d/best.pt" ] && { deploy="$d"; break; }
+  done
+fi
+[ -f "$deploy/best.pt" ] || { echo "error: no deployable run ($deploy/best.pt missing)" >&2; exit 2; }
 for v in "${variants[@]}"; do
   [ -f "$runs/cpu-$v/best.pt" ] || { echo "error: $runs/cpu-$v/best.pt missing: run scripts/train-cpu.sh first" >&2; exit 2; }
 done
@@ -66,11 +74,22 @@ import sys, torch
 ckpt = torch.load(sys.argv[1], map_location="cpu", weights_only=False)
 torch.save({"state_dict": ckpt["state_dict"], "config": ckpt["config"]}, sys.argv[2])
 PY
-  cat "$runs/cpu-full/metrics.jsonl" > "$rel/training-metrics.jsonl"
-  [ "$deploy" = "$runs/cpu-full" ] || cat "$deploy/metrics.jsonl" >> "$rel/training-metrics.jsonl"
-  cp "$runs/cpu-full/anchors.svg" "$runs/cpu-full/anchors.json" "$rel/"
-  note="trained on the 2-core CPU (models/release/MODEL_CARD.md): D = 64, $(steps_of "$deploy")"
-  [ "$deploy" = "$runs/cpu-full" ] || note="$note, warm-started from cpu-full"
+  : > "$rel/training-metrics.jsonl"
+  if [ -f "$deploy/init_from.txt" ]; then  # warm-started: the run it started from first
+    cat "$(dirname "$(cat "$deploy/init_from.txt")")/metrics.jsonl" >> "$rel/training-metrics.jsonl"
+  fi
+  cat "$deploy/metrics.jsonl" >> "$rel/training-metrics.jsonl"
+  cp "$deploy/anchors.svg" "$deploy/anchors.json" "$rel/"
+  head_of() {
+    python - "$1/best.pt" <<'PY'
+import sys, torch
+m = torch.load(sys.argv[1], map_location="cpu", weights_only=False)["config"]["model"]
+deg = m.get("trajectory_basis_degree", 0)
+print(f"D = {m['d_model']}, " + (f"degree-{deg} curve head" if deg else "per-step head"))
+PY
+  }
+  note="trained on the 2-core CPU (models/release/MODEL_CARD.md): $(head_of "$deploy"), $(steps_of "$deploy")"
+  [ -f "$deploy/init_from.txt" ] && note="$note, warm-started from $(basename "$(dirname "$(cat "$deploy/init_from.txt")")")"
   target/release/eval-planners --scenarios ../shared/data/real --out docs/results/closed-loop-real \
     --planners log_replay,idm,pdm_closed,emoe_top1,emoe,emoe_pp --model "$rel/emoe.onnx" --threads 2 \
     --render-dir docs/results/renders --render-per-type 1 --render-planners pdm_closed,emoe_top1 \
@@ -79,6 +98,12 @@ PY
     --planners log_replay,idm,pdm_closed,emoe_top1,emoe,emoe_pp --model "$rel/emoe.onnx" --threads 2 \
     --render-dir docs/results/renders --render-per-type 1 --render-planners pdm_closed,emoe_top1 \
     --title "$(gen_title "$count")" --model-note "$note"
+  cfg_file="${DEPLOY_CONFIG:-models/configs/cpu-curve.json}"
+  cmd="${DEPLOY_COMMAND:-bash scripts/train-deploy.sh}"
+  (cd models && python -m emoe.model_card --run "$deploy" --onnx "$rel/emoe.onnx" --manifest "$data/ds2/manifest.json" \
+    --config-file "$cfg_file" --command "$cmd" \
+    --closed-loop real=../docs/results/closed-loop-real.json --closed-loop generated=../docs/results/closed-loop-generated.json \
+    --out "$rel/MODEL_CARD.md")
 fi
 
 if [ "$what" = all ] || [ "$what" = tables ]; then

@@ -118,6 +118,39 @@ def test_smoke_training_checkpoints_and_resumes(tmp_path: Path) -> None:
     assert np.allclose(model.anchors.numpy(), np.array(anchors), atol=1e-3)
 
 
+def test_curve_head_trains_and_its_card_is_written_from_the_run(tmp_path: Path) -> None:
+    from emoe.export import main as export_main
+    from emoe.model_card import main as card_main
+
+    data = tmp_path / "data"
+    data.mkdir()
+    write_dataset(data)
+    cfg_path = tmp_path / "curve.json"
+    cfg_path.write_text(json.dumps({"model": dataclasses.asdict(small_model_config(trajectory_basis_degree=9))}))
+    run = tmp_path / "run"
+    assert train_main(["--data", str(data), "--out", str(run), "--config", str(cfg_path), "--preset", "smoke"]) == 0
+    rows = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
+    assert all(np.isfinite(r["train_loss"]["total"]) for r in rows)
+    onnx_path = tmp_path / "m.onnx"
+    assert export_main(["--checkpoint", str(run / "best.pt"), "--out", str(onnx_path)]) == 0
+    card = tmp_path / "CARD.md"
+    assert card_main(["--run", str(run), "--onnx", str(onnx_path), "--manifest", str(data / "manifest.json"),
+                      "--config-file", "curve.json", "--command", "train it", "--out", str(card)]) == 0
+    text = card.read_text()
+    import onnx
+
+    version = {p.key: p.value for p in onnx.load(str(onnx_path)).metadata_props}["emoe.model_version"]
+    assert f"`{version}`" in text and "degree-9 Bezier" in text
+    best = min(rows, key=lambda r: r["val"]["fde_m"])
+    assert f"| **{best['epoch']}** | {best['step']} |" in text
+    assert sum(1 for line in text.splitlines() if line.startswith("| ") and line.split("|")[1].strip().strip("*").isdigit()) == len(rows)
+    # a run folder without metrics is a clear error, not a card
+    (run / "metrics.jsonl").unlink()
+    assert card_main(["--run", str(run), "--onnx", str(onnx_path), "--manifest", str(data / "manifest.json"),
+                      "--config-file", "x", "--command", "y", "--out", str(tmp_path / "no.md")]) == 2
+    assert not (tmp_path / "no.md").exists()
+
+
 def test_bad_dataset_is_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert train_main(["--data", str(tmp_path / "missing"), "--out", str(tmp_path / "o"), "--preset", "smoke"]) == 2
     assert "manifest.json not found" in capsys.readouterr().err

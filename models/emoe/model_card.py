@@ -1,0 +1,185 @@
+"""The model card of a released model, written from the files that describe it.
+
+    python -m emoe.model_card --run RUN --onnx models/release/emoe.onnx --manifest DS/manifest.json \
+        --config-file configs/cpu-curve.json --command "bash scripts/train-deploy.sh" \
+        [--closed-loop real=../docs/results/closed-loop-real.json ...] --out models/release/MODEL_CARD.md
+
+Everything in the card comes from those files: the version and export parity from the ONNX
+metadata, the network from the checkpoint's config (parameters counted, FLOPs counted on the
+ONNX graph), the data from the dataset manifest, the training from the run's train config and
+``metrics.jsonl``, and the closed-loop summary from ``eval-planners`` JSON. A card is therefore
+regenerated, never edited, when the model changes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import onnx
+import torch
+
+from .config import Config, ConfigError
+from .contract import load_contract
+from .efficiency import count_flops, params
+from .model import build_model
+
+TERMS = ("total", "regression", "classification", "collision", "prediction", "router")
+
+
+def _epochs(run: Path) -> list[dict[str, Any]]:
+    path = run / "metrics.jsonl"
+    if not path.is_file():
+        raise ConfigError(f"{path} missing: is {run} an emoe.train run folder?")
+    rows = [json.loads(x) for x in path.read_text(encoding="utf-8").splitlines() if x.strip()]
+    if not rows:
+        raise ConfigError(f"{path} has no epochs")
+    return rows
+
+
+def _overall(result: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    return {r["planner"]: r for r in result["summary"]["rows"] if r["scene_type"] == "overall"}
+
+
+def card(run: Path, onnx_path: Path, manifest_path: Path, config_file: str, command: str, closed_loop: dict[str, Path]) -> str:
+    contract = load_contract()
+    ckpt_path = run / "best.pt"
+    ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
+    cfg = Config.from_dict(ckpt["config"], str(ckpt_path)).resolved(contract)
+    m = cfg.model
+    model = build_model(m, seed=0, contract=contract)
+    model.load_state_dict(ckpt["state_dict"])
+    n = params(model)
+    flops = count_flops(onnx_path)["flops"]
+    meta = {p.key: p.value for p in onnx.load(str(onnx_path), load_external_data=False).metadata_props}
+    version = meta.get("emoe.model_version", "?")
+    manifest = json.loads(manifest_path.read_text(encoding="utf-8"))
+    splits = manifest["splits"]
+    tc = ckpt.get("train_config") or {}
+    if not tc and (run / "last.pt").is_file():  # best.pt keeps weights and config only
+        tc = torch.load(run / "last.pt", map_location="cpu", weights_only=False).get("train_config") or {}
+    if not tc:
+        raise ConfigError(f"{run}: neither best.pt nor last.pt records the train config")
+    epochs = _epochs(run)
+    best = min(epochs, key=lambda e: e["val"].get("fde_m", float("inf")))
+    last = epochs[-1]
+    warm = (run / "init_from.txt").read_text().strip() if (run / "init_from.txt").is_file() else None
+    results = {name: json.loads(Path(p).read_text(encoding="utf-8")) for name, p in closed_loop.items()}
+
+    head = (
+        f"a degree-{m.trajectory_basis_degree} Bezier curve per mode (the control polygon's second differences "
+        "regressed, leaving with the ego's current velocity and heading; speed and heading are the curve's own)"
+        if m.trajectory_basis_degree
+        else "one regressed value per future step and channel (the paper's MLP head)"
+    )
+    out: list[str] = []
+    w = out.append
+    w(f"# Model card: `{version}` ({onnx_path.name})\n")
+    w("The pipeline's default model (`config/planner.toml` → `models/build/emoe.onnx`, installed from here by "
+      "`scripts/setup.sh`). EMoE-Planner, full variant (scene router, 7 experts, scene-specific anchor queries, "
+      "interaction-oriented loss and prediction), trained on this project's generated world on the 2-core CPU. "
+      "This card is written by `python -m emoe.model_card` (`scripts/results.sh main`) from the files below.\n")
+    if "generated" in results:
+        o = _overall(results["generated"])
+        if "emoe_top1" in o and "pdm_closed" in o:
+            a, b = o["emoe_top1"]["score"], o["pdm_closed"]["score"]
+            verdict = "at or above" if a >= b else "below"
+            w(f"**Closed loop without post-processing it scores {a:.2f} CLS-NR on the generated test set, {verdict} "
+              f"PDM-Closed-style's {b:.2f}** (all figures below and in `docs/results/tables.md`).\n")
+    w("| file | what |\n| --- | --- |")
+    w(f"| `{onnx_path.name}` | the ONNX export, metadata `emoe.{{contract_hash,model_version,config,scene_names,anchors}}`; "
+      f"contract `{meta.get('emoe.contract_hash', '?')}` |")
+    w("| `emoe-full.pt` | its weights and config (`{\"state_dict\", \"config\"}`): `setup.sh` re-exports from them when the contract hash changes |")
+    w("| `training-metrics.jsonl` | one line per epoch: mean train losses, validation metrics, elapsed time |")
+    w("| `anchors.json`, `anchors.svg` | the K_A = 24 anchors per scene type (k-means of training ground-truth endpoints, section III-D) |\n")
+
+    w("## Network")
+    w(f"`{config_file}`: D = {m.d_model}, {m.num_heads} heads, {m.encoder_layers} encoder and {m.decoder_layers} decoder layers, "
+      f"expert hidden {m.expert_hidden}, FFN hidden {m.ffn_hidden}, {m.fourier_bands} Fourier bands, {m.mixer_blocks} MLP-Mixer "
+      f"block(s), dropout {m.dropout}, SDE state dropout {m.state_dropout} on the contract's ego dropout channels, heads in units "
+      f"of {m.output_scale:g} m. Trajectory head: {head}. Every other size is the contract's: T_H = {m.history_steps}, "
+      f"T_F = {m.future_steps}, N_A = {m.num_agents}, N_S = {m.num_static}, N_M = {m.num_polylines} polylines of "
+      f"{m.polyline_points} points, K_A = {m.num_anchors} modes, {m.num_scenes} scenes. {n['total'] / 1e6:.2f} M parameters "
+      f"({n['active'] / 1e6:.2f} M active per inference), {flops / 1e9:.3f} GFLOPs per inference (counted on the ONNX graph).\n")
+
+    w("## Data")
+    w(f"Dataset manifest `{manifest_path}` (contract `{manifest.get('contract_hash', '?')}`), cut by `build-dataset` with the "
+      "service's own frame builder and tensorizer, split by scenario id:\n")
+    w("| split | samples | scenarios |\n| --- | ---: | ---: |")
+    for s in ("train", "val", "test"):
+        if s in splits:
+            sc = splits[s].get("scenarios")
+            w(f"| {s} | {splits[s]['samples']:,} | {sc if sc is None else format(sc, ',')} |")
+    per = splits.get("train", {}).get("per_scene", {})
+    if per:
+        w("\nTraining samples per scene type (the labeller's, per frame): "
+          + ", ".join(f"{k} {v:,}" for k, v in sorted(per.items(), key=lambda kv: -kv[1])) + ".")
+    w("No real (AV2) data in training; the five real scenarios are evaluation only.\n")
+
+    w("## Training")
+    steps_per_pass = max(1, -(-splits["train"]["samples"] // max(1, tc.get("batch_size", 32))))
+    w(f"`{command}` (config `{config_file}`: {tc.get('epochs')} epochs of "
+      f"{tc.get('max_steps_per_epoch') or steps_per_pass} steps × {tc.get('batch_size')} samples, AdamW lr {tc.get('lr')}, "
+      f"{tc.get('warmup_steps')} warm-up steps then cosine, weight decay {tc.get('weight_decay')}, gradient clip "
+      f"{tc.get('grad_clip')}, seed {tc.get('seed')}, {tc.get('num_threads')} threads)"
+      + (f", warm-started from `{warm}`" if warm else "")
+      + f". {last['step']} steps in {last['elapsed_s'] / 60:.1f} min on the 2-core machine "
+      f"({last['step'] * tc.get('batch_size', 32) / max(last['elapsed_s'], 1e-9):.1f} samples/s including validation). "
+      f"`best.pt` is the epoch with the lowest validation FDE: **epoch {best['epoch']} ({best['step']} steps, "
+      f"{best['step'] * tc.get('batch_size', 32) / splits['train']['samples']:.1f} passes over the training split)**.\n")
+    w("| epoch | steps | " + " | ".join(f"train {t}" for t in TERMS) + " | val ADE (m) | val FDE (m) | minADE (m) | minFDE (m) | miss@2 m | router acc | pred ADE (m) |")
+    w("| ---: | ---: | " + " | ".join("---:" for _ in TERMS) + " | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+    for e in epochs:
+        v = e["val"]
+        ep = f"**{e['epoch']}**" if e is best else str(e["epoch"])
+        vals = [f"{e['train_loss'].get(t, float('nan')):.2f}" for t in TERMS]
+        cols = [f"{v.get(k, float('nan')):.2f}" for k in ("ade_m", "fde_m", "min_ade_m", "min_fde_m")]
+        w(f"| {ep} | {e['step']} | " + " | ".join(vals) + " | " + " | ".join(cols)
+          + f" | {v.get('miss_rate_2m', float('nan')):.3f} | {v.get('router_accuracy', float('nan')):.3f} | {v.get('prediction_ade_m', float('nan')):.2f} |")
+    w(f"\n(validation on the first {best['val'].get('samples', '?')} validation samples; ADE/FDE of the most probable mode, minADE/minFDE of the best of the {m.num_anchors})\n")
+
+    if results:
+        w("## Closed loop (CLS-NR, nuPlan rules, non-reactive agents)")
+        w("| planner | " + " | ".join(f"{k} ({_overall(r).get('log_replay', {}).get('count', '?')} scenarios)" for k, r in results.items()) + " |")
+        w("| --- | " + " | ".join("---:" for _ in results) + " |")
+        planners: list[str] = []
+        for r in results.values():
+            planners += [p for p in _overall(r) if p not in planners]
+        for p in planners:
+            w(f"| {p} | " + " | ".join(f"{_overall(r)[p]['score']:.2f}" if p in _overall(r) else "-" for r in results.values()) + " |")
+        w("\n`emoe_top1` is the most probable mode unchecked (the paper's \"without post-processing\"), `emoe` the basic "
+          "safety post-processor, `emoe_pp` the scoring post-processor. Per scene type and metric: `docs/results/tables.md`.")
+    return "\n".join(out) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m emoe.model_card", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--run", required=True, help="the emoe.train run folder (best.pt, metrics.jsonl)")
+    ap.add_argument("--onnx", required=True, help="the released ONNX export of RUN/best.pt")
+    ap.add_argument("--manifest", required=True, help="the training dataset's manifest.json")
+    ap.add_argument("--config-file", required=True, help="the config file the run was trained with (named in the card)")
+    ap.add_argument("--command", required=True, help="the command that trained it (named in the card)")
+    ap.add_argument("--closed-loop", action="append", default=[], metavar="NAME=JSON", help="eval-planners results (repeatable)")
+    ap.add_argument("--out", required=True)
+    args = ap.parse_args(argv)
+    try:
+        loops = {}
+        for item in args.closed_loop:
+            name, sep, path = item.partition("=")
+            if not sep or not Path(path).is_file():
+                raise ConfigError(f"--closed-loop wants NAME=JSON of an existing file, got {item!r}")
+            loops[name] = Path(path)
+        text = card(Path(args.run), Path(args.onnx), Path(args.manifest), args.config_file, args.command, loops)
+    except (ConfigError, OSError, KeyError, json.JSONDecodeError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    Path(args.out).write_text(text, encoding="utf-8")
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
