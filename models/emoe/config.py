@@ -49,6 +49,10 @@ class ModelConfig:
     # is the curve's analytic speed, so positions, heading and speed are smooth and consistent by
     # construction (degree 9 reproduces the dataset's ground-truth futures within 4 cm at p95)
     trajectory_basis_degree: int = 0
+    # the score head reads, besides each mode's query, the mode's own decoded trajectory (x, y,
+    # heading, speed at 1, 2, ..., 8 s; no gradient into the trajectory): which mode fits is a
+    # question of where and how fast it goes, which the query alone encodes only indirectly
+    score_trajectory_features: bool = False
     # the contract's sizes: None means "take the contract's value"; a value must agree with it
     history_steps: int | None = None  # T_H
     future_steps: int | None = None  # T_F
@@ -110,7 +114,7 @@ class ModelConfig:
             v = getattr(cfg, name)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not 0.0 <= v <= 1.0:
                 raise ConfigError(f"config {name} must be in [0, 1], got {v!r}")
-        for name in ("use_emoe", "use_scene_query", "use_interaction"):
+        for name in ("use_emoe", "use_scene_query", "use_interaction", "score_trajectory_features"):
             if not isinstance(getattr(cfg, name), bool):
                 raise ConfigError(f"config {name} must be true or false, got {getattr(cfg, name)!r}")
         kept = set(range(c.num_channels("ego"))) - set(c.ego_dropout_channels)

@@ -224,7 +224,14 @@ class PlanningDecoder(nn.Module):
             self.curve = None
             self.traj_head = Mlp(d, 2 * d, cfg.future_steps * (traj_channels - 1))  # (cos, sin) from one angle
             self.register_buffer("traj_scale", _head_scale(traj_channels - 1, cos_index, cfg.output_scale), persistent=False)
-        self.score_head = Mlp(d, d, 1)
+        # the trajectory features: every 10th step (1 s apart), (x, y, cos h, sin h, v)
+        self.score_steps = list(range(9, cfg.future_steps, 10)) if cfg.score_trajectory_features else []
+        feat = len(self.score_steps) * traj_channels
+        self.score_head = Mlp(d + feat, d, 1)
+        if feat:
+            unit = torch.ones(traj_channels)
+            unit[[xy_index, xy_index + 1, self.v_index]] = 1.0 / cfg.output_scale  # metres, m/s in the heads' unit
+            self.register_buffer("score_feature_scale", unit, persistent=False)
 
     def mode_queries(self, scene: Tensor) -> Tensor:
         b = scene.shape[0]
@@ -252,7 +259,11 @@ class PlanningDecoder(nn.Module):
         else:
             traj = self.traj_head(q).reshape(b, k, self.cfg.future_steps, self.traj_channels - 1) * self.traj_scale
             traj = _heading_from_angle(traj, self.cos_index)
-        logits = self.score_head(q)[..., 0]  # [B, K] (indexing, not squeeze: no If node in the graph)
+        if self.score_steps:
+            f = (traj[:, :, self.score_steps, :].detach() * self.score_feature_scale).reshape(b, k, -1)
+            logits = self.score_head(torch.cat([q, f], dim=-1))[..., 0]
+        else:
+            logits = self.score_head(q)[..., 0]  # [B, K] (indexing, not squeeze: no If node in the graph)
         return traj, logits, q
 
 

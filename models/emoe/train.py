@@ -219,12 +219,31 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     elif getattr(args, "init_from", None):
         # warm start: another run's weights (anchors included), a fresh optimizer and schedule
         init = torch.load(args.init_from, map_location=device, weights_only=False)
-        if init.get("config") != cfg.to_dict():
-            raise ConfigError(f"{args.init_from} was trained with another config; --init-from needs the same model and loss config")
-        model.load_state_dict(init["state_dict"])
+        fresh: list[str] = []
+        if init.get("config") == cfg.to_dict():
+            model.load_state_dict(init["state_dict"])
+        elif getattr(args, "init_partial", False):
+            # another config: take every tensor whose name and shape match, keep the rest fresh
+            own = model.state_dict()
+            take = {k: v for k, v in init["state_dict"].items() if k in own and own[k].shape == v.shape}
+            fresh = sorted(k for k in own if k not in take)
+            if not take:
+                raise ConfigError(f"{args.init_from}: no tensor fits this model; nothing to start from")
+            model.load_state_dict(take, strict=False)
+            print(f"--init-partial: {len(take)} tensors from {args.init_from}, {len(fresh)} fresh: {', '.join(fresh)}", flush=True)
+        else:
+            raise ConfigError(
+                f"{args.init_from} was trained with another config; --init-from needs the same model and loss config "
+                "(--init-partial takes the tensors that fit)"
+            )
         print(f"initialised from {args.init_from}", flush=True)
         if rank == 0:
             (out_dir / "init_from.txt").write_text(str(Path(args.init_from).resolve()) + "\n")
+            if fresh:
+                (out_dir / "init_fresh.txt").write_text("\n".join(fresh) + "\n")
+            anchors = model.anchors.detach().cpu().numpy()
+            (out_dir / "anchors.json").write_text(json.dumps({"scenes": contract.scenes, "anchors": anchors.round(3).tolist(), "train_counts": train_ds.scene_counts()}))
+            anchors_svg(anchors, contract.scenes, out_dir / "anchors.svg")
     else:
         anchors = kmeans_anchors(train_ds, seed=tc.seed)
         model.set_anchors(torch.from_numpy(anchors))
@@ -301,6 +320,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--device", default="cpu", help="cpu or cuda")
     ap.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
     ap.add_argument("--init-from", help="start from this checkpoint's weights (same config) with a fresh optimizer and schedule")
+    ap.add_argument("--init-partial", action="store_true", help="with --init-from: the checkpoint may have another config; take the tensors whose name and shape fit")
     args = ap.parse_args(argv)
     try:
         result = train(args)

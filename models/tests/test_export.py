@@ -50,7 +50,7 @@ def exported(tmp_path_factory, small_cfg):
     cfg = Config().resolved()
     model = build_model(cfg.model, seed=0)
     out["paper"] = (model, export_model(model, d / "paper.onnx", cfg, seed=0))
-    cfg = Config(model=dataclasses.replace(small_cfg.model, trajectory_basis_degree=9), loss=small_cfg.loss).resolved()
+    cfg = Config(model=dataclasses.replace(small_cfg.model, trajectory_basis_degree=9, score_trajectory_features=True), loss=small_cfg.loss).resolved()
     model = build_model(cfg.model, seed=12)
     out["curve"] = (model, export_model(model, d / "curve.onnx", cfg, seed=12))
     return out

@@ -144,6 +144,16 @@ def test_curve_head_trains_and_its_card_is_written_from_the_run(tmp_path: Path) 
     best = min(rows, key=lambda r: r["val"]["fde_m"])
     assert f"| **{best['epoch']}** | {best['step']} |" in text
     assert sum(1 for line in text.splitlines() if line.startswith("| ") and line.split("|")[1].strip().strip("*").isdigit()) == len(rows)
+    # a warm start into a config whose score head also reads the trajectories: --init-partial
+    # takes every tensor that fits and names the fresh ones; without it the run is refused
+    cfg2 = tmp_path / "curve-score.json"
+    cfg2.write_text(json.dumps({"model": dataclasses.asdict(small_model_config(trajectory_basis_degree=9, score_trajectory_features=True))}))
+    base = ["--data", str(data), "--config", str(cfg2), "--preset", "smoke", "--init-from", str(run / "best.pt")]
+    assert train_main(base + ["--out", str(tmp_path / "refused")]) == 2
+    assert train_main(base + ["--out", str(tmp_path / "warm"), "--init-partial"]) == 0
+    fresh = (tmp_path / "warm" / "init_fresh.txt").read_text().split()
+    assert fresh == ["planner.score_head.0.weight"]
+    assert (tmp_path / "warm" / "anchors.json").is_file()
     # a run folder without metrics is a clear error, not a card
     (run / "metrics.jsonl").unlink()
     assert card_main(["--run", str(run), "--onnx", str(onnx_path), "--manifest", str(data / "manifest.json"),
