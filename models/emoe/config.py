@@ -161,11 +161,18 @@ class LossConfig:
     collision_agents: int = 8  # agents paired in L_col, nearest first (0: all); see losses.py
     interaction_agent_weight: float = 2.0  # collision/prediction weight of agents labelled 1 or 2
     order_weight: float = 1.0  # weight of the overtake/yield ordering term inside L_col
+    # which mode L_reg trains and L_cls targets: "nearest" (the mode whose trajectory is nearest
+    # the ground truth, winner takes all) or "anchor" (the mode whose anchor G[scene, k] is
+    # nearest the ground truth's endpoint, as intention-point planners assign: a target that is
+    # a function of the scene, not of the moving regression outputs)
+    mode_assignment: str = "nearest"
 
     def validate(self) -> "LossConfig":
+        if self.mode_assignment not in ("nearest", "anchor"):
+            raise ConfigError(f"loss config mode_assignment must be 'nearest' or 'anchor', got {self.mode_assignment!r}")
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
-            if v is None and f.name == "ego_rear_overhang_m":
+            if (v is None and f.name == "ego_rear_overhang_m") or f.name == "mode_assignment":
                 continue
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise ConfigError(f"loss config {f.name} must be a number, got {v!r}")

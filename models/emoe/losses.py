@@ -14,10 +14,12 @@ Readings of the paper made explicit here:
   otherwise, with t the future step index 1..T_F (t = 1 is 0.1 s ahead) and k_R = 0.02. A sample
   without an interval ((0, 0)) has ``W_t = exp(-k_R t)`` everywhere. The ``no_interaction``
   ablation uses uniform weights ``W_t = 1``.
-- L_reg: L1 over the trajectory channels (x, y, cos h, sin h, v) of the mode nearest the ground
-  truth (smallest mean L2 position error over valid steps), ``sum_t W_t |.|_1 / sum_t W_t`` over
+- L_reg: L1 over the trajectory channels (x, y, cos h, sin h, v) of the assigned mode: with
+  ``mode_assignment = "nearest"`` the mode nearest the ground truth (smallest mean L2 position
+  error over valid steps), with ``"anchor"`` the mode whose anchor is nearest the ground truth's
+  endpoint; ``sum_t W_t |.|_1 / sum_t W_t`` over
   valid steps.
-- L_cls: cross-entropy of the mode scores towards that nearest mode.
+- L_cls: cross-entropy of the mode scores towards that assigned mode.
 - L_col: every mode's ego footprint (``ego_circles`` circles along the heading, covering the box
   ``ego_rear_overhang_m`` behind the reference point (default: half the ego's length, since
   the feeds' ego reference point is its box centre), sized by the ego's length/width input) against
@@ -80,6 +82,15 @@ def nearest_mode(traj_xy: Tensor, gt_xy: Tensor, mask: Tensor) -> Tensor:
     return ((d * m).sum(-1) / m.sum(-1).clamp(min=1.0)).argmin(dim=-1)
 
 
+def nearest_anchor(anchors: Tensor, gt_xy: Tensor, mask: Tensor) -> Tensor:
+    """Index of the anchor (``[B, K, 2]``, the routed scene's G) nearest the ground truth's last
+    valid position (``gt_xy [B, T, 2]``, ``mask [B, T]``)."""
+    t = gt_xy.shape[1]
+    last = (mask.to(torch.float32) * torch.arange(1, t + 1, device=gt_xy.device)).argmax(-1)  # [B]
+    end = gt_xy[torch.arange(gt_xy.shape[0], device=gt_xy.device), last]  # [B, 2]
+    return (anchors.to(end.dtype) - end[:, None]).norm(dim=-1).argmin(dim=-1)
+
+
 def box_circles(xy: Tensor, cos_h: Tensor, sin_h: Tensor, length: Tensor, width: Tensor, n: int, back: Tensor) -> tuple[Tensor, Tensor]:
     """Centres ``[..., n, 2]`` and radius ``[...]`` of n circles covering a box of ``length`` x
     ``width`` whose rear edge is ``back`` behind ``xy`` along the heading."""
@@ -122,7 +133,10 @@ def compute_losses(
     w_valid = w_t * ego_mask.to(w_t.dtype)
 
     ix = c.channel("model_traj", "x")
-    best = nearest_mode(traj[..., ix : ix + 2], gt_ego[..., ix : ix + 2], ego_mask)
+    if cfg.mode_assignment == "anchor":
+        best = nearest_anchor(out["mode_anchors"], gt_ego[..., ix : ix + 2], ego_mask)
+    else:
+        best = nearest_mode(traj[..., ix : ix + 2], gt_ego[..., ix : ix + 2], ego_mask)
     best_traj = traj[torch.arange(b, device=traj.device), best]  # [B, T, 5]
     l1 = (best_traj - gt_ego).abs().sum(-1)  # [B, T]
     reg = ((l1 * w_valid).sum(-1) / w_valid.sum(-1).clamp(min=1e-6)).mean()

@@ -139,6 +139,7 @@ class EMoEPlanner(nn.Module):
             "mode_logits": mode_logits,
             "scene_logits": scene_logits,
             "scene_index": scene,
+            "mode_anchors": self.planner.anchors.index_select(0, scene),  # [B, K, 2]
         }
 
 

@@ -5,7 +5,9 @@ import math
 import pytest
 import torch
 
-from emoe.config import LossConfig
+import dataclasses
+
+from emoe.config import ConfigError, LossConfig
 from emoe.losses import compute_losses, step_weights
 
 
@@ -102,6 +104,24 @@ def test_nearest_mode_is_selected(contract):
     # L1 of mode 1 is 0.5 (y) at every step
     assert loss["regression"].item() == pytest.approx(0.5, rel=1e-5)
     assert loss["classification"].item() == pytest.approx(-math.log(0.75), rel=1e-5)
+
+
+def test_anchor_assignment_targets_the_anchor_nearest_the_endpoint(contract):
+    """With mode_assignment = "anchor" the assigned mode is the one whose anchor lies nearest the
+    ground truth's endpoint (4, 0), even where the other mode's trajectory is nearer."""
+    out, inputs, targets = _case(contract, mode0_dx=torch.arange(1.0, T + 1) + 2.0, mode1_dy=0.5)
+    out["mode_anchors"] = torch.tensor([[[4.5, 0.0], [20.0, 5.0]]])
+    cfg = dataclasses.replace(CFG, mode_assignment="anchor")
+    loss = compute_losses(out, inputs, targets, cfg, contract=contract)
+    assert int(loss["best_mode"][0]) == 0
+    assert loss["regression"].item() == pytest.approx(2.0, rel=1e-5)  # mode 0 is 2 m off in x
+    assert loss["classification"].item() == pytest.approx(math.log(4.0), rel=1e-5)
+    # the endpoint is the last valid step: with steps 3-4 invalid it is (2, 0), nearer anchor 1 now
+    out["mode_anchors"] = torch.tensor([[[4.5, 0.0], [2.0, 0.2]]])
+    targets["gt_ego_future_mask"] = torch.tensor([[1, 1, 0, 0]], dtype=torch.uint8)
+    assert int(compute_losses(out, inputs, targets, cfg, contract=contract)["best_mode"][0]) == 1
+    with pytest.raises(ConfigError, match="mode_assignment"):
+        dataclasses.replace(CFG, mode_assignment="closest").validate()
 
 
 def test_collision_penetration(contract):
