@@ -4,8 +4,8 @@
 #   bash scripts/results.sh [all | ablations | main | tables]
 #
 # Environment (defaults): RUNS=/work/runs (scripts/train-cpu.sh's cpu-<variant>/ folders, plus
-# curve-full/ from scripts/train-deploy.sh), DEPLOY (the run that becomes the default model:
-# RUNS/curve-full, else RUNS/cpu-full-long, else RUNS/cpu-full), DATA=/work/data (ds2/:
+# curve-full/ and curve-anchor/ from scripts/train-deploy.sh), DEPLOY (the run that becomes the
+# default model: the first of RUNS/curve-anchor, curve-full, cpu-full-long, cpu-full that exists), DATA=/work/data (ds2/:
 # the training shards, whose test split gives the open-loop columns; test-scen/: the closed-loop
 # test set, scenario-gen --count 700 --seed 5000000 --cap-per-type 100, made here when missing),
 # COUNT=140 (first test scenarios driven for Tables II-IV: 20 per family), ABLATION_COUNT=70.
@@ -30,7 +30,7 @@ cd "$root"
 source "$root/scripts/env.sh"
 deploy="${DEPLOY:-}"
 if [ -z "$deploy" ]; then
-  for d in "$runs/curve-full" "$runs/cpu-full-long" "$runs/cpu-full"; do
+  for d in "$runs/curve-anchor" "$runs/curve-full" "$runs/cpu-full-long" "$runs/cpu-full"; do
     [ -f "$d/best.pt" ] && { deploy="$d"; break; }
   done
 fi
@@ -98,7 +98,13 @@ PY
     --planners log_replay,idm,pdm_closed,emoe_top1,emoe,emoe_pp --model "$rel/emoe.onnx" --threads 2 \
     --render-dir docs/results/renders --render-per-type 1 --render-planners pdm_closed,emoe_top1 \
     --title "$(gen_title "$count")" --model-note "$note"
-  cfg_file="${DEPLOY_CONFIG:-models/configs/cpu-curve.json}"
+  case "$(basename "$deploy")" in
+    curve-anchor) default_cfg=models/configs/cpu-curve-anchor.json ;;
+    curve-full) default_cfg=models/configs/cpu-curve.json ;;
+    cpu-full-long) default_cfg=models/configs/cpu-continue.json ;;
+    *) default_cfg=models/configs/cpu.json ;;
+  esac
+  cfg_file="${DEPLOY_CONFIG:-$default_cfg}"
   cmd="${DEPLOY_COMMAND:-bash scripts/train-deploy.sh}"
   (cd models && python -m emoe.model_card --run "$deploy" --onnx "$rel/emoe.onnx" --manifest "$data/ds2/manifest.json" \
     --config-file "$cfg_file" --command "$cmd" \

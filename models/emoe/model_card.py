@@ -40,6 +40,15 @@ def _epochs(run: Path) -> list[dict[str, Any]]:
     return rows
 
 
+def _stage(run: Path) -> str:
+    """What the run a warm start came from took: steps and minutes, from its metrics."""
+    try:
+        last = _epochs(run)[-1]
+    except ConfigError:
+        return ""
+    return f" (that run: {last['step']} steps in {last['elapsed_s'] / 60:.1f} min)"
+
+
 def _overall(result: dict[str, Any]) -> dict[str, dict[str, Any]]:
     return {r["planner"]: r for r in result["summary"]["rows"] if r["scene_type"] == "overall"}
 
@@ -125,7 +134,7 @@ def card(run: Path, onnx_path: Path, manifest_path: Path, config_file: str, comm
       f"{tc.get('max_steps_per_epoch') or steps_per_pass} steps × {tc.get('batch_size')} samples, AdamW lr {tc.get('lr')}, "
       f"{tc.get('warmup_steps')} warm-up steps then cosine, weight decay {tc.get('weight_decay')}, gradient clip "
       f"{tc.get('grad_clip')}, seed {tc.get('seed')}, {tc.get('num_threads')} threads)"
-      + (f", warm-started from `{warm}`" if warm else "")
+      + (f", warm-started from `{warm}`{_stage(Path(warm).parent)}" if warm else "")
       + f". {last['step']} steps in {last['elapsed_s'] / 60:.1f} min on the 2-core machine "
       f"({last['step'] * tc.get('batch_size', 32) / max(last['elapsed_s'], 1e-9):.1f} samples/s including validation). "
       f"`best.pt` is the epoch with the lowest validation FDE: **epoch {best['epoch']} ({best['step']} steps, "
