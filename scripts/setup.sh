@@ -52,9 +52,12 @@ done
 # The default model: the trained release (models/release/emoe.onnx, committed) copied to
 # models/build/emoe.onnx, where hot-swap may rename over it. When the contract changed since the
 # release was exported, it is re-exported from the committed weights (models/release/emoe-full.pt).
+# A build copy that differs from a current release (a new release was committed) is replaced too.
 model="$root/models/build/emoe.onnx"
-if stale_or_missing "$model"; then
-  if ! stale_or_missing "$root/models/release/emoe.onnx"; then
+release_current=0
+stale_or_missing "$root/models/release/emoe.onnx" || release_current=1
+if stale_or_missing "$model" || { [ "$release_current" = 1 ] && ! cmp -s "$root/models/release/emoe.onnx" "$model"; }; then
+  if [ "$release_current" = 1 ]; then
     echo "setup: installing the trained model models/release/emoe.onnx as $model"
     cp "$root/models/release/emoe.onnx" "$model.tmp" && mv "$model.tmp" "$model"
   else
