@@ -139,6 +139,13 @@ def table_v(ablations: dict[str, dict], open_loop: dict | None) -> str:
             else "- | - | - | - | - | - | - | - | -"
         )
         out.append(f"| {VARIANT_NAMES.get(variant, variant)} | {cl} | {ol} |")
+    # runs that are not one of the equal-budget variants (the deployed model): open loop only
+    for name, o in runs.items():
+        if name.startswith("cpu-") and name[len("cpu-"):] in VARIANT_NAMES:
+            continue
+        out.append(
+            f"| *{name}: the deployed model, another head and budget (not an ablation)* | Table II | - | - | - | {o['ade_m']:.3f} | {o['fde_m']:.3f} | {o.get('min_ade_m', float('nan')):.3f} | {o.get('min_fde_m', float('nan')):.3f} | {o['miss_rate_2m']:.3f} | {o['router_accuracy']:.3f} | {o['prediction_ade_m']:.3f} | {o.get('checkpoint_epoch', '-')} of {o.get('epochs', '-')} / {o.get('checkpoint_steps', '-')} | {o.get('train_elapsed_s', 0) / 60:.0f} |"
+        )
     if open_loop:
         out += ["", f"Open-loop columns: the most probable mode (ADE, FDE, miss rate) and the best of the 24 modes (minADE, minFDE) of each run's best.pt (the epoch with the lowest validation FDE) on the dataset's {open_loop['split']} split ({open_loop['samples']} samples, `python -m emoe.evaluate`)."]
     return "\n".join(out)
