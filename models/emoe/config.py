@@ -215,6 +215,10 @@ class Config:
             raise ConfigError(f"config file {p} not found") from e
         except json.JSONDecodeError as e:
             raise ConfigError(f"config file {p} is not valid JSON: {e}") from e
+        if isinstance(d, dict):
+            # a training config file (models/configs/*.json) may carry emoe.train's "train"
+            # section; the network and losses are the rest
+            d = {k: v for k, v in d.items() if k != "train"}
         return Config.from_dict(d, str(p))
 
     def resolved(self, contract: Contract | None = None) -> "Config":

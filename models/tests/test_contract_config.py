@@ -73,3 +73,11 @@ def test_n_a_mismatch_refused_at_export(tmp_path, capsys):
     assert rc == 2
     assert "N_A = 48" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_a_training_config_file_loads_as_its_network_and_losses():
+    from pathlib import Path
+
+    cfg = Config.load(Path(__file__).resolve().parents[1] / "configs" / "cpu-curve-anchor.json")
+    assert cfg.model.d_model == 64 and cfg.model.trajectory_basis_degree == 9
+    assert cfg.loss.mode_assignment == "anchor"
