@@ -46,12 +46,15 @@ if [ ! -d "$data/test-scen" ]; then
 fi
 # which checkpoint best.pt is: the epoch with the lowest validation FDE (emoe.train keeps it)
 steps_of() {
-  python - "$1/metrics.jsonl" <<'PY'
-import json, sys
-rows = [json.loads(x) for x in open(sys.argv[1]) if x.strip()]
-best = min(rows, key=lambda r: r["val"]["fde_m"])
+  (cd "$root/models" && python - "$1" <<'PY'
+import sys
+from pathlib import Path
+from emoe.evaluate import best_epoch, load_metrics
+rows = load_metrics(Path(sys.argv[1]))
+best = best_epoch(rows)
 print(f"epoch {best['epoch']} of {rows[-1]['epoch']} ({best['step']} steps of 32, the lowest validation FDE)")
 PY
+  )
 }
 gen_title() { echo "Closed-loop CLS-NR on the generated test set (first $1 of scenario-gen generate --count 700 --seed 5000000 --cap-per-type 100)"; }
 mkdir -p models/build models/release docs/results/ablations

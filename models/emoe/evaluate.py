@@ -42,14 +42,24 @@ def load_run(run: Path, contract) -> tuple[torch.nn.Module, Config, Path]:
     return model, cfg, path
 
 
+def load_metrics(run: Path) -> list[dict[str, Any]]:
+    """The run's ``metrics.jsonl``, one dict per epoch (empty when there is none yet)."""
+    path = run / "metrics.jsonl"
+    lines = path.read_text(encoding="utf-8").splitlines() if path.is_file() else []
+    return [json.loads(x) for x in lines if x.strip()]
+
+
+def best_epoch(epochs: list[dict[str, Any]]) -> dict[str, Any]:
+    """The epoch ``best.pt`` holds: the lowest validation FDE (emoe.train keeps it)."""
+    return min(epochs, key=lambda e: e["val"].get("fde_m", float("inf")))
+
+
 def run_history(run: Path) -> dict[str, Any]:
-    lines = (run / "metrics.jsonl").read_text(encoding="utf-8").splitlines() if (run / "metrics.jsonl").is_file() else []
-    epochs = [json.loads(x) for x in lines if x.strip()]
+    epochs = load_metrics(run)
     if not epochs:
         return {}
     last = epochs[-1]
-    # best.pt is the epoch with the lowest validation FDE (emoe.train keeps it)
-    best = min(epochs, key=lambda e: e["val"].get("fde_m", float("inf")))
+    best = best_epoch(epochs)
     return {
         "epochs": last["epoch"],
         "steps": last["step"],

@@ -22,21 +22,18 @@ from typing import Any
 import onnx
 import torch
 
-from .config import Config, ConfigError
+from .config import ConfigError
 from .contract import load_contract
 from .efficiency import count_flops, params
-from .model import build_model
+from .evaluate import best_epoch, load_metrics, load_run
 
 TERMS = ("total", "regression", "classification", "collision", "prediction", "router")
 
 
 def _epochs(run: Path) -> list[dict[str, Any]]:
-    path = run / "metrics.jsonl"
-    if not path.is_file():
-        raise ConfigError(f"{path} missing: is {run} an emoe.train run folder?")
-    rows = [json.loads(x) for x in path.read_text(encoding="utf-8").splitlines() if x.strip()]
+    rows = load_metrics(run)
     if not rows:
-        raise ConfigError(f"{path} has no epochs")
+        raise ConfigError(f"{run / 'metrics.jsonl'} missing or empty: is {run} an emoe.train run folder?")
     return rows
 
 
@@ -55,25 +52,21 @@ def _overall(result: dict[str, Any]) -> dict[str, dict[str, Any]]:
 
 def card(run: Path, onnx_path: Path, manifest_path: Path, config_file: str, command: str, closed_loop: dict[str, Path]) -> str:
     contract = load_contract()
-    ckpt_path = run / "best.pt"
-    ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=False)
-    cfg = Config.from_dict(ckpt["config"], str(ckpt_path)).resolved(contract)
+    model, cfg, ckpt_path = load_run(run, contract)
     m = cfg.model
-    model = build_model(m, seed=0, contract=contract)
-    model.load_state_dict(ckpt["state_dict"])
     n = params(model)
     flops = count_flops(onnx_path)["flops"]
     meta = {p.key: p.value for p in onnx.load(str(onnx_path), load_external_data=False).metadata_props}
     version = meta.get("emoe.model_version", "?")
     manifest = json.loads(manifest_path.read_text(encoding="utf-8"))
     splits = manifest["splits"]
-    tc = ckpt.get("train_config") or {}
-    if not tc and (run / "last.pt").is_file():  # best.pt keeps weights and config only
-        tc = torch.load(run / "last.pt", map_location="cpu", weights_only=False).get("train_config") or {}
+    # best.pt keeps weights and config only; last.pt (emoe.train's resume point) the train config too
+    last_pt = run / "last.pt"
+    tc = (torch.load(last_pt, map_location="cpu", weights_only=False).get("train_config") or {}) if last_pt.is_file() else {}
     if not tc:
-        raise ConfigError(f"{run}: neither best.pt nor last.pt records the train config")
+        raise ConfigError(f"{run}: no last.pt with the train config")
     epochs = _epochs(run)
-    best = min(epochs, key=lambda e: e["val"].get("fde_m", float("inf")))
+    best = best_epoch(epochs)
     last = epochs[-1]
     warm = (run / "init_from.txt").read_text().strip() if (run / "init_from.txt").is_file() else None
     results = {name: json.loads(Path(p).read_text(encoding="utf-8")) for name, p in closed_loop.items()}

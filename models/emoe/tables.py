@@ -118,6 +118,21 @@ def table_iv(gen: dict, train_counts: dict[str, int], planners: list[str]) -> st
     return "\n".join(out)
 
 
+def _ablation_variant(run_name: str) -> str | None:
+    """The variant of one of scripts/train-cpu.sh's equal-budget runs (``cpu-<variant>``), else None."""
+    v = run_name[len("cpu-"):] if run_name.startswith("cpu-") else None
+    return v if v in VARIANT_NAMES else None
+
+
+def _open_loop_cols(o: dict[str, Any]) -> str:
+    """Table V's open-loop columns of one emoe.evaluate run entry."""
+    return (
+        f"{o['ade_m']:.3f} | {o['fde_m']:.3f} | {o.get('min_ade_m', float('nan')):.3f} | {o.get('min_fde_m', float('nan')):.3f} | "
+        f"{o['miss_rate_2m']:.3f} | {o['router_accuracy']:.3f} | {o['prediction_ade_m']:.3f} | "
+        f"{o.get('checkpoint_epoch', '-')} of {o.get('epochs', '-')} / {o.get('checkpoint_steps', '-')} | {o.get('train_elapsed_s', 0) / 60:.0f}"
+    )
+
+
 def table_v(ablations: dict[str, dict], open_loop: dict | None) -> str:
     out = [
         "## Table V: ablations (same data, same budget; closed loop without post-processing)",
@@ -128,24 +143,21 @@ def table_v(ablations: dict[str, dict], open_loop: dict | None) -> str:
     runs = (open_loop or {}).get("runs", {})
     # the equal-budget runs are scripts/train-cpu.sh's cpu-<variant> folders
     by_variant = {v.get("variant"): v for v in runs.values()}
-    by_variant.update({name[len("cpu-"):]: v for name, v in runs.items() if name.startswith("cpu-") and name[len("cpu-"):] in VARIANT_NAMES})
+    by_variant.update({_ablation_variant(name): v for name, v in runs.items() if _ablation_variant(name)})
     for variant, result in ablations.items():
         r = _rows(result).get((ABLATION_PLANNER, "overall"))
         o = by_variant.get(variant, {})
         cl = f"{r['score']:.2f} | {r['no_at_fault_collisions']:.1f} | {r['drivable_area_compliance']:.1f} | {r['progress']:.1f}" if r else "- | - | - | -"
         ol = (
-            f"{o['ade_m']:.3f} | {o['fde_m']:.3f} | {o.get('min_ade_m', float('nan')):.3f} | {o.get('min_fde_m', float('nan')):.3f} | {o['miss_rate_2m']:.3f} | {o['router_accuracy']:.3f} | {o['prediction_ade_m']:.3f} | {o.get('checkpoint_epoch', '-')} of {o.get('epochs', '-')} / {o.get('checkpoint_steps', '-')} | {o.get('train_elapsed_s', 0) / 60:.0f}"
+            _open_loop_cols(o)
             if o
             else "- | - | - | - | - | - | - | - | -"
         )
         out.append(f"| {VARIANT_NAMES.get(variant, variant)} | {cl} | {ol} |")
     # runs that are not one of the equal-budget variants (the deployed model): open loop only
     for name, o in runs.items():
-        if name.startswith("cpu-") and name[len("cpu-"):] in VARIANT_NAMES:
-            continue
-        out.append(
-            f"| *{name}: the deployed model, another head and budget (not an ablation)* | Table II | - | - | - | {o['ade_m']:.3f} | {o['fde_m']:.3f} | {o.get('min_ade_m', float('nan')):.3f} | {o.get('min_fde_m', float('nan')):.3f} | {o['miss_rate_2m']:.3f} | {o['router_accuracy']:.3f} | {o['prediction_ade_m']:.3f} | {o.get('checkpoint_epoch', '-')} of {o.get('epochs', '-')} / {o.get('checkpoint_steps', '-')} | {o.get('train_elapsed_s', 0) / 60:.0f} |"
-        )
+        if not _ablation_variant(name):
+            out.append(f"| *{name}: the deployed model, another head and budget (not an ablation)* | Table II | - | - | - | {_open_loop_cols(o)} |")
     if open_loop:
         out += ["", f"Open-loop columns: the most probable mode (ADE, FDE, miss rate) and the best of the 24 modes (minADE, minFDE) of each run's best.pt (the epoch with the lowest validation FDE) on the dataset's {open_loop['split']} split ({open_loop['samples']} samples, `python -m emoe.evaluate`)."]
     return "\n".join(out)

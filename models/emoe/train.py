@@ -178,6 +178,12 @@ def _progress(epoch: int, step: int, steps: int, losses: dict[str, float], lr: f
     return f"epoch {epoch} [{bar}] {step}/{steps} {terms} lr={lr:.2e} {rate:.1f} samples/s"
 
 
+def _write_anchors(out_dir: Path, anchors: np.ndarray, contract, train_ds: ShardDataset) -> None:
+    """The run's G (``[N_SCENE, K_A, 2]``) as ``anchors.json`` (with the training counts) and a plot."""
+    (out_dir / "anchors.json").write_text(json.dumps({"scenes": contract.scenes, "anchors": anchors.round(3).tolist(), "train_counts": train_ds.scene_counts()}))
+    anchors_svg(anchors, contract.scenes, out_dir / "anchors.svg")
+
+
 def train(args: argparse.Namespace) -> dict[str, Any]:
     cfg, tc = load_config(args.config, args.preset)
     if getattr(args, "variant", None):
@@ -241,15 +247,12 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             (out_dir / "init_from.txt").write_text(str(Path(args.init_from).resolve()) + "\n")
             if fresh:
                 (out_dir / "init_fresh.txt").write_text("\n".join(fresh) + "\n")
-            anchors = model.anchors.detach().cpu().numpy()
-            (out_dir / "anchors.json").write_text(json.dumps({"scenes": contract.scenes, "anchors": anchors.round(3).tolist(), "train_counts": train_ds.scene_counts()}))
-            anchors_svg(anchors, contract.scenes, out_dir / "anchors.svg")
+            _write_anchors(out_dir, model.anchors.detach().cpu().numpy(), contract, train_ds)
     else:
         anchors = kmeans_anchors(train_ds, seed=tc.seed)
         model.set_anchors(torch.from_numpy(anchors))
         if rank == 0:
-            (out_dir / "anchors.json").write_text(json.dumps({"scenes": contract.scenes, "anchors": anchors.round(3).tolist(), "train_counts": train_ds.scene_counts()}))
-            anchors_svg(anchors, contract.scenes, out_dir / "anchors.svg")
+            _write_anchors(out_dir, anchors, contract, train_ds)
 
     net: torch.nn.Module = model
     if world > 1:
