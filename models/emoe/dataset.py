@@ -56,29 +56,57 @@ class Shard:
 
 
 def targets_from_stored(stored: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """The loss's targets from the builder's tensors. The sample's interaction interval
-    (eqs. 8-9) is the union of the interacting agents' intervals: (min t_in, max t_out) over
-    agents with an overtake/yield label, in future steps 1..T_F; (0, 0) where none."""
-    steps, kind = stored["interaction_steps"], stored["interaction_kind"]
-    inter = kind > 0
-    big = np.iinfo(np.int32).max
-    t_in = np.where(inter, steps[..., 0], big).min(axis=-1)
-    t_out = np.where(inter, steps[..., 1], 0).max(axis=-1)
-    none = ~inter.any(axis=-1)
-    interval = np.stack([np.where(none, 0, t_in), np.where(none, 0, t_out)], axis=-1).astype(np.int64)
-    return {
-        "gt_ego_future": stored["ego_future"],
-        "gt_ego_future_mask": stored["ego_future_mask"],
-        "gt_agent_future": np.ascontiguousarray(stored["agent_futures"][..., :3]),
-        "gt_agent_future_mask": stored["agent_futures_mask"],
-        "scene_label": stored["scene_label"],
-        "interaction_interval": interval,
-        "interaction_labels": kind,
-    }
+    """The loss's targets from the builder's tensors (all of them in memory)."""
+    out = _targets_from_small(stored)
+    out["gt_agent_future"] = np.ascontiguousarray(stored["agent_futures"][..., :3])
+    out["gt_agent_future_mask"] = stored["agent_futures_mask"]
+    return out
+
+
+# per-sample tensors at most this many bytes are read into memory; larger ones stay
+# memory-mapped in their shard files (a 100k-sample set is ~17 GB, more than the machine's RAM)
+IN_MEMORY_MAX_BYTES = 8192
+_ST_DTYPES = {"F32": "float32", "F64": "float64", "U8": "uint8", "I32": "int32", "I64": "int64", "U64": "uint64", "U32": "uint32", "BOOL": "bool"}
+
+
+def _shard_arrays(path: Path) -> tuple[dict[str, str], dict[str, np.ndarray]]:
+    """(metadata, name -> read-only memory-mapped array) of one safetensors file, parsed from
+    its header (8-byte little-endian length, JSON, then the data; tensors are contiguous)."""
+    with open(path, "rb") as f:
+        head = f.read(8)
+        if len(head) != 8:
+            raise DatasetError(f"{path}: not a safetensors file (shorter than its header length)")
+        n = int.from_bytes(head, "little")
+        if n <= 0 or n > 100_000_000:
+            raise DatasetError(f"{path}: not a safetensors file (header length {n})")
+        try:
+            header = json.loads(f.read(n))
+        except json.JSONDecodeError as e:
+            raise DatasetError(f"{path}: safetensors header is not JSON: {e}") from e
+    size = path.stat().st_size
+    meta = header.pop("__metadata__", None) or {}
+    arrays: dict[str, np.ndarray] = {}
+    for name, spec in header.items():
+        try:
+            dtype = np.dtype(_ST_DTYPES[spec["dtype"]])
+            shape = tuple(int(x) for x in spec["shape"])
+            lo, hi = (int(x) for x in spec["data_offsets"])
+        except (KeyError, TypeError, ValueError) as e:
+            raise DatasetError(f"{path}: bad header entry for {name!r}: {e}") from e
+        count = int(np.prod(shape)) if shape else 1
+        if hi - lo != count * dtype.itemsize or 8 + n + hi > size:
+            raise DatasetError(f"{path}: tensor {name!r} has {hi - lo} bytes for shape {list(shape)} {dtype} (or runs past the file's end)")
+        if count == 0:
+            arrays[name] = np.zeros(shape, dtype=dtype)
+        else:
+            arrays[name] = np.memmap(path, dtype=dtype, mode="r", offset=8 + n + lo, shape=shape)
+    return meta, arrays
 
 
 class ShardDataset:
-    """All samples of one split, read from the builder's safetensors shards into memory."""
+    """All samples of one split from the builder's safetensors shards: the small per-sample
+    tensors in memory, the large ones (agents, map points, agent futures) memory-mapped and
+    gathered per batch, so a dataset larger than the machine's memory trains."""
 
     def __init__(self, root: str | Path, split: str, contract: Contract | None = None):
         self.contract = c = contract or load_contract()
@@ -103,37 +131,38 @@ class ShardDataset:
         self.split = split
         expect = {s.name: (s.dtype, tuple(s.shape)) for s in c.model_inputs}
         expect.update({k: (d, f(c)) for k, (d, f) in STORED.items()})
-        parts: dict[str, list[np.ndarray]] = {n: [] for n in expect}
+        self._big = {n for n, (d, shape) in expect.items() if np.dtype(d).itemsize * int(np.prod(shape)) > IN_MEMORY_MAX_BYTES}
+        small_parts: dict[str, list[np.ndarray]] = {n: [] for n in expect if n not in self._big}
+        self._mapped: list[dict[str, np.ndarray]] = []
         self.shards: list[Shard] = []
         for name in files:
             path = self.root / name
             if not path.is_file():
                 raise DatasetError(f"{manifest_path}: shard {path} is missing")
-            try:
-                with safe_open(str(path), framework="numpy") as f:
-                    meta = f.metadata() or {}
-                    if meta.get("contract_hash") != c.contract_hash:
-                        raise DatasetError(f"{path}: contract_hash {meta.get('contract_hash')} != {c.contract_hash}")
-                    count = None
-                    for n, (dtype, shape) in expect.items():
-                        if n not in f.keys():
-                            raise DatasetError(f"{path}: tensor {n!r} missing")
-                        arr = f.get_tensor(n)
-                        if str(arr.dtype) != dtype or tuple(arr.shape[1:]) != shape:
-                            raise DatasetError(f"{path}: {n} is {arr.dtype}{list(arr.shape)}, expected {dtype}[S, {', '.join(map(str, shape))}]")
-                        if count is None:
-                            count = arr.shape[0]
-                        elif arr.shape[0] != count:
-                            raise DatasetError(f"{path}: {n} has {arr.shape[0]} samples, other tensors {count}")
-                        parts[n].append(arr)
-            except DatasetError:
-                raise
-            except Exception as e:  # noqa: BLE001 - safetensors raises several kinds on a bad file
-                raise DatasetError(f"{path}: cannot read shard: {e}") from e
+            meta, arrays = _shard_arrays(path)
+            if meta.get("contract_hash") != c.contract_hash:
+                raise DatasetError(f"{path}: contract_hash {meta.get('contract_hash')} != {c.contract_hash}")
+            count = None
+            for n, (dtype, shape) in expect.items():
+                if n not in arrays:
+                    raise DatasetError(f"{path}: tensor {n!r} missing")
+                arr = arrays[n]
+                if str(arr.dtype) != dtype or tuple(arr.shape[1:]) != shape:
+                    raise DatasetError(f"{path}: {n} is {arr.dtype}{list(arr.shape)}, expected {dtype}[S, {', '.join(map(str, shape))}]")
+                if count is None:
+                    count = arr.shape[0]
+                elif arr.shape[0] != count:
+                    raise DatasetError(f"{path}: {n} has {arr.shape[0]} samples, other tensors {count}")
+                if n in small_parts:
+                    small_parts[n].append(np.array(arr))
+            self._mapped.append({n: arrays[n] for n in self._big})
             self.shards.append(Shard(path, int(count or 0)))
-        stored = {n: (np.concatenate(v) if v else np.zeros((0, *expect[n][1]), dtype=expect[n][0])) for n, v in parts.items()}
-        self.data = {s.name: stored[s.name] for s in c.model_inputs}
-        self.data.update(targets_from_stored(stored))
+        self._starts = np.cumsum([0] + [s.count for s in self.shards])
+        small = {n: (np.concatenate(v) if v else np.zeros((0, *expect[n][1]), dtype=expect[n][0])) for n, v in small_parts.items()}
+        # the small stored tensors and the targets derived from them, in memory
+        self.data = {n: small[n] for n in small if n in {s.name for s in c.model_inputs}}
+        self.data.update(_targets_from_small(small))
+        self._small = small
         labels = self.data["scene_label"]
         if len(labels) and (labels.min() < 0 or labels.max() >= c.cap("N_SCENE")):
             raise DatasetError(f"{self.root} {split}: scene_label outside 0..{c.cap('N_SCENE') - 1}")
@@ -141,14 +170,58 @@ class ShardDataset:
     def __len__(self) -> int:
         return int(self.data["scene_label"].shape[0])
 
+    def _gather(self, name: str, index: np.ndarray) -> np.ndarray:
+        """Rows `index` of a memory-mapped tensor, read shard by shard."""
+        index = np.asarray(index, dtype=np.int64)
+        shard = np.searchsorted(self._starts, index, side="right") - 1
+        first = self._mapped[0][name] if self._mapped else None
+        out = np.empty((len(index), *first.shape[1:]), dtype=first.dtype) if first is not None else np.zeros((0,))
+        for k in np.unique(shard):
+            rows = np.nonzero(shard == k)[0]
+            local = index[rows] - self._starts[k]
+            order = np.argsort(local, kind="stable")
+            out[rows[order]] = self._mapped[k][name][local[order]]
+        return out
+
+    def column(self, name: str, index: np.ndarray) -> np.ndarray:
+        """One stored tensor or target for the given sample indices (numpy)."""
+        if name in self.data:
+            return self.data[name][index]
+        if name == "gt_agent_future":
+            return np.ascontiguousarray(self._gather("agent_futures", index)[..., :3])
+        stored = {"gt_agent_future_mask": "agent_futures_mask"}.get(name, name)
+        if stored in self._small:
+            return self._small[stored][index]
+        return self._gather(stored, index)
+
     def batch(self, index: np.ndarray, device: torch.device | str = "cpu") -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
         """(inputs, targets) for the given sample indices, as torch tensors on ``device``."""
-        inputs = {s.name: torch.from_numpy(np.ascontiguousarray(self.data[s.name][index])).to(device) for s in self.contract.model_inputs}
-        targets = {n: torch.from_numpy(np.ascontiguousarray(self.data[n][index])).to(device) for n in TARGETS}
+        inputs = {s.name: torch.from_numpy(np.ascontiguousarray(self.column(s.name, index))).to(device) for s in self.contract.model_inputs}
+        targets = {n: torch.from_numpy(np.ascontiguousarray(self.column(n, index))).to(device) for n in TARGETS}
         return inputs, targets
 
     def scene_counts(self) -> list[int]:
         return np.bincount(self.data["scene_label"], minlength=self.contract.cap("N_SCENE")).tolist()
+
+
+def _targets_from_small(small: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The targets that come from small tensors (the agent futures are gathered per batch).
+    The sample's interaction interval (eqs. 8-9) is the union of the interacting agents'
+    intervals: (min t_in, max t_out) over agents with an overtake/yield label, in future steps
+    1..T_F; (0, 0) where none."""
+    steps, kind = small["interaction_steps"], small["interaction_kind"]
+    inter = kind > 0
+    big = np.iinfo(np.int32).max
+    t_in = np.where(inter, steps[..., 0], big).min(axis=-1)
+    t_out = np.where(inter, steps[..., 1], 0).max(axis=-1)
+    none = ~inter.any(axis=-1)
+    return {
+        "gt_ego_future": small["ego_future"],
+        "gt_ego_future_mask": small["ego_future_mask"],
+        "scene_label": small["scene_label"],
+        "interaction_interval": np.stack([np.where(none, 0, t_in), np.where(none, 0, t_out)], axis=-1).astype(np.int64),
+        "interaction_labels": kind,
+    }
 
 
 def kmeans_anchors(ds: ShardDataset, k: int | None = None, iters: int = 50, seed: int = 0) -> np.ndarray:

@@ -75,6 +75,7 @@ fn straight_scenario() -> Scenario {
             (0..=200).map(|k| [k as f64 - 50.0, 0.0]).collect(),
         )],
         road_edges: vec![(0..150).map(|k| [k as f64 - 50.0, 5.0]).collect()],
+        drivable_areas: vec![],
         crosswalks: vec![vec![[30.0, -4.0], [33.0, -4.0], [33.0, 4.0], [30.0, 4.0]]],
         route: None,
     }

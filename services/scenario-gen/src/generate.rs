@@ -247,6 +247,7 @@ fn simulate(scene: Scene, seed: u64) -> Result<Generated, String> {
         agents,
         lanes: map.lanes,
         road_edges: map.road_edges,
+        drivable_areas: map.drivable_areas,
         crosswalks: map.crosswalks,
         route: Some(route),
     };
@@ -256,6 +257,7 @@ fn simulate(scene: Scene, seed: u64) -> Result<Generated, String> {
     if moved < 1.0 && family != SceneType::Other {
         return Err("ego never moved".into());
     }
+    check_expert_on_drivable_area(&scenario)?;
     let label = SceneLabeller::new(&scenario, LabelConfig::default()).label_scenario();
     Ok(Generated {
         scenario,
@@ -266,6 +268,38 @@ fn simulate(scene: Scene, seed: u64) -> Result<Generated, String> {
         dropped_actors,
         ego_comfort,
     })
+}
+
+/// How far a corner of the logged expert's box may be outside the drivable area: well inside
+/// nuPlan's 0.3 m tolerance, so that log replay's small tracking error keeps it compliant.
+pub const EXPERT_MAX_OUTSIDE_M: f64 = 0.1;
+
+/// Refuses an attempt whose logged expert leaves the drivable area, measured as the
+/// simulator's drivable-area metric measures it (the same map index, footprint and corners).
+fn check_expert_on_drivable_area(scenario: &Scenario) -> Result<(), String> {
+    let world = sim::World::new(scenario.clone()).map_err(|e| format!("world: {e}"))?;
+    let params = sim::VehicleParams::pacifica();
+    for t in 0..scenario.num_steps {
+        let Some(s) = world.ego_log.state(t) else {
+            continue;
+        };
+        let b = sim::OrientedBox::new(
+            sim::Pose2::new(s.x_m, s.y_m, s.heading_rad),
+            params.length_m(),
+            params.width_m,
+        );
+        let out = b
+            .corners()
+            .iter()
+            .map(|p| world.map.distance_outside_drivable_m(*p))
+            .fold(0.0, f64::max);
+        if out > EXPERT_MAX_OUTSIDE_M {
+            return Err(format!(
+                "expert {out:.2} m outside the drivable area at step {t}"
+            ));
+        }
+    }
+    Ok(())
 }
 
 fn to_agent(t: &Track) -> Agent {

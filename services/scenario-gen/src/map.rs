@@ -12,7 +12,35 @@ pub struct MapBuilder {
     index: HashMap<String, usize>,
     widths: HashMap<String, f64>,
     pub road_edges: Vec<Vec<Point2>>,
+    /// Closed road-surface polygons (scenario `drivable_areas`).
+    pub drivable_areas: Vec<Vec<Point2>>,
     pub crosswalks: Vec<Vec<Point2>>,
+}
+
+/// Longest stretch of road one drivable-area polygon covers, metres (the simulator indexes
+/// areas on a grid by their bounding boxes; short pieces keep those boxes tight on curves).
+const AREA_PIECE_M: f64 = 25.0;
+
+/// The road surface between two edges offset from the same line (equal point counts), as
+/// closed polygons of at most [`AREA_PIECE_M`] each.
+pub fn surface_between(right: &[Point2], left: &[Point2]) -> Vec<Vec<Point2>> {
+    let n = right.len().min(left.len());
+    let mut out = Vec::new();
+    let mut i0 = 0;
+    while i0 + 1 < n {
+        let mut i1 = i0 + 1;
+        let mut len = 0.0;
+        while i1 + 1 < n && len < AREA_PIECE_M {
+            len += geom::dist(right[i1], right[i1 + 1]).max(geom::dist(left[i1], left[i1 + 1]));
+            i1 += 1;
+        }
+        let mut poly: Vec<Point2> = right[i0..=i1].to_vec();
+        poly.extend(left[i0..=i1].iter().rev());
+        poly.push(right[i0]);
+        out.push(poly);
+        i0 = i1;
+    }
+    out
 }
 
 /// The lane ids of one road: `forward` along the reference line, `backward` against it;
@@ -109,8 +137,10 @@ impl MapBuilder {
     pub fn add_lane_edges(&mut self, id: &str, shoulder_m: f64) {
         let c = self.centerline(id).to_vec();
         let half = 0.5 * self.width(id) + shoulder_m;
-        self.road_edges.push(geom::offset(&c, half));
-        self.road_edges.push(geom::offset(&c, -half));
+        let (left, right) = (geom::offset(&c, half), geom::offset(&c, -half));
+        self.drivable_areas.extend(surface_between(&right, &left));
+        self.road_edges.push(left);
+        self.road_edges.push(right);
     }
 
     /// Changes the kind of a lane (lanes are added as vehicle lanes).
@@ -198,6 +228,8 @@ impl MapBuilder {
         } else {
             geom::offset(reference, 0.3)
         };
+        self.drivable_areas
+            .extend(surface_between(&right_edge, &left_edge));
         self.road_edges.push(right_edge);
         self.road_edges.push(left_edge);
         road

@@ -39,6 +39,12 @@ pub struct Scenario {
     /// Polylines of the drivable area's border, or closed polygons of drivable areas.
     #[serde(default)]
     pub road_edges: Vec<Vec<Point2>>,
+    /// Closed polygons of the road surface (carriageways up to the kerb, junction and
+    /// roundabout areas), as nuPlan's roadblock and intersection polygons: the drivable area
+    /// the simulator's metrics measure against, beside the lanes. An extension of format
+    /// v1 (readers that do not know it ignore it); empty where the source has none.
+    #[serde(default)]
+    pub drivable_areas: Vec<Vec<Point2>>,
     /// Crosswalk polygons.
     #[serde(default)]
     pub crosswalks: Vec<Vec<Point2>>,

@@ -136,6 +136,9 @@ impl Scenario {
         for (i, edge) in self.road_edges.iter().enumerate() {
             check_points(&format!("road_edges[{i}]"), edge, 2)?;
         }
+        for (i, area) in self.drivable_areas.iter().enumerate() {
+            check_points(&format!("drivable_areas[{i}]"), area, 3)?;
+        }
         for (i, cw) in self.crosswalks.iter().enumerate() {
             check_points(&format!("crosswalks[{i}]"), cw, 3)?;
         }

@@ -162,32 +162,31 @@ pub fn simulate(
     cfg: &SimConfig,
 ) -> Result<SimResult, SimError> {
     let n = world.num_steps;
-    if cfg.start_step + 1 >= n {
-        return Err(SimError::BadStart {
-            start: cfg.start_step,
-            steps: n,
-        });
+    // never before the logged ego exists (a log whose first steps have no ego)
+    let start = cfg.start_step.max(world.first_ego_step);
+    if start + 1 >= n {
+        return Err(SimError::BadStart { start, steps: n });
     }
     let params = cfg.params;
     let controller = Controller::new(LqrTracker::new(cfg.lqr, params));
-    let Some(mut ego) = logged_ego_state(world, cfg.start_step, &params) else {
-        return Err(SimError::NoEgoAtStart(cfg.start_step));
+    let Some(mut ego) = logged_ego_state(world, start, &params) else {
+        return Err(SimError::NoEgoAtStart(start));
     };
     planner.reset(world);
     let mut reactive = cfg
         .reactive_agents
-        .then(|| ReactiveAgents::new(world, cfg.start_step));
+        .then(|| ReactiveAgents::new(world, start));
     let mut result = SimResult {
         history: SimHistory {
             dt_s: world.dt_s,
-            start_step: cfg.start_step,
+            start_step: start,
             ..Default::default()
         },
         ..Default::default()
     };
     // The last good reference and when it was made, driven on when the planner fails.
     let mut fallback: Option<(TrackingReference, f64)> = None;
-    for t in cfg.start_step..n {
+    for t in start..n {
         let objects = match &reactive {
             Some(r) => r.objects(world, t),
             None => world.logged_objects(t),

@@ -177,6 +177,9 @@ pub fn render_run(
     };
     cv.pixmap.fill(Color::from_rgba8(248, 248, 245, 255));
 
+    for area in &world.map.road_areas {
+        cv.fill(&area.points, [228, 228, 228, 255]);
+    }
     for junction in &world.map.junctions {
         cv.fill(&junction.points, [225, 225, 232, 255]);
     }

@@ -80,6 +80,7 @@ pub fn two_lane_road(
         agents,
         lanes: vec![right, left],
         road_edges: vec![],
+        drivable_areas: vec![],
         crosswalks: vec![],
         route: Some(vec!["r".into()]),
     }

@@ -114,7 +114,11 @@ pub struct MapIndex {
     /// nuPlan's intersection polygons, they make the whole junction drivable, not only its
     /// connector lanes (a turning car sweeps beyond a single connector's width).
     pub junctions: Vec<IndexedPolygon>,
-    /// Cells list lanes by index, then junctions as `lanes.len() + j`.
+    /// The scenario's road-surface polygons (`drivable_areas`: carriageways to the kerb,
+    /// circulatory roadways), drivable as nuPlan's roadblock polygons are.
+    pub road_areas: Vec<IndexedPolygon>,
+    /// Cells list lanes by index, then junctions as `lanes.len() + j`, then road areas after
+    /// the junctions.
     grid: Grid,
 }
 
@@ -310,10 +314,20 @@ impl MapIndex {
             });
         }
         let junctions = junction_hulls(&lanes);
+        let road_areas: Vec<IndexedPolygon> = scenario
+            .drivable_areas
+            .iter()
+            .filter(|a| a.len() >= 3)
+            .map(|a| IndexedPolygon::new(a.clone()))
+            .collect();
         // (lane or junction, lowest cell, highest cell).
         type CellSpan = (usize, (i64, i64), (i64, i64));
         let mut spans: Vec<CellSpan> = Vec::new();
-        let polygons = lanes.iter().map(|l| &l.area).chain(junctions.iter());
+        let polygons = lanes
+            .iter()
+            .map(|l| &l.area)
+            .chain(junctions.iter())
+            .chain(road_areas.iter());
         for (i, area) in polygons.enumerate() {
             let aabb = &area.aabb;
             if area.points.len() < 3 || !aabb.iter().all(|v| v.is_finite()) {
@@ -368,6 +382,7 @@ impl MapIndex {
             lanes,
             road_edges,
             junctions,
+            road_areas,
             grid,
         }
     }
@@ -380,7 +395,12 @@ impl MapIndex {
     fn area(&self, i: usize) -> &IndexedPolygon {
         match self.lanes.get(i) {
             Some(l) => &l.area,
-            None => &self.junctions[i - self.lanes.len()],
+            None => {
+                let j = i - self.lanes.len();
+                self.junctions
+                    .get(j)
+                    .unwrap_or_else(|| &self.road_areas[j - self.junctions.len()])
+            }
         }
     }
 
@@ -532,6 +552,8 @@ pub struct World {
     pub dt_s: f64,
     pub num_steps: usize,
     /// The logged ego (box centre, as every track).
+    /// First step with a valid logged ego: closed loop starts there at the earliest.
+    pub first_ego_step: usize,
     pub ego_log: AgentTrack,
     /// All tracks except the ego.
     pub agents: Vec<AgentTrack>,
@@ -554,8 +576,8 @@ pub enum WorldError {
         index: usize,
         count: usize,
     },
-    #[error("scenario {id}: the ego is not valid at the first step")]
-    EgoNotValidAtStart { id: String },
+    #[error("scenario {id}: the ego is valid at no step before the last")]
+    EgoNeverValid { id: String },
     #[error("scenario {id}: dt {dt_s} s; the simulator runs at 0.1 s")]
     UnsupportedTimeStep { id: String, dt_s: f64 },
     #[error("scenario {id}: only {steps} steps")]
@@ -612,9 +634,13 @@ impl World {
         };
         let n = scenario.num_steps;
         let ego_log = track_of(ego, n);
-        if ego_log.state(0).is_none() {
-            return Err(WorldError::EgoNotValidAtStart { id });
-        }
+        // Real logs often start before the ego is tracked (Waymo-style 1.1 s of history):
+        // simulation starts at the first step with a valid ego, the frame builder masks the
+        // missing history.
+        let Some(first_ego_step) = (0..n.saturating_sub(1)).find(|&t| ego_log.state(t).is_some())
+        else {
+            return Err(WorldError::EgoNeverValid { id });
+        };
         let agents = scenario
             .agents
             .iter()
@@ -652,6 +678,7 @@ impl World {
             scenario,
             dt_s: 0.1,
             num_steps: n,
+            first_ego_step,
             ego_log,
             agents,
             map,
@@ -741,10 +768,32 @@ mod tests {
         s.ego_index = 7;
         assert!(matches!(World::new(s), Err(WorldError::NoEgo { .. })));
         let mut s = two_lane_road(20, 5.0, None, vec![]);
-        s.agents[0].valid[0] = false;
+        s.agents[0].valid.iter_mut().for_each(|v| *v = false);
         assert!(matches!(
             World::new(s),
-            Err(WorldError::EgoNotValidAtStart { .. })
+            Err(WorldError::EgoNeverValid { .. })
         ));
+    }
+
+    #[test]
+    fn a_log_whose_ego_appears_late_starts_where_it_appears() {
+        let mut s = two_lane_road(40, 5.0, None, vec![]);
+        for t in 0..4 {
+            s.agents[0].valid[t] = false;
+        }
+        let world = World::new(s).expect("a late ego is simulated");
+        assert_eq!(world.first_ego_step, 4);
+        let mut planner = crate::planners::LogReplay;
+        let result = crate::simulate(&world, &mut planner, &crate::SimConfig::default())
+            .expect("simulated from step 4");
+        assert_eq!(result.history.start_step, 4);
+        assert_eq!(result.history.ego.len(), 36);
+        let report = crate::evaluate(
+            &world,
+            &result.history,
+            &crate::SimConfig::default().params,
+            &crate::MetricConfig::default(),
+        );
+        assert!(report.score > 0.9, "log replay of a late ego scores {}", report.score);
     }
 }

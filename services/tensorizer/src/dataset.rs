@@ -14,6 +14,7 @@
 //! caps keep a deterministic subset (ordered by a hash of scenario id and step) so a
 //! frequent type (straight driving) does not drown the rare ones.
 
+use crate::augment::{self, AugmentConfig, Perturbation, Stream};
 use crate::future::{agent_futures_in_ego_frame, ego_future_in_ego_frame};
 use crate::{TensorizeError, TensorizeStats, Tensorizer, TensorizerConfig};
 use ipc_types::{
@@ -21,7 +22,8 @@ use ipc_types::{
     Zeroable, contract_hash_hex,
 };
 use perception_adapter::{
-    BuildError, FrameBuilder, FrameBuilderConfig, agent_index_of, track_id_of,
+    BuildError, EgoDynamics, EgoInput, FrameBuilder, FrameBuilderConfig, agent_index_of,
+    track_id_of,
 };
 use rayon::prelude::*;
 use safetensors::Dtype;
@@ -84,6 +86,8 @@ pub struct DatasetConfig {
     pub force_split: Option<Split>,
     pub frame: FrameBuilderConfig,
     pub tensorizer: TensorizerConfig,
+    /// Perturbed starts and other vehicles as demonstrators (off by default).
+    pub augment: AugmentConfig,
 }
 
 impl Default for DatasetConfig {
@@ -100,6 +104,7 @@ impl Default for DatasetConfig {
             force_split: None,
             frame: FrameBuilderConfig::default(),
             tensorizer: TensorizerConfig::default(),
+            augment: AugmentConfig::default(),
         }
     }
 }
@@ -161,6 +166,16 @@ pub fn split_of(scenario_id: &str, config: &DatasetConfig) -> Split {
 }
 
 /// Interaction kind codes in `interaction_kind`.
+/// Codes of the `sample_kind` tensor (bit flags).
+pub mod sample_kind {
+    /// The logged ego at a logged step.
+    pub const LOGGED: u8 = 0;
+    /// The ego's start was perturbed and the scene re-normalised around it.
+    pub const PERTURBED: u8 = 1;
+    /// Another vehicle of the log stands in for the ego.
+    pub const AGENT_DEMO: u8 = 2;
+}
+
 pub mod interaction_code {
     pub const NONE: u8 = 0;
     pub const OVERTAKE: u8 = 1;
@@ -188,6 +203,8 @@ pub struct Sample {
     /// the N_A nearest).
     pub interactions_unaligned: u32,
     pub step: u32,
+    /// [`sample_kind`] bits.
+    pub kind: u8,
 }
 
 impl Sample {
@@ -203,6 +220,7 @@ impl Sample {
             interaction_kind: [0; N_A],
             interactions_unaligned: 0,
             step: 0,
+            kind: sample_kind::LOGGED,
         }
     }
 }
@@ -240,6 +258,8 @@ pub struct SampleBuilder<'a> {
     labeller: SceneLabeller<'a>,
     interaction: InteractionConfig,
     frame: Box<PerceptionFrame>,
+    augment: AugmentConfig,
+    history: Vec<MapState>,
 }
 
 impl<'a> SampleBuilder<'a> {
@@ -251,6 +271,8 @@ impl<'a> SampleBuilder<'a> {
             labeller: SceneLabeller::new(scenario, LabelConfig::default()),
             interaction: InteractionConfig::default(),
             frame: PerceptionFrame::boxed_zeroed(),
+            augment: config.augment,
+            history: Vec::with_capacity(ipc_types::T_H),
         })
     }
 
@@ -272,7 +294,41 @@ impl<'a> SampleBuilder<'a> {
         frame_id: u64,
         out: &mut Sample,
     ) -> Result<TensorizeStats, DatasetError> {
+        self.build_with(t, frame_id, None, out)
+    }
+
+    /// [`SampleBuilder::build`] with the ego's start moved by `perturbation`: the frame is
+    /// built by `FrameBuilder::build` from the perturbed ego history (the closed loop's path),
+    /// so the whole scene is re-normalised around the perturbed pose, and the target is the
+    /// expert's logged future in that frame, its first `refit_s` refitted from the perturbed
+    /// start (see [`AugmentConfig`]). Not applied (and `out.kind` says so) when the logged
+    /// speed is below `perturb_min_speed_mps` or the moved box would touch another box.
+    pub fn build_with(
+        &mut self,
+        t: usize,
+        frame_id: u64,
+        perturbation: Option<&Perturbation>,
+        out: &mut Sample,
+    ) -> Result<TensorizeStats, DatasetError> {
         self.frames.build_logged(t, frame_id, &mut self.frame)?;
+        out.kind = sample_kind::LOGGED;
+        let mut start = None;
+        if let Some(p) = perturbation
+            && let Some(dynamics) = self.perturbed_history(p)
+        {
+            let ego = EgoInput {
+                history: &self.history,
+                dynamics: Some(dynamics),
+            };
+            self.frames.build(t, frame_id, &ego, &mut self.frame)?;
+            out.kind |= sample_kind::PERTURBED;
+            let now = self.history[self.history.len() - 1];
+            start = Some([
+                now.vx.hypot(now.vy),
+                dynamics.ax_mps2,
+                dynamics.yaw_rate_radps,
+            ]);
+        }
         let stats = self.tensorizer.tensorize(&self.frame, &mut out.features)?;
         let s = self.scenario;
         let ego = s.ego_index;
@@ -282,6 +338,18 @@ impl<'a> SampleBuilder<'a> {
             &mut out.ego_future,
             &mut out.ego_future_mask,
         );
+        if let Some(start) = start {
+            let steps = (self.augment.refit_s / s.dt_s).round() as usize;
+            if steps >= 2 {
+                augment::refit_start(
+                    &mut out.ego_future,
+                    &out.ego_future_mask,
+                    steps,
+                    s.dt_s,
+                    start,
+                );
+            }
+        }
         // track ids are the frame builder's (perception_adapter::track_id_of)
         agent_futures_in_ego_frame(
             &out.features,
@@ -321,6 +389,62 @@ impl<'a> SampleBuilder<'a> {
     }
 }
 
+impl SampleBuilder<'_> {
+    /// Whether the ego of the last built (logged) frame is slower than the perturbation's
+    /// minimum speed.
+    fn logged_speed_below_min(&self) -> bool {
+        let now = self.frame.ego.history[ipc_types::T_H - 1];
+        let (s, c) = now.heading.sin_cos();
+        now.vx * c + now.vy * s < self.augment.perturb_min_speed_mps
+    }
+
+    /// The perturbed ego history of the logged frame in `self.frame` into `self.history`,
+    /// and the perturbed dynamics; `None` when the perturbation does not apply.
+    fn perturbed_history(&mut self, p: &Perturbation) -> Option<EgoDynamics> {
+        let e = &self.frame.ego;
+        let now = e.history[ipc_types::T_H - 1];
+        let (s, c) = now.heading.sin_cos();
+        if now.vx * c + now.vy * s < self.augment.perturb_min_speed_mps {
+            return None;
+        }
+        if !p.apply_to_history(&e.history, &e.history_valid, &mut self.history) {
+            return None;
+        }
+        let cur = *self.history.last()?;
+        let ego_box = [
+            cur.x,
+            cur.y,
+            cur.heading,
+            e.length_m,
+            e.width_m,
+        ];
+        let margin = self.augment.collision_margin_m;
+        let f = &*self.frame;
+        let agents = f.agents[..(f.agent_count as usize).min(f.agents.len())]
+            .iter()
+            .filter(|a| a.history_valid[ipc_types::T_H - 1] == 1)
+            .map(|a| {
+                let h = a.history[ipc_types::T_H - 1];
+                [h.x, h.y, h.heading, f64::from(a.length_m), f64::from(a.width_m)]
+            });
+        let statics = f.statics[..(f.static_count as usize).min(f.statics.len())]
+            .iter()
+            .map(|o| [o.x, o.y, o.heading, f64::from(o.length_m), f64::from(o.width_m)]);
+        if agents
+            .chain(statics)
+            .any(|b| augment::boxes_overlap(ego_box, b, margin))
+        {
+            return None;
+        }
+        Some(p.apply_to_dynamics(EgoDynamics {
+            ax_mps2: e.ax_mps2,
+            ay_mps2: e.ay_mps2,
+            yaw_rate_radps: e.yaw_rate_radps,
+            steering_rad: e.steering_rad,
+        }))
+    }
+}
+
 /// Name, dtype and per-sample shape of every tensor in a shard, in file order.
 pub fn sample_tensor_specs() -> Vec<(&'static str, Dtype, Vec<usize>)> {
     use ipc_types::*;
@@ -346,6 +470,7 @@ pub fn sample_tensor_specs() -> Vec<(&'static str, Dtype, Vec<usize>)> {
         ("interaction_kind", Dtype::U8, vec![N_A]),
         ("scenario_index", Dtype::I32, vec![]),
         ("step", Dtype::I32, vec![]),
+        ("sample_kind", Dtype::U8, vec![]),
     ]
 }
 
@@ -390,6 +515,7 @@ fn append(name: &str, s: &Sample, scenario_index: i32, buf: &mut Vec<u8>) {
         "interaction_kind" => buf.extend_from_slice(&s.interaction_kind),
         "scenario_index" => buf.extend_from_slice(&scenario_index.to_le_bytes()),
         "step" => buf.extend_from_slice(&(s.step as i32).to_le_bytes()),
+        "sample_kind" => buf.push(s.kind),
         _ => debug_assert!(false, "no writer for tensor {name}"),
     }
 }
@@ -508,6 +634,21 @@ pub struct Dropped {
     pub interactions_unaligned: usize,
 }
 
+/// What the augmentation added (the switches themselves are in `config.augment`).
+#[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct Augmented {
+    /// Samples written with a perturbed start.
+    pub perturbed: usize,
+    /// Perturbations drawn but not applied: the logged speed was below the minimum.
+    pub perturb_too_slow: usize,
+    /// Perturbations drawn but not applied: the moved box would touch another box.
+    pub perturb_collision: usize,
+    /// Samples written with another vehicle as the ego.
+    pub agent_demos: usize,
+    /// Demonstrator variants whose route could not be derived (not on the lanes).
+    pub agent_demo_off_map: usize,
+}
+
 /// `manifest.json`.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Manifest {
@@ -522,6 +663,8 @@ pub struct Manifest {
     pub splits: BTreeMap<Split, SplitEntry>,
     pub scenarios: Vec<ScenarioEntry>,
     pub dropped: Dropped,
+    #[serde(default)]
+    pub augmented: Augmented,
 }
 
 /// Scenario files among `inputs`: files as given, directories' `.json` / `.bin` / `.bincode`
@@ -534,30 +677,83 @@ pub fn scenario_files(inputs: &[PathBuf]) -> Result<Vec<PathBuf>, DatasetError> 
     Ok(out)
 }
 
-/// The samples of one scenario at `steps`, and how many steps failed (logged).
+/// One sample to build: a step, and the agent standing in for the ego (`None`: the ego).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+struct Cut {
+    demo: Option<usize>,
+    step: usize,
+}
+
+/// The random stream of one sample: scenario id, step and demonstrator hashed.
+fn sample_stream(scenario_id: &str, cut: Cut) -> Stream {
+    let demo = cut.demo.map_or(u64::MAX, |a| a as u64);
+    Stream::new(fnv1a(
+        scenario_id
+            .bytes()
+            .chain(b"augment".iter().copied())
+            .chain((cut.step as u64).to_le_bytes())
+            .chain(demo.to_le_bytes()),
+    ))
+}
+
+/// The samples of one scenario at `cuts` (sorted: the ego's first, then each demonstrator's),
+/// how many failed (logged) and what augmentation did.
 fn build_scenario(
     path: &Path,
-    steps: &[usize],
+    cuts: &[Cut],
     config: &DatasetConfig,
-) -> Result<(Vec<Sample>, usize), DatasetError> {
-    if steps.is_empty() {
-        return Ok((Vec::new(), 0));
+) -> Result<(Vec<Sample>, usize, Augmented), DatasetError> {
+    let mut aug = Augmented::default();
+    if cuts.is_empty() {
+        return Ok((Vec::new(), 0, aug));
     }
     let s = Scenario::load(path)?;
-    let mut builder = SampleBuilder::new(&s, config)?;
-    let mut out = Vec::with_capacity(steps.len());
+    let mut out = Vec::with_capacity(cuts.len());
     let mut errors = 0;
-    for &t in steps {
-        let mut sample = Sample::new();
-        match builder.build(t, t as u64 + 1, &mut sample) {
-            Ok(_) => out.push(sample),
-            Err(e) => {
-                tracing::warn!(scenario = %path.display(), step = t, error = %e, "sample skipped");
-                errors += 1;
+    let mut i = 0;
+    while i < cuts.len() {
+        let demo = cuts[i].demo;
+        let j = i + cuts[i..].iter().take_while(|c| c.demo == demo).count();
+        let variant;
+        let scen = match demo {
+            None => &s,
+            Some(a) => {
+                variant = augment::as_ego(&s, a);
+                &variant
+            }
+        };
+        let mut builder = SampleBuilder::new(scen, config)?;
+        for &cut in &cuts[i..j] {
+            let t = cut.step;
+            let mut stream = sample_stream(&s.id, cut);
+            let perturbation = Perturbation::draw(&config.augment, &mut stream);
+            let mut sample = Sample::new();
+            match builder.build_with(t, t as u64 + 1, perturbation.as_ref(), &mut sample) {
+                Ok(_) => {
+                    if demo.is_some() {
+                        sample.kind |= sample_kind::AGENT_DEMO;
+                        aug.agent_demos += 1;
+                    }
+                    if sample.kind & sample_kind::PERTURBED != 0 {
+                        aug.perturbed += 1;
+                    } else if perturbation.is_some() {
+                        if builder.logged_speed_below_min() {
+                            aug.perturb_too_slow += 1;
+                        } else {
+                            aug.perturb_collision += 1;
+                        }
+                    }
+                    out.push(sample);
+                }
+                Err(e) => {
+                    tracing::warn!(scenario = %path.display(), step = t, demo = ?demo, error = %e, "sample skipped");
+                    errors += 1;
+                }
             }
         }
+        i = j;
     }
-    Ok((out, errors))
+    Ok((out, errors, aug))
 }
 
 /// Builds the dataset from `inputs` into `out_dir`, writes `manifest.json` and returns it.
@@ -579,6 +775,7 @@ pub fn build_dataset(
         .tensorizer
         .validate()
         .map_err(|e| DatasetError::Config(e.to_string()))?;
+    config.augment.validate().map_err(DatasetError::Config)?;
     std::fs::create_dir_all(out_dir).map_err(io_err(out_dir))?;
     let files = scenario_files(inputs)?;
     let mut dropped = Dropped::default();
@@ -586,16 +783,17 @@ pub fn build_dataset(
     // pass 1: candidates with their scene type
     struct Candidate {
         scenario: usize,
-        step: usize,
+        cut: Cut,
         scene: usize,
         key: u64,
     }
+    let mut augmented = Augmented::default();
     let mut entries = Vec::new();
     let mut candidates: Vec<Candidate> = Vec::new();
     for (si, path) in files.iter().enumerate() {
         let s = Scenario::load(path)?;
         let split = split_of(&s.id, config);
-        let builder = SampleBuilder::new(&s, config)?;
+        let labeller = SceneLabeller::new(&s, LabelConfig::default());
         let ego = s.ego();
         let mut t = config.first_step;
         while t < s.num_steps {
@@ -610,12 +808,63 @@ pub fn build_dataset(
             } else if ego.is_valid(t) {
                 candidates.push(Candidate {
                     scenario: si,
-                    step: t,
-                    scene: builder.scene_at(t),
+                    cut: Cut { demo: None, step: t },
+                    scene: labeller.label(t).scene.index(),
                     key: fnv1a(s.id.bytes().chain((t as u64).to_le_bytes())),
                 });
             }
             t += config.stride_steps;
+        }
+        // other vehicles as the ego: up to `agent_demos_per_step` per step, chosen by hash
+        if config.augment.agent_demos_per_step > 0 {
+            let mut on_map: BTreeMap<usize, bool> = BTreeMap::new();
+            let mut chosen: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
+            let mut t = config.first_step;
+            while t + T_F < s.num_steps {
+                let mut pool = augment::demo_candidates(&s, t, &config.augment);
+                let key = |a: usize| {
+                    fnv1a(
+                        s.id.bytes()
+                            .chain((t as u64).to_le_bytes())
+                            .chain((a as u64 + 1).to_le_bytes()),
+                    )
+                };
+                pool.sort_by_key(|&a| key(a));
+                let mut taken = 0;
+                for a in pool {
+                    if taken >= config.augment.agent_demos_per_step {
+                        break;
+                    }
+                    let ok = *on_map
+                        .entry(a)
+                        .or_insert_with(|| !augment::as_ego(&s, a).derive_route().is_empty());
+                    if ok {
+                        chosen.entry(a).or_default().push(t);
+                        taken += 1;
+                    }
+                }
+                t += config.stride_steps;
+            }
+            augmented.agent_demo_off_map += on_map.values().filter(|ok| !**ok).count();
+            for (a, steps) in chosen {
+                let v = augment::as_ego(&s, a);
+                let labeller = SceneLabeller::new(&v, LabelConfig::default());
+                for t in steps {
+                    candidates.push(Candidate {
+                        scenario: si,
+                        cut: Cut {
+                            demo: Some(a),
+                            step: t,
+                        },
+                        scene: labeller.label(t).scene.index(),
+                        key: fnv1a(
+                            s.id.bytes()
+                                .chain((t as u64).to_le_bytes())
+                                .chain((a as u64 + 1).to_le_bytes()),
+                        ),
+                    });
+                }
+            }
         }
         entries.push(ScenarioEntry {
             path: path.display().to_string(),
@@ -642,13 +891,7 @@ pub fn build_dataset(
             _ => config.max_per_scene_eval,
         }
         .unwrap_or(usize::MAX);
-        idx.sort_by_key(|&i| {
-            (
-                candidates[i].key,
-                candidates[i].scenario,
-                candidates[i].step,
-            )
-        });
+        idx.sort_by_key(|&i| (candidates[i].key, candidates[i].scenario, candidates[i].cut));
         for (n, &i) in idx.iter().enumerate() {
             if n < cap {
                 keep[i] = true;
@@ -657,11 +900,14 @@ pub fn build_dataset(
             }
         }
     }
-    let mut per_scenario: Vec<Vec<usize>> = vec![Vec::new(); files.len()];
+    let mut per_scenario: Vec<Vec<Cut>> = vec![Vec::new(); files.len()];
     for (i, c) in candidates.iter().enumerate() {
         if keep[i] {
-            per_scenario[c.scenario].push(c.step);
+            per_scenario[c.scenario].push(c.cut);
         }
+    }
+    for cuts in &mut per_scenario {
+        cuts.sort();
     }
 
     // pass 2: build and write
@@ -678,13 +924,17 @@ pub fn build_dataset(
     let chunk = rayon::current_num_threads().max(1) * 2;
     let order: Vec<usize> = (0..files.len()).collect();
     for group in order.chunks(chunk) {
-        let built: Vec<Result<(Vec<Sample>, usize), DatasetError>> = group
+        let built: Vec<Result<(Vec<Sample>, usize, Augmented), DatasetError>> = group
             .par_iter()
             .map(|&si| build_scenario(&files[si], &per_scenario[si], config))
             .collect();
         for (&si, result) in group.iter().zip(built) {
-            let (samples, errors) = result?;
+            let (samples, errors, aug) = result?;
             dropped.frame_errors += errors;
+            augmented.perturbed += aug.perturbed;
+            augmented.perturb_too_slow += aug.perturb_too_slow;
+            augmented.perturb_collision += aug.perturb_collision;
+            augmented.agent_demos += aug.agent_demos;
             let split = entries[si].split;
             for sample in &samples {
                 dropped.interactions_unaligned += sample.interactions_unaligned as usize;
@@ -723,6 +973,7 @@ pub fn build_dataset(
         splits,
         scenarios: entries,
         dropped,
+        augmented,
     };
     let path = out_dir.join("manifest.json");
     let text = serde_json::to_string_pretty(&manifest)

@@ -19,6 +19,7 @@
 //! # Ok::<(), tensorizer::TensorizeError>(())
 //! ```
 
+pub mod augment;
 mod config;
 pub mod dataset;
 mod error;

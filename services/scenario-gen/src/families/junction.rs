@@ -57,7 +57,7 @@ pub fn build(ctx: &mut Ctx<'_>, family: SceneType) -> Option<Scene> {
         min_sep = min_sep.min(wrap_angle(thetas[j] - thetas[i]).rem_euclid(TAU));
     }
     let n_lanes = if ctx.chance(0.45) { 2 } else { 1 };
-    let width = ctx.uniform(3.2, 3.7);
+    let width = ctx.uniform(3.5, 3.8);
     let limit = ctx.uniform(11.1, 15.3);
     // Kerb radii of 6-12 m as in urban junctions; tighter corners than that make a 5 m car
     // sweep out of its lane.

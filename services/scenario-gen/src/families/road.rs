@@ -171,7 +171,7 @@ pub fn straight(ctx: &mut Ctx<'_>) -> Option<Scene> {
     let reference = reference(ctx, -150.0, 350.0, rot);
     let n_fwd = ctx.int(1, 3);
     let n_back = ctx.int(0, 2);
-    let width = ctx.uniform(3.2, 3.8);
+    let width = ctx.uniform(3.5, 3.9);
     let limit = ctx.uniform(11.1, 22.2);
     let mut map = MapBuilder::default();
     let road = map.add_road("road", &reference, n_fwd, n_back, width, 0.0, limit, 2.5);
@@ -294,7 +294,7 @@ pub fn straight(ctx: &mut Ctx<'_>) -> Option<Scene> {
 pub fn u_turn(ctx: &mut Ctx<'_>) -> Option<Scene> {
     let rot = ctx.uniform(-PI, PI);
     let n = ctx.int(1, 2);
-    let width = ctx.uniform(3.2, 3.7);
+    let width = ctx.uniform(3.5, 3.8);
     let r = ctx.uniform(6.5, 10.0);
     let limit = ctx.uniform(11.1, 16.7);
     // Inner lane centres sit at +-r, so the turn is a half circle of radius r.

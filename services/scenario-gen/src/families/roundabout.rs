@@ -139,20 +139,23 @@ pub fn build(ctx: &mut Ctx<'_>) -> Option<Scene> {
             }
         }
     }
-    map.road_edges.push(geom::arc(
-        [0.0, 0.0],
-        ring_r + 0.5 * width + 0.5,
-        0.0,
-        TAU,
-        2.0,
-    ));
-    map.road_edges.push(geom::arc(
-        [0.0, 0.0],
-        ring_r - (lanes_on_ring as f64 - 0.5) * width - 0.5,
-        0.0,
-        TAU,
-        2.0,
-    ));
+    // the circulatory roadway between the island's kerb and the outer kerb, in sectors (a
+    // polygon has no hole for the island)
+    let r_outer = ring_r + 0.5 * width + 0.5;
+    let r_island = ring_r - (lanes_on_ring as f64 - 0.5) * width - 0.5;
+    let sectors = 24;
+    for k in 0..sectors {
+        let a0 = TAU * k as f64 / sectors as f64;
+        let a1 = TAU * (k + 1) as f64 / sectors as f64;
+        let mut poly = geom::arc([0.0, 0.0], r_outer, a0, a1, 1.0);
+        poly.extend(geom::arc([0.0, 0.0], r_island, a1, a0, 1.0));
+        poly.push(poly[0]);
+        map.drivable_areas.push(poly);
+    }
+    map.road_edges
+        .push(geom::arc([0.0, 0.0], r_outer, 0.0, TAU, 2.0));
+    map.road_edges
+        .push(geom::arc([0.0, 0.0], r_island, 0.0, TAU, 2.0));
     // Lane ids from entering at arm `a` to leaving at arm `b`.
     let route_between = |a: usize, b: usize| -> Vec<String> {
         let mut ids = vec![roads[a].forward[0].clone(), entry_of[a].clone()];

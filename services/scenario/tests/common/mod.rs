@@ -89,6 +89,7 @@ pub fn scenario(agents: Vec<Agent>, lanes: Vec<Lane>, route: Option<Vec<&str>>) 
         agents,
         lanes,
         road_edges: Vec::new(),
+        drivable_areas: vec![],
         crosswalks: Vec::new(),
         route: route.map(|r| r.iter().map(|s| s.to_string()).collect()),
     };

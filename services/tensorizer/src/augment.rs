@@ -1,0 +1,454 @@
+//! Closed-loop data for imitation (issue 12): the ego's start state perturbed and the scene
+//! re-normalised around it (PlanTF's state perturbation), and other vehicles' logged tracks
+//! used as extra ego demonstrations (Sonmez et al. 2025). Both go through the same
+//! `FrameBuilder` and `Tensorizer::tensorize` the running service uses: a perturbed start is
+//! fed to `FrameBuilder::build` exactly as the closed loop feeds the simulated ego.
+//!
+//! Randomness is a splitmix64 stream seeded by a stable hash of (scenario id, step, demo
+//! agent), so a dataset does not depend on thread count or build order.
+
+use ipc_types::{MapState, T_F, TRAJ_CH};
+use perception_adapter::EgoDynamics;
+use scenario::{AgentType, Scenario};
+
+/// What the builder adds to the logged samples. Every switch is recorded in the manifest
+/// (it is part of `DatasetConfig`).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AugmentConfig {
+    /// Probability that a sample's ego start is perturbed (PlanTF: 0.5; 0 disables).
+    pub perturb_probability: f64,
+    /// Uniform half-ranges of the perturbation in the ego frame at the sample's step
+    /// (PlanTF's: x 1.0 m, y 0.75 m, yaw 0.35 rad, v 1 m/s, a 0.5 m/s^2, steering 0.2 rad,
+    /// yaw rate 0.1 rad/s).
+    pub perturb_x_m: f64,
+    pub perturb_y_m: f64,
+    pub perturb_yaw_rad: f64,
+    pub perturb_speed_mps: f64,
+    pub perturb_accel_mps2: f64,
+    pub perturb_steering_rad: f64,
+    pub perturb_yaw_rate_radps: f64,
+    /// Perturb only when the logged speed is at least this (Diffusion-Planner: 2 m/s): a
+    /// standing car moved sideways has no feasible way back onto its own pose.
+    pub perturb_min_speed_mps: f64,
+    /// Seconds of the target refitted from the perturbed start onto the expert future by a
+    /// quintic per axis (position, velocity and acceleration matched at both ends;
+    /// Diffusion-Planner refits 2 s). 0 keeps PlanTF's target: the expert's original future
+    /// in the perturbed frame.
+    pub refit_s: f64,
+    /// Clearance kept between the perturbed ego box and every other current box; a
+    /// perturbation that would overlap one is not applied (the sample stays logged).
+    pub collision_margin_m: f64,
+    /// Extra samples per step from other vehicles' tracks used as the ego (0 disables).
+    pub agent_demos_per_step: usize,
+    /// A demonstrator's box length range (cars and vans; trucks turn differently).
+    pub agent_demo_length_m: [f64; 2],
+    /// A demonstrator must reach this speed somewhere in its 8 s future (parked and queued
+    /// vehicles teach nothing about driving).
+    pub agent_demo_min_speed_mps: f64,
+}
+
+impl Default for AugmentConfig {
+    fn default() -> Self {
+        Self {
+            perturb_probability: 0.0,
+            perturb_x_m: 1.0,
+            perturb_y_m: 0.75,
+            perturb_yaw_rad: 0.35,
+            perturb_speed_mps: 1.0,
+            perturb_accel_mps2: 0.5,
+            perturb_steering_rad: 0.2,
+            perturb_yaw_rate_radps: 0.1,
+            perturb_min_speed_mps: 2.0,
+            refit_s: 2.0,
+            collision_margin_m: 0.2,
+            agent_demos_per_step: 0,
+            agent_demo_length_m: [3.5, 6.5],
+            agent_demo_min_speed_mps: 2.0,
+        }
+    }
+}
+
+impl AugmentConfig {
+    /// PlanTF's perturbation (p = 0.5) with a 2 s refit, and up to two demonstrators a step.
+    pub fn closed_loop() -> Self {
+        Self {
+            perturb_probability: 0.5,
+            agent_demos_per_step: 2,
+            ..Self::default()
+        }
+    }
+
+    pub fn validate(&self) -> Result<(), String> {
+        let nonneg = [
+            ("perturb_x_m", self.perturb_x_m),
+            ("perturb_y_m", self.perturb_y_m),
+            ("perturb_yaw_rad", self.perturb_yaw_rad),
+            ("perturb_speed_mps", self.perturb_speed_mps),
+            ("perturb_accel_mps2", self.perturb_accel_mps2),
+            ("perturb_steering_rad", self.perturb_steering_rad),
+            ("perturb_yaw_rate_radps", self.perturb_yaw_rate_radps),
+            ("perturb_min_speed_mps", self.perturb_min_speed_mps),
+            ("refit_s", self.refit_s),
+            ("collision_margin_m", self.collision_margin_m),
+            ("agent_demo_min_speed_mps", self.agent_demo_min_speed_mps),
+        ];
+        for (name, v) in nonneg {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("augment.{name} = {v}: must be finite and >= 0"));
+            }
+        }
+        if !(0.0..=1.0).contains(&self.perturb_probability) {
+            return Err(format!(
+                "augment.perturb_probability = {}: must be in [0, 1]",
+                self.perturb_probability
+            ));
+        }
+        if self.perturb_yaw_rad > 1.0 {
+            return Err(format!(
+                "augment.perturb_yaw_rad = {}: more than 1 rad is not a recoverable start",
+                self.perturb_yaw_rad
+            ));
+        }
+        let max_refit = T_F as f64 * ipc_types::DT_S - 0.5;
+        if self.refit_s > max_refit {
+            return Err(format!(
+                "augment.refit_s = {}: at most {max_refit} s (the target horizon)",
+                self.refit_s
+            ));
+        }
+        let [lo, hi] = self.agent_demo_length_m;
+        if !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo <= hi) {
+            return Err(format!("augment.agent_demo_length_m = {lo}..{hi}: not a range"));
+        }
+        Ok(())
+    }
+}
+
+/// A stable random stream (splitmix64).
+pub(crate) struct Stream(u64);
+
+impl Stream {
+    pub(crate) fn new(seed: u64) -> Self {
+        Self(seed)
+    }
+
+    pub(crate) fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in [0, 1).
+    pub(crate) fn unit(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// Uniform in [-half, half].
+    pub(crate) fn symmetric(&mut self, half: f64) -> f64 {
+        (2.0 * self.unit() - 1.0) * half
+    }
+}
+
+/// One drawn perturbation, in the ego frame of the logged current state.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Perturbation {
+    pub dx_m: f64,
+    pub dy_m: f64,
+    pub dyaw_rad: f64,
+    pub dspeed_mps: f64,
+    pub daccel_mps2: f64,
+    pub dsteering_rad: f64,
+    pub dyaw_rate_radps: f64,
+}
+
+impl Perturbation {
+    /// Draws one from `stream`, or `None` when this sample is not to be perturbed.
+    pub(crate) fn draw(cfg: &AugmentConfig, stream: &mut Stream) -> Option<Self> {
+        if cfg.perturb_probability <= 0.0 || stream.unit() >= cfg.perturb_probability {
+            return None;
+        }
+        Some(Self {
+            dx_m: stream.symmetric(cfg.perturb_x_m),
+            dy_m: stream.symmetric(cfg.perturb_y_m),
+            dyaw_rad: stream.symmetric(cfg.perturb_yaw_rad),
+            dspeed_mps: stream.symmetric(cfg.perturb_speed_mps),
+            daccel_mps2: stream.symmetric(cfg.perturb_accel_mps2),
+            dsteering_rad: stream.symmetric(cfg.perturb_steering_rad),
+            dyaw_rate_radps: stream.symmetric(cfg.perturb_yaw_rate_radps),
+        })
+    }
+
+    /// The perturbed ego history: every valid state moved by the same rigid motion that
+    /// takes the current pose to the perturbed one (so the history stays a consistent
+    /// track), the current velocity set along the new heading with the new speed (clamped
+    /// at 0). Returns the states oldest first from the first valid slot.
+    pub fn apply_to_history(
+        &self,
+        history: &[MapState],
+        valid: &[u8],
+        out: &mut Vec<MapState>,
+    ) -> bool {
+        out.clear();
+        let Some(&now) = history.last() else {
+            return false;
+        };
+        let first = valid.iter().rposition(|&v| v == 0).map_or(0, |i| i + 1);
+        if first >= history.len() {
+            return false;
+        }
+        let (s, c) = now.heading.sin_cos();
+        let new_x = now.x + c * self.dx_m - s * self.dy_m;
+        let new_y = now.y + s * self.dx_m + c * self.dy_m;
+        let (rs, rc) = self.dyaw_rad.sin_cos();
+        for h in &history[first..] {
+            // rotate about the current pose by dyaw, then translate to the new position
+            let (px, py) = (h.x - now.x, h.y - now.y);
+            let (vx, vy) = (h.vx, h.vy);
+            out.push(MapState {
+                x: new_x + rc * px - rs * py,
+                y: new_y + rs * px + rc * py,
+                heading: scenario::wrap_angle(h.heading + self.dyaw_rad),
+                vx: rc * vx - rs * vy,
+                vy: rs * vx + rc * vy,
+            });
+        }
+        let Some(cur) = out.last_mut() else {
+            return false;
+        };
+        let speed = (now.vx * c + now.vy * s + self.dspeed_mps).max(0.0);
+        let (hs, hc) = cur.heading.sin_cos();
+        cur.vx = speed * hc;
+        cur.vy = speed * hs;
+        true
+    }
+
+    pub fn apply_to_dynamics(&self, d: EgoDynamics) -> EgoDynamics {
+        EgoDynamics {
+            ax_mps2: d.ax_mps2 + self.daccel_mps2,
+            ay_mps2: d.ay_mps2,
+            yaw_rate_radps: d.yaw_rate_radps + self.dyaw_rate_radps,
+            steering_rad: d.steering_rad + self.dsteering_rad,
+        }
+    }
+}
+
+/// Whether two boxes (centre, heading, length, width) overlap once each is grown by
+/// `margin_m` on every side: the separating-axis test over the four box axes.
+pub fn boxes_overlap(a: [f64; 5], b: [f64; 5], margin_m: f64) -> bool {
+    let axes = |h: f64| {
+        let (s, c) = h.sin_cos();
+        [[c, s], [-s, c]]
+    };
+    let half = |bx: [f64; 5]| [0.5 * bx[3] + margin_m, 0.5 * bx[4] + margin_m];
+    let (ha, hb) = (half(a), half(b));
+    let (aa, ab) = (axes(a[2]), axes(b[2]));
+    let d = [b[0] - a[0], b[1] - a[1]];
+    let dot = |u: [f64; 2], v: [f64; 2]| u[0] * v[0] + u[1] * v[1];
+    for axis in aa.iter().chain(ab.iter()) {
+        let ra = ha[0] * dot(aa[0], *axis).abs() + ha[1] * dot(aa[1], *axis).abs();
+        let rb = hb[0] * dot(ab[0], *axis).abs() + hb[1] * dot(ab[1], *axis).abs();
+        if dot(d, *axis).abs() > ra + rb {
+            return false;
+        }
+    }
+    true
+}
+
+/// Replaces the first `refit_steps` of `future` (ego frame of the perturbed start, steps
+/// 1..=T_F at `dt_s`) by a quintic per axis from the start (origin, velocity `(v0, 0)`,
+/// acceleration `(a0, v0 * yaw_rate0)`) to the target's position, velocity and acceleration at
+/// step `refit_steps`; heading and speed follow the curve's velocity. Needs the target valid
+/// up to two steps past the join; otherwise leaves it as it is and returns false.
+pub fn refit_start(
+    future: &mut [[f32; TRAJ_CH]; T_F],
+    mask: &[u8; T_F],
+    refit_steps: usize,
+    dt_s: f64,
+    start: [f64; 3],
+) -> bool {
+    let k = refit_steps;
+    if k < 2 || k + 1 >= T_F || mask[..=k + 1].iter().any(|&m| m == 0) {
+        return false;
+    }
+    // target sample j (0-based) is at time (j + 1) dt; the join is at index k - 1
+    let j = k - 1;
+    let target = *future;
+    let p = |i: usize, ax: usize| f64::from(target[i][ax]);
+    let tau = k as f64 * dt_s;
+    let [v0, a0, yaw_rate0] = start;
+    let mut coeffs = [[0.0; 6]; 2];
+    for (ax, c) in coeffs.iter_mut().enumerate() {
+        let pe = p(j, ax);
+        let ve = (p(j + 1, ax) - p(j - 1, ax)) / (2.0 * dt_s);
+        let ae = (p(j + 1, ax) - 2.0 * p(j, ax) + p(j - 1, ax)) / (dt_s * dt_s);
+        let (p0, vs, as_) = if ax == 0 {
+            (0.0, v0, a0)
+        } else {
+            (0.0, 0.0, v0 * yaw_rate0)
+        };
+        *c = quintic(p0, vs, as_, pe, ve, ae, tau);
+    }
+    for (i, row) in future.iter_mut().enumerate().take(j) {
+        let t = (i + 1) as f64 * dt_s;
+        let (x, vx) = eval_quintic(&coeffs[0], t);
+        let (y, vy) = eval_quintic(&coeffs[1], t);
+        let speed = vx.hypot(vy);
+        let heading = if speed > 0.3 {
+            vy.atan2(vx)
+        } else {
+            // nearly standing: blend the heading from the start (0) to the join's
+            (t / tau) * p(j, 2)
+        };
+        *row = [x as f32, y as f32, heading as f32, speed as f32];
+    }
+    true
+}
+
+/// Coefficients c0..c5 of the quintic with the given position, velocity and acceleration at
+/// t = 0 and t = tau.
+fn quintic(p0: f64, v0: f64, a0: f64, p1: f64, v1: f64, a1: f64, tau: f64) -> [f64; 6] {
+    let (t, t2) = (tau, tau * tau);
+    let (t3, t4, t5) = (t2 * t, t2 * t2, t2 * t2 * t);
+    let c0 = p0;
+    let c1 = v0;
+    let c2 = 0.5 * a0;
+    // remaining conditions on c3, c4, c5
+    let r0 = p1 - (c0 + c1 * t + c2 * t2);
+    let r1 = v1 - (c1 + 2.0 * c2 * t);
+    let r2 = a1 - 2.0 * c2;
+    let c3 = (20.0 * r0 - 8.0 * r1 * t + r2 * t2) / (2.0 * t3);
+    let c4 = (-30.0 * r0 + 14.0 * r1 * t - 2.0 * r2 * t2) / (2.0 * t4);
+    let c5 = (12.0 * r0 - 6.0 * r1 * t + r2 * t2) / (2.0 * t5);
+    [c0, c1, c2, c3, c4, c5]
+}
+
+fn eval_quintic(c: &[f64; 6], t: f64) -> (f64, f64) {
+    let p = c[0] + t * (c[1] + t * (c[2] + t * (c[3] + t * (c[4] + t * c[5]))));
+    let v = c[1] + t * (2.0 * c[2] + t * (3.0 * c[3] + t * (4.0 * c[4] + t * 5.0 * c[5])));
+    (p, v)
+}
+
+/// Agents of `s` that may stand in for the ego at step `t`: vehicles of a car's length,
+/// observed over the whole history window and the 8 s future, reaching
+/// `agent_demo_min_speed_mps` in that future.
+pub fn demo_candidates(s: &Scenario, t: usize, cfg: &AugmentConfig) -> Vec<usize> {
+    let first = (t + 1).saturating_sub(ipc_types::T_H);
+    s.agents
+        .iter()
+        .enumerate()
+        .filter(|&(i, a)| {
+            i != s.ego_index
+                && a.agent_type == AgentType::Vehicle
+                && (cfg.agent_demo_length_m[0]..=cfg.agent_demo_length_m[1]).contains(&a.length_m)
+                && t + T_F < s.num_steps
+                && (first..=t + T_F).all(|k| a.is_valid(k))
+                && (t..=t + T_F).any(|k| {
+                    a.vx[k].hypot(a.vy[k]) >= cfg.agent_demo_min_speed_mps
+                })
+        })
+        .map(|(i, _)| i)
+        .collect()
+}
+
+/// `s` with agent `agent` as the ego and no route (derived from its logged path, as for
+/// recorded data).
+pub fn as_ego(s: &Scenario, agent: usize) -> Scenario {
+    let mut v = s.clone();
+    v.ego_index = agent;
+    v.route = None;
+    v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quintic_meets_its_end_conditions() {
+        let c = quintic(0.0, 5.0, 0.3, 12.0, 6.0, -0.2, 2.0);
+        let (p0, v0) = eval_quintic(&c, 0.0);
+        let (p1, v1) = eval_quintic(&c, 2.0);
+        assert!((p0 - 0.0).abs() < 1e-12 && (v0 - 5.0).abs() < 1e-12);
+        assert!((p1 - 12.0).abs() < 1e-9 && (v1 - 6.0).abs() < 1e-9);
+        // second derivative at the end, by finite difference of the velocity
+        let h = 1e-5;
+        let a1 = (eval_quintic(&c, 2.0 + h).1 - eval_quintic(&c, 2.0 - h).1) / (2.0 * h);
+        assert!((a1 + 0.2).abs() < 1e-4, "{a1}");
+    }
+
+    #[test]
+    fn perturbation_moves_the_current_pose_in_its_own_frame() {
+        let now = MapState {
+            x: 10.0,
+            y: 5.0,
+            heading: std::f64::consts::FRAC_PI_2,
+            vx: 0.0,
+            vy: 8.0,
+        };
+        let past = MapState { y: 4.2, ..now };
+        let p = Perturbation {
+            dx_m: 1.0,
+            dy_m: 0.5,
+            dyaw_rad: 0.1,
+            dspeed_mps: -1.0,
+            ..Default::default()
+        };
+        let mut out = Vec::new();
+        assert!(p.apply_to_history(&[past, now], &[1, 1], &mut out));
+        let cur = out[1];
+        // heading +y: forward 1 m is +y, left 0.5 m is -x
+        assert!((cur.x - 9.5).abs() < 1e-12 && (cur.y - 6.0).abs() < 1e-12);
+        assert!((cur.heading - (std::f64::consts::FRAC_PI_2 + 0.1)).abs() < 1e-12);
+        assert!((cur.vx.hypot(cur.vy) - 7.0).abs() < 1e-12);
+        // the past state keeps its distance to the current one
+        let d0 = (past.x - now.x).hypot(past.y - now.y);
+        let d1 = (out[0].x - cur.x).hypot(out[0].y - cur.y);
+        assert!((d0 - d1).abs() < 1e-12);
+        // an invalid slot is dropped from the front
+        assert!(p.apply_to_history(&[past, now], &[0, 1], &mut out));
+        assert_eq!(out.len(), 1);
+    }
+
+    #[test]
+    fn box_overlap_separates_and_touches() {
+        let a = [0.0, 0.0, 0.0, 4.0, 2.0];
+        assert!(boxes_overlap(a, [3.9, 0.0, 0.0, 4.0, 2.0], 0.0));
+        assert!(!boxes_overlap(a, [4.1, 0.0, 0.0, 4.0, 2.0], 0.0));
+        assert!(boxes_overlap(a, [4.1, 0.0, 0.0, 4.0, 2.0], 0.2));
+        // rotated 45 deg, corner pointing at a's side
+        let r = [0.0, 2.3, std::f64::consts::FRAC_PI_4, 2.0, 2.0];
+        assert!(boxes_overlap(a, r, 0.0));
+        assert!(!boxes_overlap(a, [0.0, 2.5, std::f64::consts::FRAC_PI_4, 2.0, 2.0], 0.0));
+    }
+
+    #[test]
+    fn refit_starts_at_the_ego_and_joins_the_target() {
+        let dt = 0.1;
+        let mut fut = [[0.0f32; TRAJ_CH]; T_F];
+        // target: 1 m to the left, straight at 8 m/s (a perturbed start 1 m right of the path)
+        for (k, row) in fut.iter_mut().enumerate() {
+            *row = [8.0 * (k + 1) as f32 * dt as f32, 1.0, 0.0, 8.0];
+        }
+        let mask = [1u8; T_F];
+        let orig = fut;
+        assert!(refit_start(&mut fut, &mask, 20, dt, [8.0, 0.0, 0.0]));
+        // first step: about v dt ahead, barely sideways
+        assert!((fut[0][0] - 0.8).abs() < 0.05 && fut[0][1].abs() < 0.05, "{:?}", fut[0]);
+        // join and after: the target
+        assert_eq!(fut[19], orig[19]);
+        assert_eq!(fut[40], orig[40]);
+        // smooth in between: lateral offset monotone
+        for k in 1..19 {
+            assert!(fut[k][1] >= fut[k - 1][1] - 1e-6);
+        }
+        // a masked target is left alone
+        let mut short = mask;
+        short[5] = 0;
+        let mut f2 = orig;
+        assert!(!refit_start(&mut f2, &short, 20, dt, [8.0, 0.0, 0.0]));
+        assert_eq!(f2, orig);
+    }
+}
