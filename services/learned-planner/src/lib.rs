@@ -18,6 +18,7 @@
 //! ```
 
 mod convert;
+pub mod dagger;
 mod evaluation;
 mod planner;
 mod top1;

@@ -1,4 +1,4 @@
-//! Loading and saving: JSON, or the bincode twin when the path ends in `.bin`.
+//! Loading and saving: JSON, or the bincode twin when the path ends in `.bin` or `.bincode`.
 
 use crate::error::ScenarioError;
 use crate::types::Scenario;
@@ -6,7 +6,7 @@ use std::path::Path;
 
 fn is_bincode(path: &Path) -> bool {
     path.extension()
-        .is_some_and(|e| e.eq_ignore_ascii_case("bin"))
+        .is_some_and(|e| e.eq_ignore_ascii_case("bin") || e.eq_ignore_ascii_case("bincode"))
 }
 
 fn bincode_config() -> bincode::config::Configuration {

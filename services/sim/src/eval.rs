@@ -47,6 +47,10 @@ pub struct GroupRow {
     pub scene_type: String,
     pub count: usize,
     pub score: f64,
+    /// 95 % percentile-bootstrap interval of `score` over the group's scenarios (resampled
+    /// with replacement, [`BOOTSTRAP_RESAMPLES`] times, fixed seed).
+    #[serde(default)]
+    pub score_ci95: [f64; 2],
     pub no_at_fault_collisions: f64,
     pub drivable_area_compliance: f64,
     pub driving_direction_compliance: f64,
@@ -65,6 +69,38 @@ pub struct Summary {
     pub rows: Vec<GroupRow>,
 }
 
+/// Resamples of the bootstrap interval.
+pub const BOOTSTRAP_RESAMPLES: usize = 2000;
+
+/// The 95 % percentile-bootstrap interval of the mean of `values`: resample with replacement
+/// [`BOOTSTRAP_RESAMPLES`] times (a fixed splitmix64 stream, so tables regenerate identically),
+/// take the 2.5th and 97.5th percentiles of the resampled means.
+pub fn bootstrap_ci95(values: &[f64]) -> [f64; 2] {
+    let n = values.len();
+    if n == 0 {
+        return [f64::NAN, f64::NAN];
+    }
+    let mut state: u64 = 0x05ee_d0fb_007c_1095;
+    let mut next = || {
+        state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    };
+    let mut means: Vec<f64> = (0..BOOTSTRAP_RESAMPLES)
+        .map(|_| {
+            (0..n)
+                .map(|_| values[(next() % n as u64) as usize])
+                .sum::<f64>()
+                / n as f64
+        })
+        .collect();
+    means.sort_by(f64::total_cmp);
+    let at = |q: f64| means[((q * (means.len() - 1) as f64).round() as usize).min(means.len() - 1)];
+    [at(0.025), at(0.975)]
+}
+
 fn row(planner: &str, scene_type: &str, runs: &[&RunRecord]) -> GroupRow {
     let n = runs.len().max(1) as f64;
     let mean = |f: &dyn Fn(&MetricReport) -> f64| {
@@ -75,6 +111,10 @@ fn row(planner: &str, scene_type: &str, runs: &[&RunRecord]) -> GroupRow {
         scene_type: scene_type.to_string(),
         count: runs.len(),
         score: mean(&|r| r.score),
+        score_ci95: {
+            let scores: Vec<f64> = runs.iter().map(|r| 100.0 * r.report.score).collect();
+            bootstrap_ci95(&scores)
+        },
         no_at_fault_collisions: mean(&|r| r.no_at_fault_collisions),
         drivable_area_compliance: mean(&|r| r.drivable_area_compliance),
         driving_direction_compliance: mean(&|r| r.driving_direction_compliance),
@@ -129,11 +169,11 @@ pub fn to_markdown(
     );
     let _ = writeln!(
         md,
-        "| planner | scene type | n | score | NC | DAC | DDC | MP | EP | TTC | SLC | C | coll/run | planner failures |"
+        "| planner | scene type | n | score | 95 % CI | NC | DAC | DDC | MP | EP | TTC | SLC | C | coll/run | planner failures |"
     );
     let _ = writeln!(
         md,
-        "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"
+        "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"
     );
     for r in &summary.rows {
         let label = if r.scene_type == "overall" {
@@ -143,11 +183,13 @@ pub fn to_markdown(
         };
         let _ = writeln!(
             md,
-            "| {} | {} | {} | {:.2} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.2} | {} |",
+            "| {} | {} | {} | {:.2} | {:.1}-{:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.2} | {} |",
             r.planner,
             label,
             r.count,
             r.score,
+            r.score_ci95[0],
+            r.score_ci95[1],
             r.no_at_fault_collisions,
             r.drivable_area_compliance,
             r.driving_direction_compliance,
@@ -238,6 +280,21 @@ mod tests {
         assert_eq!(x.count, 2);
         assert!((x.score - 100.0).abs() < 1e-9);
         let md = to_markdown("t", &s, &records, &["a".to_string()]);
-        assert!(md.contains("| a | **overall** | 3 | 66.67 |"));
+        assert!(md.contains("| a | **overall** | 3 | 66.67 |"), "{md}");
+    }
+
+    #[test]
+    fn bootstrap_interval_covers_the_mean_and_narrows_with_more_scenarios() {
+        let few: Vec<f64> = (0..10).map(|i| if i % 2 == 0 { 100.0 } else { 0.0 }).collect();
+        let many: Vec<f64> = (0..1000).map(|i| if i % 2 == 0 { 100.0 } else { 0.0 }).collect();
+        let [lo, hi] = bootstrap_ci95(&few);
+        assert!(lo < 50.0 && hi > 50.0 && lo >= 0.0 && hi <= 100.0, "{lo} {hi}");
+        let [lo2, hi2] = bootstrap_ci95(&many);
+        assert!(lo2 < 50.0 && hi2 > 50.0);
+        assert!(hi2 - lo2 < (hi - lo) / 3.0, "{lo2}-{hi2} vs {lo}-{hi}");
+        // all equal: a point
+        assert_eq!(bootstrap_ci95(&[70.0; 5]), [70.0, 70.0]);
+        // deterministic
+        assert_eq!(bootstrap_ci95(&few), bootstrap_ci95(&few));
     }
 }

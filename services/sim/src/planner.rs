@@ -74,6 +74,9 @@ pub struct SimConfig {
     pub start_step: usize,
     /// Keep every plan (for rendering).
     pub record_plans: bool,
+    /// Start from this rear-axle state instead of the logged one (recovery tests, perturbed
+    /// starts, DAgger rollouts).
+    pub start_state: Option<EgoState>,
     pub lqr: LqrConfig,
     pub params: VehicleParams,
 }
@@ -169,7 +172,10 @@ pub fn simulate(
     }
     let params = cfg.params;
     let controller = Controller::new(LqrTracker::new(cfg.lqr, params));
-    let Some(mut ego) = logged_ego_state(world, start, &params) else {
+    let Some(mut ego) = cfg
+        .start_state
+        .or_else(|| logged_ego_state(world, start, &params))
+    else {
         return Err(SimError::NoEgoAtStart(start));
     };
     planner.reset(world);

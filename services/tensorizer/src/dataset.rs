@@ -88,6 +88,9 @@ pub struct DatasetConfig {
     pub tensorizer: TensorizerConfig,
     /// Perturbed starts and other vehicles as demonstrators (off by default).
     pub augment: AugmentConfig,
+    /// JSON-lines files of closed-loop states labelled by the expert (DAgger rounds); their
+    /// samples join the split of their scenario. Scenarios not among the inputs are refused.
+    pub visited: Vec<PathBuf>,
 }
 
 impl Default for DatasetConfig {
@@ -105,6 +108,7 @@ impl Default for DatasetConfig {
             frame: FrameBuilderConfig::default(),
             tensorizer: TensorizerConfig::default(),
             augment: AugmentConfig::default(),
+            visited: Vec::new(),
         }
     }
 }
@@ -174,6 +178,72 @@ pub mod sample_kind {
     pub const PERTURBED: u8 = 1;
     /// Another vehicle of the log stands in for the ego.
     pub const AGENT_DEMO: u8 = 2;
+    /// A state the learned planner reached in closed loop, labelled by the expert (DAgger).
+    pub const VISITED: u8 = 4;
+}
+
+/// One state a learned planner visited in closed loop, with the expert's label: what the
+/// DAgger collector (`learned-planner`'s `dagger-collect`) writes, one JSON object per line.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct VisitedState {
+    /// The scenario file (as given to the collector).
+    pub scenario: String,
+    pub scenario_id: String,
+    pub step: usize,
+    /// The simulated ego at the logged reference point (box centre) as `[x, y, heading, vx,
+    /// vy]` (map frame), oldest first, the last one at `step` (at most T_H used).
+    pub history: Vec<[f64; 5]>,
+    /// The expert's plan from that state: logged-point states at steps+1 ..= step+T_F, same
+    /// channels.
+    pub label: Vec<[f64; 5]>,
+}
+
+impl VisitedState {
+    pub fn map_state(v: &[f64; 5]) -> MapState {
+        MapState {
+            x: v[0],
+            y: v[1],
+            heading: scenario::wrap_angle(v[2]),
+            vx: v[3],
+            vy: v[4],
+        }
+    }
+}
+
+/// Reads a JSON-lines file of [`VisitedState`]s; a bad line is an error naming the line.
+pub fn read_visited(path: &Path) -> Result<Vec<VisitedState>, DatasetError> {
+    let text = std::fs::read_to_string(path).map_err(io_err(path))?;
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, l)| {
+            let v: VisitedState = serde_json::from_str(l).map_err(|e| {
+                DatasetError::Config(format!("{}:{}: {e}", path.display(), i + 1))
+            })?;
+            if v.history.is_empty() || v.label.len() != T_F {
+                return Err(DatasetError::Config(format!(
+                    "{}:{}: a visited state needs a history and {T_F} label states (has {} and {})",
+                    path.display(),
+                    i + 1,
+                    v.history.len(),
+                    v.label.len()
+                )));
+            }
+            let finite = v
+                .history
+                .iter()
+                .chain(&v.label)
+                .all(|m| m.iter().all(|x| x.is_finite()));
+            if !finite {
+                return Err(DatasetError::Config(format!(
+                    "{}:{}: non-finite state",
+                    path.display(),
+                    i + 1
+                )));
+            }
+            Ok(v)
+        })
+        .collect()
 }
 
 pub mod interaction_code {
@@ -338,6 +408,43 @@ impl<'a> SampleBuilder<'a> {
             &mut out.ego_future,
             &mut out.ego_future_mask,
         );
+        self.finish(t, start, out);
+        Ok(stats)
+    }
+
+    /// A sample from a state the closed loop visited (DAgger): the frame built from the
+    /// visited ego history exactly as the closed loop builds it (`FrameBuilder::build`,
+    /// dynamics derived from the history), the target `label` (the expert's plan from that
+    /// state: map-frame logged-point states at steps t+1..=t+T_F) in its ego frame.
+    pub fn build_visited(
+        &mut self,
+        t: usize,
+        frame_id: u64,
+        history: &[MapState],
+        label: &[MapState],
+        out: &mut Sample,
+    ) -> Result<TensorizeStats, DatasetError> {
+        let ego = EgoInput {
+            history,
+            dynamics: None,
+        };
+        self.frames.build(t, frame_id, &ego, &mut self.frame)?;
+        out.kind = sample_kind::VISITED;
+        let stats = self.tensorizer.tensorize(&self.frame, &mut out.features)?;
+        ego_future_in_ego_frame(
+            &out.features,
+            |k| label.get(k.wrapping_sub(1)).copied(),
+            &mut out.ego_future,
+            &mut out.ego_future_mask,
+        );
+        self.finish(t, None, out);
+        Ok(stats)
+    }
+
+    /// What every sample shares once its features and ego target are in `out`: the start
+    /// refit of a perturbed sample, the agents' logged futures, scene and interaction labels.
+    fn finish(&mut self, t: usize, start: Option<[f64; 3]>, out: &mut Sample) {
+        let s = self.scenario;
         if let Some(start) = start {
             let steps = (self.augment.refit_s / s.dt_s).round() as usize;
             if steps >= 2 {
@@ -385,7 +492,6 @@ impl<'a> SampleBuilder<'a> {
             };
         }
         out.step = t as u32;
-        Ok(stats)
     }
 }
 
@@ -647,6 +753,9 @@ pub struct Augmented {
     pub agent_demos: usize,
     /// Demonstrator variants whose route could not be derived (not on the lanes).
     pub agent_demo_off_map: usize,
+    /// Samples from closed-loop states labelled by the expert (DAgger).
+    #[serde(default)]
+    pub visited: usize,
 }
 
 /// `manifest.json`.
@@ -682,6 +791,8 @@ pub fn scenario_files(inputs: &[PathBuf]) -> Result<Vec<PathBuf>, DatasetError> 
 struct Cut {
     demo: Option<usize>,
     step: usize,
+    /// Index into the visited states (DAgger), for samples from a closed-loop state.
+    visited: Option<usize>,
 }
 
 /// The random stream of one sample: scenario id, step and demonstrator hashed.
@@ -702,6 +813,7 @@ fn build_scenario(
     path: &Path,
     cuts: &[Cut],
     config: &DatasetConfig,
+    visited: &[VisitedState],
 ) -> Result<(Vec<Sample>, usize, Augmented), DatasetError> {
     let mut aug = Augmented::default();
     if cuts.is_empty() {
@@ -725,9 +837,24 @@ fn build_scenario(
         let mut builder = SampleBuilder::new(scen, config)?;
         for &cut in &cuts[i..j] {
             let t = cut.step;
+            let mut sample = Sample::new();
+            if let Some(v) = cut.visited.and_then(|i| visited.get(i)) {
+                let history: Vec<MapState> = v.history.iter().map(VisitedState::map_state).collect();
+                let label: Vec<MapState> = v.label.iter().map(VisitedState::map_state).collect();
+                match builder.build_visited(t, t as u64 + 1, &history, &label, &mut sample) {
+                    Ok(_) => {
+                        aug.visited += 1;
+                        out.push(sample);
+                    }
+                    Err(e) => {
+                        tracing::warn!(scenario = %path.display(), step = t, error = %e, "visited state skipped");
+                        errors += 1;
+                    }
+                }
+                continue;
+            }
             let mut stream = sample_stream(&s.id, cut);
             let perturbation = Perturbation::draw(&config.augment, &mut stream);
-            let mut sample = Sample::new();
             match builder.build_with(t, t as u64 + 1, perturbation.as_ref(), &mut sample) {
                 Ok(_) => {
                     if demo.is_some() {
@@ -808,7 +935,11 @@ pub fn build_dataset(
             } else if ego.is_valid(t) {
                 candidates.push(Candidate {
                     scenario: si,
-                    cut: Cut { demo: None, step: t },
+                    cut: Cut {
+                        demo: None,
+                        step: t,
+                        visited: None,
+                    },
                     scene: labeller.label(t).scene.index(),
                     key: fnv1a(s.id.bytes().chain((t as u64).to_le_bytes())),
                 });
@@ -855,6 +986,7 @@ pub fn build_dataset(
                         cut: Cut {
                             demo: Some(a),
                             step: t,
+                            visited: None,
                         },
                         scene: labeller.label(t).scene.index(),
                         key: fnv1a(
@@ -874,6 +1006,46 @@ pub fn build_dataset(
             samples: 0,
             per_scene: BTreeMap::new(),
         });
+    }
+
+    // closed-loop states (DAgger): each joins its scenario, matched by file path or id
+    let mut visited: Vec<VisitedState> = Vec::new();
+    for f in &config.visited {
+        visited.extend(read_visited(f)?);
+    }
+    if !visited.is_empty() {
+        let by_id: BTreeMap<&str, usize> = entries
+            .iter()
+            .enumerate()
+            .map(|(i, e)| (e.id.as_str(), i))
+            .collect();
+        for (vi, v) in visited.iter().enumerate() {
+            let Some(&si) = by_id.get(v.scenario_id.as_str()) else {
+                return Err(DatasetError::Config(format!(
+                    "visited state of scenario {} ({}) step {}: that scenario is not among the inputs",
+                    v.scenario_id, v.scenario, v.step
+                )));
+            };
+            let s = Scenario::load(&files[si])?;
+            let scene = SceneLabeller::new(&s, LabelConfig::default())
+                .label(v.step)
+                .scene
+                .index();
+            candidates.push(Candidate {
+                scenario: si,
+                cut: Cut {
+                    demo: None,
+                    step: v.step,
+                    visited: Some(vi),
+                },
+                scene,
+                key: fnv1a(
+                    s.id.bytes()
+                        .chain(b"visited".iter().copied())
+                        .chain((vi as u64).to_le_bytes()),
+                ),
+            });
+        }
     }
 
     // caps per (split, scene), keeping the candidates with the smallest hash keys
@@ -926,7 +1098,7 @@ pub fn build_dataset(
     for group in order.chunks(chunk) {
         let built: Vec<Result<(Vec<Sample>, usize, Augmented), DatasetError>> = group
             .par_iter()
-            .map(|&si| build_scenario(&files[si], &per_scenario[si], config))
+            .map(|&si| build_scenario(&files[si], &per_scenario[si], config, &visited))
             .collect();
         for (&si, result) in group.iter().zip(built) {
             let (samples, errors, aug) = result?;
@@ -935,6 +1107,7 @@ pub fn build_dataset(
             augmented.perturb_too_slow += aug.perturb_too_slow;
             augmented.perturb_collision += aug.perturb_collision;
             augmented.agent_demos += aug.agent_demos;
+            augmented.visited += aug.visited;
             let split = entries[si].split;
             for sample in &samples {
                 dropped.interactions_unaligned += sample.interactions_unaligned as usize;

@@ -308,5 +308,14 @@ fn main() -> Result<()> {
     std::fs::write(&json_path, serde_json::to_string_pretty(&json)?)
         .with_context(|| format!("writing {}", json_path.display()))?;
     println!("{md}");
+    if !outcome.skipped.is_empty() {
+        anyhow::bail!(
+            "{} of {} scenario files could not be scored (each named with its reason in {}): {}",
+            outcome.skipped.len(),
+            files.len(),
+            md_path.display(),
+            outcome.skipped.join("; ")
+        );
+    }
     Ok(())
 }

@@ -225,6 +225,15 @@ fn eval(
         serde_json::to_string_pretty(&json)?,
     )?;
     println!("{md}");
+    if !skipped.is_empty() {
+        bail!(
+            "{} of {} scenario files could not be scored (each named with its reason in {}): {}",
+            skipped.len(),
+            files.len(),
+            out.join("results.md").display(),
+            skipped.join("; ")
+        );
+    }
     Ok(())
 }
 

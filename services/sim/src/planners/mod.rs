@@ -1,10 +1,12 @@
 //! The rule-based baselines behind [`crate::Planner`]: log replay, an IDM lane follower and a
 //! PDM-Closed-style planner.
 
+mod expert;
 mod idm_planner;
 mod log_replay;
 pub mod pdm;
 
+pub use expert::{ExpertConfig, ExpertPlanner};
 pub use idm_planner::IdmPlanner;
 pub use log_replay::LogReplay;
 pub use pdm::{PdmClosed, PdmConfig};
@@ -19,13 +21,14 @@ pub const HORIZON_STEPS: usize = 80;
 /// Target speed where the map has no speed limit (25 mph, a common urban limit).
 pub const DEFAULT_SPEED_LIMIT_MPS: f64 = 11.2;
 
-/// The baseline names the CLI accepts.
-pub const BASELINES: [&str; 3] = ["log_replay", "idm", "pdm_closed"];
+/// The baseline names the CLI accepts (`expert` is privileged: it reads the logged futures).
+pub const BASELINES: [&str; 4] = ["log_replay", "expert", "idm", "pdm_closed"];
 
 /// A baseline by name.
 pub fn baseline(name: &str) -> Option<Box<dyn Planner>> {
     match name {
         "log_replay" => Some(Box::new(LogReplay)),
+        "expert" => Some(Box::new(ExpertPlanner::default())),
         "idm" => Some(Box::new(IdmPlanner::default())),
         "pdm_closed" => Some(Box::new(PdmClosed::default())),
         _ => None,
