@@ -134,6 +134,7 @@ class ShardDataset:
         self._big = {n for n, (d, shape) in expect.items() if np.dtype(d).itemsize * int(np.prod(shape)) > IN_MEMORY_MAX_BYTES}
         small_parts: dict[str, list[np.ndarray]] = {n: [] for n in expect if n not in self._big}
         self._mapped: list[dict[str, np.ndarray]] = []
+        kinds: list[np.ndarray] = []
         self.shards: list[Shard] = []
         for name in files:
             path = self.root / name
@@ -155,6 +156,8 @@ class ShardDataset:
                     raise DatasetError(f"{path}: {n} has {arr.shape[0]} samples, other tensors {count}")
                 if n in small_parts:
                     small_parts[n].append(np.array(arr))
+            # what each sample is (tensorizer::dataset::sample_kind bits); older sets have none
+            kinds.append(np.array(arrays["sample_kind"]) if "sample_kind" in arrays else np.zeros(int(count or 0), np.uint8))
             self._mapped.append({n: arrays[n] for n in self._big})
             self.shards.append(Shard(path, int(count or 0)))
         self._starts = np.cumsum([0] + [s.count for s in self.shards])
@@ -163,6 +166,7 @@ class ShardDataset:
         self.data = {n: small[n] for n in small if n in {s.name for s in c.model_inputs}}
         self.data.update(_targets_from_small(small))
         self._small = small
+        self.sample_kind = np.concatenate(kinds) if kinds else np.zeros(0, np.uint8)
         labels = self.data["scene_label"]
         if len(labels) and (labels.min() < 0 or labels.max() >= c.cap("N_SCENE")):
             raise DatasetError(f"{self.root} {split}: scene_label outside 0..{c.cap('N_SCENE') - 1}")

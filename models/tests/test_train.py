@@ -186,3 +186,59 @@ def test_reads_shards_the_rust_builder_wrote(tmp_path: Path) -> None:
     assert set(targets["scene_label"].tolist()) <= set(range(7))
     iv = targets["interaction_interval"]
     assert ((iv[:, 0] <= iv[:, 1]) & (iv[:, 1] <= 80)).all()
+
+
+def test_memory_mapped_batches_equal_the_stored_rows_across_shards(tmp_path: Path) -> None:
+    """Large tensors stay memory-mapped and are gathered per batch: every row of a batch
+    drawn across two shards equals the row as stored."""
+    from safetensors.numpy import load_file
+
+    write_dataset(tmp_path, n_train=10)
+    # a second train shard: the same file under another name, listed twice in the manifest
+    import shutil
+
+    shutil.copy(tmp_path / "train-00000.safetensors", tmp_path / "train-00001.safetensors")
+    m = json.loads((tmp_path / "manifest.json").read_text())
+    m["splits"]["train"]["shards"].append({"file": "train-00001.safetensors", "samples": 10})
+    (tmp_path / "manifest.json").write_text(json.dumps(m))
+    ds = ShardDataset(tmp_path, "train")
+    assert len(ds) == 20
+    assert {"map_points", "agents", "agent_futures"} <= ds._big
+    stored = load_file(str(tmp_path / "train-00000.safetensors"))
+    idx = np.array([13, 2, 19, 7])
+    inputs, targets = ds.batch(idx)
+    for j, i in enumerate(idx):
+        r = i % 10
+        assert np.array_equal(inputs["map_points"][j].numpy(), stored["map_points"][r])
+        assert np.array_equal(targets["gt_agent_future"][j].numpy(), stored["agent_futures"][r][..., :3])
+        assert np.array_equal(targets["gt_ego_future"][j].numpy(), stored["ego_future"][r])
+    assert ds.sample_kind.shape == (20,) and (ds.sample_kind == 0).all()
+
+
+def test_diagnose_reports_the_mode_gap_and_closed_loop_counters(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from emoe.diagnose import main as diagnose_main
+
+    data = tmp_path / "data"
+    data.mkdir()
+    write_dataset(data)
+    out = tmp_path / "run"
+    assert train_main(["--data", str(data), "--out", str(out), "--config", str(small_config(tmp_path)), "--preset", "smoke"]) == 0
+    cl = tmp_path / "cl.json"
+    rep = {"score": 0.5, "drivable_area_compliance": 1.0, "no_at_fault_collisions": 0.0}
+    cl.write_text(json.dumps({
+        "records": [{"planner": "emoe_top1", "scene_type": "straight", "report": rep}],
+        "learned": [{"planner": "emoe", "post_processor": "basic", "steps": 10, "candidate_steps": 7, "reasons": "kinematic_limit: 3"}],
+    }))
+    report = tmp_path / "diag.json"
+    assert diagnose_main([str(out), "--data", str(data), "--split", "val", "--closed-loop", str(cl), "--out", str(report), "--threads", "1"]) == 0
+    r = json.loads(report.read_text())
+    ol = r["open_loop"]
+    assert ol["samples"] == 6
+    assert 0.0 <= ol["score_head_agrees_with_assigned_mode"] <= 1.0
+    a = ol["by_kind"]["all"]
+    assert a["min_ade_m"] <= a["ade_top1_m"] + 1e-6
+    assert r["closed_loop"][0]["per_scene"]["emoe_top1"]["straight"] == {"n": 1, "score": 50.0, "dac": 100.0, "nc": 0.0}
+    assert abs(r["closed_loop"][0]["learned"]["emoe"]["candidate_step_rate"] - 0.7) < 1e-9
+    assert "70.0 % of steps" in capsys.readouterr().out
+    # nothing to diagnose is a clear error
+    assert diagnose_main([]) == 2

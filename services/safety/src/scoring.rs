@@ -35,7 +35,8 @@ use sim::{
 /// Tuning of the scoring post-processor.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ScoringConfig {
-    /// Candidates simulated, most probable first (default 6; at most K_A count).
+    /// Candidates simulated, most probable first (default all K_A = 24: the network's low-
+    /// probability modes are often the ones that stay on the road; at most K_A count).
     pub top_k: usize,
     /// Simulated steps of 0.1 s (default 40: 4 s, as PDM-Closed).
     pub horizon_steps: usize,
@@ -54,7 +55,7 @@ pub struct ScoringConfig {
 impl Default for ScoringConfig {
     fn default() -> Self {
         ScoringConfig {
-            top_k: 6,
+            top_k: K_A,
             horizon_steps: 40,
             probability_weight: 0.2,
             emergency_horizon_s: 1.0,

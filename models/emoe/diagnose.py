@@ -1,0 +1,172 @@
+"""What holds a trained model back, in one report (issue 12): what earlier sessions computed by hand.
+
+    python -m emoe.diagnose --data DATASET [--split val] [--limit 640] RUN_DIR [--closed-loop RESULTS.json ...]
+
+Open loop, on the dataset split (the same samples training validates on):
+- **top-1 vs best-of-K gap**: ADE/FDE of the most probable mode against the best of the K modes
+  (minADE/minFDE); a large gap says the modes are good and the choice is not;
+- **score-head agreement**: how often the most probable mode is the mode the loss assigns (the
+  anchor nearest the ground-truth endpoint, or the nearest mode, as the config says), and the
+  mode distribution's mean entropy against ln K (uniform);
+- per sample kind (logged, perturbed start, other vehicle as ego, visited state) where the
+  dataset says (``sample_kind``), the same ADE/FDE: does the model get back from a perturbed start?
+
+Closed loop, from ``eval-planners`` JSON files (their ``records`` and ``learned`` counters):
+- per planner and scene type: score, drivable-area compliance, no-at-fault-collision rate;
+- the kinematic-check pass rate of the basic validator (steps whose candidate passed the Rust
+  ``safety::check_candidate``, the only implementation of those limits), and the reasons counted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from .config import ConfigError
+from .contract import load_contract
+from .dataset import DatasetError, ShardDataset
+from .evaluate import load_run
+from .losses import heading_to_cos_sin, nearest_anchor, nearest_mode
+
+KINDS = {0: "logged", 1: "perturbed", 2: "other_vehicle", 3: "other_vehicle_perturbed", 4: "visited"}
+
+
+@torch.no_grad()
+def open_loop(model, cfg, ds: ShardDataset, limit: int, batch_size: int = 64) -> dict[str, Any]:
+    c = ds.contract
+    n = min(limit, len(ds)) if limit else len(ds)
+    idx_all = np.linspace(0, len(ds) - 1, n).astype(np.int64) if n < len(ds) else np.arange(len(ds))
+    kinds = ds.sample_kind[idx_all]
+    rows: dict[str, list[np.ndarray]] = defaultdict(list)
+    agree = entropy = 0.0
+    count = 0
+    k_modes = c.cap("K_A")
+    for start in range(0, n, batch_size):
+        idx = idx_all[start : start + batch_size]
+        inputs, targets = ds.batch(idx)
+        out = model(**inputs)
+        traj = out["trajectories"][..., :2]
+        probs = out["probabilities"]
+        top = probs.argmax(-1)
+        gt = targets["gt_ego_future"][..., :2]
+        m = targets["gt_ego_future_mask"].bool()
+        err_k = (traj - gt.unsqueeze(1)).norm(dim=-1)
+        mk = m.unsqueeze(1).float()
+        ade_k = (err_k * mk).sum(-1) / mk.sum(-1).clamp(min=1)
+        last = m.shape[1] - 1 - torch.flip(m, dims=[1]).float().argmax(-1)
+        fde_k = err_k.gather(-1, last[:, None, None].expand(-1, err_k.shape[1], 1)).squeeze(-1)
+        ar = torch.arange(len(idx))
+        gt5 = heading_to_cos_sin(targets["gt_ego_future"], c.channel("traj", "heading"))
+        ix = c.channel("model_traj", "x")
+        if cfg.loss.mode_assignment == "anchor":
+            assigned = nearest_anchor(out["mode_anchors"], gt5[..., ix : ix + 2], m)
+        else:
+            assigned = nearest_mode(out["trajectories"][..., ix : ix + 2], gt5[..., ix : ix + 2], m)
+        valid = m.any(-1)
+        agree += float((top == assigned)[valid].sum())
+        entropy += float((-(probs.clamp(min=1e-9).log() * probs).sum(-1))[valid].sum())
+        count += int(valid.sum())
+        stats = torch.stack([ade_k[ar, top], fde_k[ar, top], ade_k.amin(-1), fde_k.amin(-1)], -1).numpy()
+        kind = kinds[start : start + len(idx)]
+        for j in range(len(idx)):
+            if bool(valid[j]):
+                rows[KINDS.get(int(kind[j]), str(int(kind[j])))].append(stats[j])
+                rows["all"].append(stats[j])
+    per_kind = {}
+    for name, v in rows.items():
+        a = np.array(v)
+        per_kind[name] = {"samples": len(a), "ade_top1_m": float(a[:, 0].mean()), "fde_top1_m": float(a[:, 1].mean()), "min_ade_m": float(a[:, 2].mean()), "min_fde_m": float(a[:, 3].mean())}
+    return {
+        "samples": count,
+        "score_head_agrees_with_assigned_mode": agree / max(1, count),
+        "mode_entropy_nats": entropy / max(1, count),
+        "uniform_entropy_nats": math.log(k_modes),
+        "by_kind": per_kind,
+    }
+
+
+def closed_loop(path: Path) -> dict[str, Any]:
+    r = json.loads(path.read_text(encoding="utf-8"))
+    groups: dict[tuple[str, str], list[dict]] = defaultdict(list)
+    for rec in r.get("records", []):
+        groups[(rec["planner"], rec["scene_type"])].append(rec["report"])
+        groups[(rec["planner"], "overall")].append(rec["report"])
+    table = {}
+    for (planner, scene), reps in sorted(groups.items()):
+        table.setdefault(planner, {})[scene] = {
+            "n": len(reps),
+            "score": 100 * float(np.mean([x["score"] for x in reps])),
+            "dac": 100 * float(np.mean([x["drivable_area_compliance"] for x in reps])),
+            "nc": 100 * float(np.mean([x["no_at_fault_collisions"] for x in reps])),
+        }
+    learned = {}
+    for row in r.get("learned", []):
+        steps = max(1, int(row.get("steps", 0)))
+        learned[row["planner"]] = {
+            "post_processor": row.get("post_processor"),
+            "candidate_step_rate": row.get("candidate_steps", 0) / steps,
+            "reasons": row.get("reasons"),
+        }
+    return {"file": str(path), "per_scene": table, "learned": learned}
+
+
+def report_text(result: dict[str, Any]) -> str:
+    lines = []
+    ol = result.get("open_loop")
+    if ol:
+        lines.append(f"open loop ({result['data']} {result['split']}, {ol['samples']} samples)")
+        lines.append(f"  score head picks the assigned mode: {100 * ol['score_head_agrees_with_assigned_mode']:.1f} %; mode entropy {ol['mode_entropy_nats']:.2f} nats (uniform {ol['uniform_entropy_nats']:.2f})")
+        lines.append("  kind                      n   ADE top-1  minADE   FDE top-1  minFDE")
+        for k, v in ol["by_kind"].items():
+            lines.append(f"  {k:22s} {v['samples']:5d}   {v['ade_top1_m']:7.2f}  {v['min_ade_m']:7.2f}   {v['fde_top1_m']:7.2f}  {v['min_fde_m']:7.2f}")
+    for cl in result.get("closed_loop", []):
+        lines.append(f"closed loop ({cl['file']})")
+        for planner, rows in cl["per_scene"].items():
+            lines.append(f"  {planner}: " + ", ".join(f"{s} {v['score']:.1f} (DAC {v['dac']:.0f} %, NC {v['nc']:.0f} %)" for s, v in rows.items()))
+        for planner, v in cl["learned"].items():
+            lines.append(f"  {planner} ({v['post_processor']}): the model's candidate published on {100 * v['candidate_step_rate']:.1f} % of steps; refusals: {v['reasons']}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m emoe.diagnose", description=__doc__.split("\n\n")[0])
+    ap.add_argument("run", nargs="?", help="emoe.train run folder (open-loop part)")
+    ap.add_argument("--data", help="dataset folder")
+    ap.add_argument("--split", default="val", choices=("train", "val", "test"))
+    ap.add_argument("--limit", type=int, default=640, help="samples, spread over the split (0: all)")
+    ap.add_argument("--closed-loop", nargs="*", default=[], help="eval-planners JSON files")
+    ap.add_argument("--out", help="also write the report as JSON")
+    ap.add_argument("--threads", type=int, default=2)
+    args = ap.parse_args(argv)
+    torch.set_num_threads(max(1, args.threads))
+    result: dict[str, Any] = {"data": args.data, "split": args.split}
+    try:
+        if args.run:
+            if not args.data:
+                raise ConfigError("--data is needed with a run folder")
+            contract = load_contract()
+            model, cfg, _ = load_run(Path(args.run), contract)
+            result["run"] = args.run
+            result["open_loop"] = open_loop(model, cfg, ShardDataset(args.data, args.split, contract), args.limit)
+        result["closed_loop"] = [closed_loop(Path(p)) for p in args.closed_loop]
+        if not args.run and not args.closed_loop:
+            raise ConfigError("nothing to diagnose: give a run folder (with --data) and/or --closed-loop files")
+    except (ConfigError, DatasetError, FileNotFoundError, json.JSONDecodeError, KeyError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(report_text(result))
+    if args.out:
+        Path(args.out).write_text(json.dumps(result, indent=1), encoding="utf-8")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
