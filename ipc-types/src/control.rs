@@ -220,8 +220,10 @@ pub struct ControlResponse {
     pub message: [u8; CONTROL_MESSAGE_CAP],
 }
 
-impl Zeroable for ControlRequest {}
-impl Zeroable for ControlResponse {}
+// SAFETY: repr(C), integers and byte arrays only.
+unsafe impl Zeroable for ControlRequest {}
+// SAFETY: repr(C), integers and byte arrays only.
+unsafe impl Zeroable for ControlResponse {}
 
 /// What a valid request asks for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

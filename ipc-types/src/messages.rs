@@ -383,6 +383,31 @@ pub mod reason {
     /// The inference stage did not run the model for this frame (header flag
     /// [`super::flags::INFERENCE_SKIPPED`]).
     pub const INFERENCE_SKIPPED: u32 = 1 << 11;
+
+    /// Every reason bit with its name: the one table the run files, the learned planner's
+    /// counters and the reports print from.
+    pub const NAMES: [(u32, &str); 12] = [
+        (NON_FINITE, "non_finite"),
+        (KINEMATIC_LIMIT, "kinematic_limit"),
+        (NO_CANDIDATES, "no_candidates"),
+        (DEADLINE_MISSED, "deadline_missed"),
+        (FRAME_MISMATCH, "frame_mismatch"),
+        (STALE_INPUT, "stale_input"),
+        (INVALID_MESSAGE, "invalid_message"),
+        (COLLISION_RISK, "collision_risk"),
+        (OFF_ROAD, "off_road"),
+        (UPSTREAM_SILENT, "upstream_silent"),
+        (WRONG_WAY, "wrong_way"),
+        (INFERENCE_SKIPPED, "inference_skipped"),
+    ];
+
+    /// The name of one reason bit (`"unknown"` for a bit the table does not have).
+    pub fn name(bit: u32) -> &'static str {
+        NAMES
+            .iter()
+            .find(|(b, _)| *b == bit)
+            .map_or("unknown", |(_, n)| n)
+    }
 }
 
 /// The plan the controller drives, in the map frame.
@@ -407,7 +432,12 @@ pub struct SafeTrajectory {
 
 /// Zeroes a value in place. All the message types are plain data for which all-zero bytes are a
 /// valid (empty) value, so a loaned uninitialised sample can be cleared without a stack copy.
-pub trait Zeroable: Sized {
+///
+/// # Safety
+/// Implement only for `repr(C)` types made of integers, floats and arrays of them (no
+/// references, no enums with invalid bit patterns, no padding-sensitive invariants): the
+/// default methods write zero bytes and treat them as a valid value.
+pub unsafe trait Zeroable: Sized {
     /// Writes zeroes over `*slot` and returns it as initialised.
     fn zeroed_in_place(slot: &mut core::mem::MaybeUninit<Self>) -> &mut Self {
         // SAFETY: implemented only for repr(C) types made of integers, floats and arrays of them,
@@ -425,10 +455,14 @@ pub trait Zeroable: Sized {
     }
 }
 
-impl Zeroable for PerceptionFrame {}
-impl Zeroable for FeatureTensors {}
-impl Zeroable for PlanCandidates {}
-impl Zeroable for SafeTrajectory {}
+// SAFETY: repr(C), integers, floats and arrays of them only.
+unsafe impl Zeroable for PerceptionFrame {}
+// SAFETY: repr(C), integers, floats and arrays of them only.
+unsafe impl Zeroable for FeatureTensors {}
+// SAFETY: repr(C), integers, floats and arrays of them only.
+unsafe impl Zeroable for PlanCandidates {}
+// SAFETY: repr(C), integers, floats and arrays of them only.
+unsafe impl Zeroable for SafeTrajectory {}
 
 /// Zeroes a message in place; see [`Zeroable`].
 pub fn zeroed_in_place<T: Zeroable>(slot: &mut core::mem::MaybeUninit<T>) -> &mut T {

@@ -106,28 +106,40 @@ def _shard_arrays(path: Path) -> tuple[dict[str, str], dict[str, np.ndarray]]:
 class ShardDataset:
     """All samples of one split from the builder's safetensors shards: the small per-sample
     tensors in memory, the large ones (agents, map points, agent futures) memory-mapped and
-    gathered per batch, so a dataset larger than the machine's memory trains."""
+    gathered per batch, so a dataset larger than the machine's memory trains. Several dataset
+    folders (a list of roots: the main set and a DAgger round's visited states, say) are read as
+    one, in the order given."""
 
-    def __init__(self, root: str | Path, split: str, contract: Contract | None = None):
+    def __init__(self, root: str | Path | list[str | Path] | tuple[str | Path, ...], split: str, contract: Contract | None = None):
         self.contract = c = contract or load_contract()
-        self.root = Path(root)
+        roots = [Path(r) for r in root] if isinstance(root, (list, tuple)) else [Path(root)]
+        if not roots:
+            raise DatasetError("no dataset folder given")
         if split not in SPLITS:
             raise DatasetError(f"unknown split {split!r}; one of {SPLITS}")
-        manifest_path = self.root / "manifest.json"
-        try:
-            self.manifest = json.loads(manifest_path.read_text(encoding="utf-8"))
-        except FileNotFoundError as e:
-            raise DatasetError(f"{manifest_path} not found: build the dataset first (build-dataset)") from e
-        except json.JSONDecodeError as e:
-            raise DatasetError(f"{manifest_path} is not JSON: {e}") from e
-        found = self.manifest.get("contract_hash")
-        if found != c.contract_hash:
-            raise DatasetError(f"{manifest_path}: built for contract {found}, this model is contract {c.contract_hash}: rebuild the dataset")
-        try:
-            entry = self.manifest["splits"].get(split, {"shards": []})
-            files = [s["file"] for s in entry["shards"]]
-        except (KeyError, TypeError, AttributeError) as e:
-            raise DatasetError(f"{manifest_path}: no splits.{split}.shards list of {{file, samples}}") from e
+        self.root = roots[0]
+        self.roots = roots
+        self.manifests = []
+        files: list[Path] = []
+        for r in roots:
+            manifest_path = r / "manifest.json"
+            try:
+                manifest = json.loads(manifest_path.read_text(encoding="utf-8"))
+            except FileNotFoundError as e:
+                raise DatasetError(f"{manifest_path} not found: build the dataset first (build-dataset)") from e
+            except json.JSONDecodeError as e:
+                raise DatasetError(f"{manifest_path} is not JSON: {e}") from e
+            found = manifest.get("contract_hash")
+            if found != c.contract_hash:
+                raise DatasetError(f"{manifest_path}: built for contract {found}, this model is contract {c.contract_hash}: rebuild the dataset")
+            try:
+                entry = manifest["splits"].get(split, {"shards": []})
+                files += [r / s["file"] for s in entry["shards"]]
+            except (KeyError, TypeError, AttributeError) as e:
+                raise DatasetError(f"{manifest_path}: no splits.{split}.shards list of {{file, samples}}") from e
+            self.manifests.append(manifest)
+        self.manifest = self.manifests[0]
+        manifest_path = roots[0] / "manifest.json"
         self.split = split
         expect = {s.name: (s.dtype, tuple(s.shape)) for s in c.model_inputs}
         expect.update({k: (d, f(c)) for k, (d, f) in STORED.items()})
@@ -136,8 +148,7 @@ class ShardDataset:
         self._mapped: list[dict[str, np.ndarray]] = []
         kinds: list[np.ndarray] = []
         self.shards: list[Shard] = []
-        for name in files:
-            path = self.root / name
+        for path in files:
             if not path.is_file():
                 raise DatasetError(f"{manifest_path}: shard {path} is missing")
             meta, arrays = _shard_arrays(path)

@@ -308,6 +308,11 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             if fde <= state["best_fde"]:
                 state["best_fde"] = fde
                 torch.save({"state_dict": model.state_dict(), "config": cfg.to_dict()}, out_dir / "best.pt")
+        stop = getattr(args, "stop_after_epoch", 0)
+        if stop and state["epoch"] >= stop and state["epoch"] < tc.epochs:
+            # a staged recipe: the run continues later with --resume (on more data, say)
+            print(f"stopping after epoch {state['epoch']} of {tc.epochs} (--stop-after-epoch)", flush=True)
+            break
     if world > 1:
         torch.distributed.destroy_process_group()
     return result
@@ -315,13 +320,14 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m emoe.train", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--data", required=True, help="dataset folder (manifest.json + shards)")
+    ap.add_argument("--data", required=True, nargs="+", help="dataset folder(s) (manifest.json + shards), read as one")
     ap.add_argument("--out", required=True, help="run folder: checkpoints, metrics.jsonl, anchors")
     ap.add_argument("--config", help="JSON with optional 'model', 'loss' and 'train' objects")
     ap.add_argument("--preset", choices=sorted(PRESETS), help="training budget preset")
     ap.add_argument("--variant", choices=VARIANTS, help="train this ablation of the config's model (paper Table V)")
     ap.add_argument("--device", default="cpu", help="cpu or cuda")
     ap.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    ap.add_argument("--stop-after-epoch", type=int, default=0, help="stop once this many epochs are done (continue later with --resume)")
     ap.add_argument("--init-from", help="start from this checkpoint's weights (same config) with a fresh optimizer and schedule")
     ap.add_argument("--init-partial", action="store_true", help="with --init-from: the checkpoint may have another config; take the tensors whose name and shape fit")
     args = ap.parse_args(argv)

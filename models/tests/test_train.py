@@ -242,3 +242,23 @@ def test_diagnose_reports_the_mode_gap_and_closed_loop_counters(tmp_path: Path, 
     assert "70.0 % of steps" in capsys.readouterr().out
     # nothing to diagnose is a clear error
     assert diagnose_main([]) == 2
+
+
+def test_staged_training_stops_resumes_and_reads_several_folders(tmp_path: Path) -> None:
+    """The closed-loop recipe's stages: stop after an epoch, resume on the main set plus a
+    second folder (a DAgger round's states), read as one."""
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir()
+    b.mkdir()
+    write_dataset(a, n_train=12)
+    write_dataset(b, n_train=5)
+    both = ShardDataset([a, b], "train")
+    assert len(both) == 17
+    out = tmp_path / "run"
+    cfg = small_config(tmp_path)
+    base = ["--out", str(out), "--config", str(cfg), "--preset", "smoke"]
+    assert train_main(["--data", str(a), *base, "--stop-after-epoch", "1"]) == 0
+    assert len((out / "metrics.jsonl").read_text().splitlines()) == 1
+    assert train_main(["--data", str(a), str(b), *base, "--resume"]) == 0
+    lines = (out / "metrics.jsonl").read_text().splitlines()
+    assert [json.loads(x)["epoch"] for x in lines] == [1, 2]

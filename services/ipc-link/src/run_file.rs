@@ -52,21 +52,7 @@ pub fn status_name(status: u8) -> &'static str {
 
 /// Names of the bits set in a `reason` bit set.
 pub fn reason_names(bits: u32) -> Vec<String> {
-    const NAMES: [(u32, &str); 12] = [
-        (reason::NON_FINITE, "non_finite"),
-        (reason::KINEMATIC_LIMIT, "kinematic_limit"),
-        (reason::NO_CANDIDATES, "no_candidates"),
-        (reason::DEADLINE_MISSED, "deadline_missed"),
-        (reason::FRAME_MISMATCH, "frame_mismatch"),
-        (reason::STALE_INPUT, "stale_input"),
-        (reason::INVALID_MESSAGE, "invalid_message"),
-        (reason::COLLISION_RISK, "collision_risk"),
-        (reason::OFF_ROAD, "off_road"),
-        (reason::UPSTREAM_SILENT, "upstream_silent"),
-        (reason::WRONG_WAY, "wrong_way"),
-        (reason::INFERENCE_SKIPPED, "inference_skipped"),
-    ];
-    NAMES
+    reason::NAMES
         .iter()
         .filter(|(b, _)| bits & b != 0)
         .map(|(_, n)| n.to_string())

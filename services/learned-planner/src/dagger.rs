@@ -10,6 +10,11 @@ use sim::planners::ExpertPlanner;
 use sim::{Plan, PlanError, Planner, PlannerInput, Pose2, World};
 use tensorizer::dataset::VisitedState;
 
+/// A label whose first point is farther than this from one step of the ego's travel, or
+/// turned more than [`MAX_LABEL_START_HEADING_RAD`] from its heading, is not recorded.
+pub const MAX_LABEL_START_M: f64 = 1.0;
+pub const MAX_LABEL_START_HEADING_RAD: f64 = 0.5;
+
 /// Wraps the planner being corrected: at every `every`-th step it asks the expert for its plan
 /// from the same input and records (history, label); then it lets the inner planner drive.
 pub struct Recorder<'p> {
@@ -48,6 +53,19 @@ impl<'p> Recorder<'p> {
                 return;
             }
         };
+        // the label must start where the ego is: the first point about one step of travel ahead,
+        // in about its heading (a projection onto another leg of a folded path would not)
+        let ego = input.ego();
+        if let Some(p) = label.points.first() {
+            let (s, c) = ego.pose.heading_rad.sin_cos();
+            let ahead = ego.speed_mps * world.dt_s;
+            let d = (p.x_m - ego.pose.x_m - c * ahead).hypot(p.y_m - ego.pose.y_m - s * ahead);
+            let dh = sim::wrap_angle(p.heading_rad - ego.pose.heading_rad).abs();
+            if d > MAX_LABEL_START_M || dh > MAX_LABEL_START_HEADING_RAD {
+                self.expert_failures += 1;
+                return;
+            }
+        }
         let from = input.ego_history.len().saturating_sub(T_H);
         let history = input.ego_history[from..]
             .iter()

@@ -140,20 +140,7 @@ impl EmoeCounters {
 
 /// The name of one `ipc_types::reason` bit.
 pub fn reason_name(bit: u32) -> &'static str {
-    use ipc_types::reason;
-    match bit {
-        reason::NON_FINITE => "non_finite",
-        reason::KINEMATIC_LIMIT => "kinematic_limit",
-        reason::NO_CANDIDATES => "no_candidates",
-        reason::DEADLINE_MISSED => "deadline_missed",
-        reason::FRAME_MISMATCH => "frame_mismatch",
-        reason::STALE_INPUT => "stale_input",
-        reason::INVALID_MESSAGE => "invalid_message",
-        reason::COLLISION_RISK => "collision_risk",
-        reason::OFF_ROAD => "off_road",
-        reason::UPSTREAM_SILENT => "upstream_silent",
-        _ => "other",
-    }
+    ipc_types::reason::name(bit)
 }
 
 /// The EMoE network in closed loop: at each step `FrameBuilder::build` (the simulated ego's

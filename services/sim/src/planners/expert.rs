@@ -35,6 +35,11 @@ pub struct ExpertConfig {
     pub brake_max_mps2: f64,
     /// Half-width of the corridor in which an agent counts as on the path, beyond the ego's.
     pub corridor_margin_m: f64,
+    /// Farther than this from its path (or turned more than `max_heading_error_rad` against
+    /// it) the expert has no plan: it knows how to get back from a lane's width, not from
+    /// anywhere.
+    pub max_offset_m: f64,
+    pub max_heading_error_rad: f64,
     pub idm: IdmParams,
 }
 
@@ -49,6 +54,8 @@ impl Default for ExpertConfig {
             accel_max_mps2: 2.0,
             brake_max_mps2: 4.0,
             corridor_margin_m: 0.3,
+            max_offset_m: 4.0,
+            max_heading_error_rad: 1.0,
             idm: IdmParams::default(),
         }
     }
@@ -190,7 +197,14 @@ impl Planner for ExpertPlanner {
         self.cursor_s = Some(pr.s_m);
         let s0 = pr.s_m;
         let d0 = pr.lateral_m;
-        let heading_error = wrap_angle(ego.pose.heading_rad - pr.heading_rad).clamp(-1.2, 1.2);
+        let heading_error = wrap_angle(ego.pose.heading_rad - pr.heading_rad);
+        if d0.abs() > cfg.max_offset_m || heading_error.abs() > cfg.max_heading_error_rad {
+            return Err(PlanError::Failed(format!(
+                "{:.1} m and {:.2} rad off the expert's path: no way back it knows",
+                d0.abs(),
+                heading_error
+            )));
+        }
         let v0 = ego.speed_mps.max(0.0);
         let return_m = (cfg.return_s * v0).clamp(cfg.min_return_m, cfg.max_return_m);
         let slope0 = heading_error.tan() * return_m;

@@ -33,6 +33,10 @@ struct Args {
     /// Samples per shard.
     #[arg(long)]
     shard_samples: Option<usize>,
+    /// JSON lines of closed-loop states labelled by the expert (`dagger-collect`), added to
+    /// the config's `visited` files.
+    #[arg(long)]
+    visited: Vec<PathBuf>,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -64,6 +68,7 @@ fn main() -> anyhow::Result<()> {
     if let Some(n) = args.shard_samples {
         config.shard_samples = n;
     }
+    config.visited.extend(args.visited.iter().cloned());
     let bar = indicatif::ProgressBar::new(0);
     bar.set_style(
         indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} scenarios {elapsed}")

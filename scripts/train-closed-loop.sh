@@ -1,0 +1,44 @@
+#!/usr/bin/env bash
+# The closed-loop recipe (issue 12) on the 2-core CPU: world-v2 training scenarios, the
+# augmented dataset (PlanTF start perturbation + other vehicles as the ego), a warm start from
+# the previous release, one DAgger round (states the stage-1 model reaches, labelled by the
+# expert), and a last epoch on both.
+#
+#   bash scripts/train-closed-loop.sh [DATA_ROOT] [RUNS_ROOT]
+#
+# DATA_ROOT (default /work/data) gets gen-train/ (2,450 scenarios, seed 7001), ds-cl/ (~20 GB),
+# visited-r1.jsonl and ds-visited/; RUNS_ROOT (default /work/runs) gets cl1/. Every step is
+# skipped when its output is there; the training resumes from its last epoch. Time on the
+# 2-core machine: generation 1 min, dataset 5 min, each epoch 25-40 min (14-8 samples/s,
+# slower while the DAgger round shares the cores).
+set -euo pipefail
+root=$(cd "$(dirname "$0")/.." && pwd)
+data="${1:-/work/data}"
+runs="${2:-/work/runs}"
+cd "$root"
+source scripts/env.sh
+cargo build --release -p scenario-gen -p tensorizer -p learned-planner --bins
+mkdir -p "$data" "$runs"
+[ -d "$data/gen-train" ] || target/release/scenario-gen generate --out "$data/gen-train" --count 2450 --seed 7001 --cap-per-type 350 --bin-only
+[ -f "$data/ds-cl/manifest.json" ] || target/release/build-dataset --out "$data/ds-cl" --config models/configs/dataset-closed-loop.json "$data/gen-train"
+# stage 1, epoch 1 of models/configs/cpu-closed-loop.json (3 x 600 steps of 32), warm from the
+# release; its checkpoint drives the DAgger round while epoch 2 trains
+train() { (cd models && python -m emoe.train --out "$runs/cl1" --config configs/cpu-closed-loop.json \
+  --init-from release/emoe-full.pt --resume "$@"); }
+if [ ! -f "$runs/cl1-e1.pt" ]; then
+  train --data "$data/ds-cl" --stop-after-epoch 1
+  cp "$runs/cl1/last.pt" "$runs/cl1-e1.pt"
+fi
+# DAgger round 1: the epoch-1 model drives training scenarios unchecked (emoe_top1); the expert
+# labels every 5th step it reaches
+if [ ! -f "$data/visited-r1.jsonl" ]; then
+  (cd models && python -m emoe.export --checkpoint "$runs/cl1-e1.pt" --out "$runs/cl1-e1.onnx")
+  target/release/dagger-collect --scenarios "$data/gen-train" --model "$runs/cl1-e1.onnx" --limit "${DAGGER_SCENARIOS:-87}" \
+    --every 5 --out "$data/visited-r1.jsonl" &
+  train --data "$data/ds-cl" --stop-after-epoch 2
+  wait
+fi
+[ -f "$data/ds-visited/manifest.json" ] || target/release/build-dataset --out "$data/ds-visited" \
+  --config models/configs/dataset-dagger.json --visited "$data/visited-r1.jsonl" "$data/gen-train"
+# the last epoch on both
+train --data "$data/ds-cl" "$data/ds-visited"
