@@ -54,6 +54,17 @@ def best_epoch(epochs: list[dict[str, Any]]) -> dict[str, Any]:
     return min(epochs, key=lambda e: e["val"].get("fde_m", float("inf")))
 
 
+def training_seconds(epochs: list[dict[str, Any]]) -> float:
+    """Wall time of a run over all its processes: ``elapsed_s`` counts from each process's
+    start, so a resumed run's clock restarts; each restart adds its own span."""
+    total = prev = 0.0
+    for e in epochs:
+        t = float(e.get("elapsed_s", 0.0))
+        total += t - prev if t >= prev else t
+        prev = t
+    return total
+
+
 def run_history(run: Path) -> dict[str, Any]:
     epochs = load_metrics(run)
     if not epochs:
@@ -65,7 +76,7 @@ def run_history(run: Path) -> dict[str, Any]:
         "steps": last["step"],
         "checkpoint_epoch": best["epoch"],
         "checkpoint_steps": best["step"],
-        "train_elapsed_s": last["elapsed_s"],
+        "train_elapsed_s": training_seconds(epochs),
         "val_fde_by_epoch": [e["val"].get("fde_m") for e in epochs],
     }
 

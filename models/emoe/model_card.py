@@ -25,7 +25,7 @@ import torch
 from .config import ConfigError
 from .contract import load_contract
 from .efficiency import count_flops, params
-from .evaluate import best_epoch, load_metrics, load_run
+from .evaluate import best_epoch, load_metrics, load_run, training_seconds
 
 TERMS = ("total", "regression", "classification", "collision", "prediction", "router")
 
@@ -128,8 +128,8 @@ def card(run: Path, onnx_path: Path, manifest_path: Path, config_file: str, comm
       f"{tc.get('warmup_steps')} warm-up steps then cosine, weight decay {tc.get('weight_decay')}, gradient clip "
       f"{tc.get('grad_clip')}, seed {tc.get('seed')}, {tc.get('num_threads')} threads)"
       + (f", warm-started from `{warm}`{_stage(Path(warm).parent)}" if warm else "")
-      + f". {last['step']} steps in {last['elapsed_s'] / 60:.1f} min on the 2-core machine "
-      f"({last['step'] * tc.get('batch_size', 32) / max(last['elapsed_s'], 1e-9):.1f} samples/s including validation). "
+      + f". {last['step']} steps in {training_seconds(epochs) / 60:.1f} min on the 2-core machine "
+      f"({last['step'] * tc.get('batch_size', 32) / max(training_seconds(epochs), 1e-9):.1f} samples/s including validation, shared with the other jobs of the session). "
       f"`best.pt` is the epoch with the lowest validation FDE: **epoch {best['epoch']} ({best['step']} steps, "
       f"{best['step'] * tc.get('batch_size', 32) / splits['train']['samples']:.1f} passes over the training split)**.\n")
     w("| epoch | steps | " + " | ".join(f"train {t}" for t in TERMS) + " | val ADE (m) | val FDE (m) | minADE (m) | minFDE (m) | miss@2 m | router acc | pred ADE (m) |")
@@ -145,7 +145,7 @@ def card(run: Path, onnx_path: Path, manifest_path: Path, config_file: str, comm
 
     if results:
         w("## Closed loop (CLS-NR, nuPlan rules, non-reactive agents)")
-        w("| planner | " + " | ".join(f"{k} ({_overall(r).get('log_replay', {}).get('count', '?')} scenarios)" for k, r in results.items()) + " |")
+        w("| planner | " + " | ".join(f"{k} ({max((row['count'] for row in _overall(r).values()), default='?')} scenarios)" for k, r in results.items()) + " |")
         w("| --- | " + " | ".join("---:" for _ in results) + " |")
         planners: list[str] = []
         for r in results.values():
@@ -153,7 +153,8 @@ def card(run: Path, onnx_path: Path, manifest_path: Path, config_file: str, comm
         for p in planners:
             w(f"| {p} | " + " | ".join(f"{_overall(r)[p]['score']:.2f}" if p in _overall(r) else "-" for r in results.values()) + " |")
         w("\n`emoe_top1` is the most probable mode unchecked (the paper's \"without post-processing\"), `emoe` the basic "
-          "safety post-processor, `emoe_pp` the scoring post-processor. Per scene type and metric: `docs/results/tables.md`.")
+          "safety post-processor, `emoe_pp` the scoring post-processor. Per scene type and metric: "
+          + ", ".join(f"`{Path(p).with_suffix('.md').as_posix().removeprefix('../')}`" for p in closed_loop.values()) + ".")
     return "\n".join(out) + "\n"
 
 
