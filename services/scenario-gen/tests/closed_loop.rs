@@ -100,7 +100,7 @@ fn expert_returns_to_its_path_from_an_offset_start() {
             .iter()
             .position(|&d| d <= 0.3)
             .unwrap_or_else(|| panic!("{family:?}: never back within 0.3 m: {lateral:?}"));
-        assert!(back <= 50, "{family:?}: back within 0.3 m only after {} s", back as f64 * 0.1);
+        assert!(back <= 50, "{family:?}: back within 0.3 m only after {} s: {lateral:?}", back as f64 * 0.1);
         let after = &lateral[back..(back + 10).min(lateral.len())];
         assert!(
             after.iter().all(|&d| d <= 0.5),

@@ -26,6 +26,8 @@ pub struct ExpertConfig {
     pub return_s: f64,
     pub min_return_m: f64,
     pub max_return_m: f64,
+    /// Extra return length per metre of lateral offset.
+    pub return_m_per_offset_m: f64,
     /// Gains of the progress tracker: acceleration = the log's acceleration + speed gain x
     /// speed error + progress gain x progress error (about critically damped, 1 s time scale).
     pub progress_gain_per_s2: f64,
@@ -49,6 +51,7 @@ impl Default for ExpertConfig {
             return_s: 1.5,
             min_return_m: 6.0,
             max_return_m: 30.0,
+            return_m_per_offset_m: 6.5,
             progress_gain_per_s2: 0.8,
             speed_gain_per_s: 1.6,
             accel_max_mps2: 2.0,
@@ -206,7 +209,10 @@ impl Planner for ExpertPlanner {
             )));
         }
         let v0 = ego.speed_mps.max(0.0);
-        let return_m = (cfg.return_s * v0).clamp(cfg.min_return_m, cfg.max_return_m);
+        // a larger offset returns over a longer stretch: the tracker overshoots a sharp return
+        let return_m = (cfg.return_s * v0)
+            .max(cfg.min_return_m + cfg.return_m_per_offset_m * d0.abs())
+            .clamp(cfg.min_return_m, cfg.max_return_m);
         let slope0 = heading_error.tan() * return_m;
 
         // longitudinal rollout
