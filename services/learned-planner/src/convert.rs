@@ -37,8 +37,11 @@ pub fn safe_to_trajectory(
 ) {
     out.dt_s = dt_s;
     out.points.clear();
-    out.points
-        .extend(safe.points.iter().map(|p| TrajectoryPoint::from_center(*p, params)));
+    out.points.extend(
+        safe.points
+            .iter()
+            .map(|p| TrajectoryPoint::from_center(*p, params)),
+    );
     debug_assert_eq!(out.points.len(), T_F);
 }
 

@@ -83,7 +83,13 @@ impl<'p> Recorder<'p> {
                     .params
                     .center_from_rear_axle(Pose2::new(p.x_m, p.y_m, p.heading_rad));
                 let (s, co) = c.heading_rad.sin_cos();
-                [c.x_m, c.y_m, c.heading_rad, p.speed_mps * co, p.speed_mps * s]
+                [
+                    c.x_m,
+                    c.y_m,
+                    c.heading_rad,
+                    p.speed_mps * co,
+                    p.speed_mps * s,
+                ]
             })
             .collect();
         self.records.push(VisitedState {

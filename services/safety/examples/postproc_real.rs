@@ -52,7 +52,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .collect();
     for path in common::real_scenarios() {
         let scn = common::load(&path);
-        let name = path.file_stem().map_or_else(String::new, |s| s.to_string_lossy().into());
+        let name = path
+            .file_stem()
+            .map_or_else(String::new, |s| s.to_string_lossy().into());
         for (pp, all_us, all_chosen) in &mut all {
             let config = SafetyConfig {
                 post_processor: (*pp).into(),
@@ -68,7 +70,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     continue;
                 }
                 let start = Instant::now();
-                let o = supervisor.on_candidates(&frames.candidates, Some(&frames.frame), 0, &mut out);
+                let o =
+                    supervisor.on_candidates(&frames.candidates, Some(&frames.frame), 0, &mut out);
                 us.push(start.elapsed().as_secs_f64() * 1e6);
                 chosen += usize::from(o.status == plan_status::CANDIDATE);
             }
@@ -94,7 +97,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
     let load = load.split_whitespace().next().unwrap_or("?");
     let mut md = String::new();
-    writeln!(md, "# Safety post-processors on the real scenarios: time per frame\n")?;
+    writeln!(
+        md,
+        "# Safety post-processors on the real scenarios: time per frame\n"
+    )?;
     writeln!(
         md,
         "`cargo run --release -p safety --example postproc_real` — one `Supervisor::on_candidates` \
@@ -104,7 +110,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
          thread; {cores} cores, load average {load} when it ended.\n",
         common::real_scenarios().len()
     )?;
-    writeln!(md, "| scenario | post-processor | frames | chose a candidate | p50 us | p99 us | max us |")?;
+    writeln!(
+        md,
+        "| scenario | post-processor | frames | chose a candidate | p50 us | p99 us | max us |"
+    )?;
     writeln!(md, "| --- | --- | ---: | ---: | ---: | ---: | ---: |")?;
     let mut json = String::from("[\n");
     for (i, r) in rows.iter().enumerate() {
@@ -131,6 +140,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     std::fs::create_dir_all(&out_dir)?;
     std::fs::write(out_dir.join("postproc-real.md"), md)?;
     std::fs::write(out_dir.join("postproc-real.json"), json)?;
-    println!("wrote {}", out_dir.join("postproc-real.{md,json}").display());
+    println!(
+        "wrote {}",
+        out_dir.join("postproc-real.{md,json}").display()
+    );
     Ok(())
 }

@@ -134,11 +134,13 @@ impl Obstacles {
 
     /// Every obstacle's box at step `t` (a standing one's single box at any step).
     fn at(&self, t: usize) -> impl Iterator<Item = &OrientedBox> {
-        self.spans.iter().filter_map(move |&(start, len)| match len {
-            1 => Some(&self.boxes[start]),
-            _ if t < len => Some(&self.boxes[start + t]),
-            _ => None,
-        })
+        self.spans
+            .iter()
+            .filter_map(move |&(start, len)| match len {
+                1 => Some(&self.boxes[start]),
+                _ if t < len => Some(&self.boxes[start + t]),
+                _ => None,
+            })
     }
 }
 
@@ -220,9 +222,11 @@ impl ScoringPostProcessor {
         let b = &mut self.buffers;
         b.reference.dt_s = DT_S;
         b.reference.points.clear();
-        b.reference
-            .points
-            .extend(points.iter().map(|p| TrajectoryPoint::from_center(*p, params)));
+        b.reference.points.extend(
+            points
+                .iter()
+                .map(|p| TrajectoryPoint::from_center(*p, params)),
+        );
         controller.simulate_into(
             start,
             &b.reference,

@@ -114,7 +114,10 @@ fn scoring_allocates_nothing_per_frame_after_warm_up() {
         per_frame[0]
     );
     // the frames exercised the whole path: candidates were simulated and chosen
-    assert!(chosen > FRAMES / 2, "only {chosen} of {FRAMES} frames chose a candidate");
+    assert!(
+        chosen > FRAMES / 2,
+        "only {chosen} of {FRAMES} frames chose a candidate"
+    );
     assert_eq!(total, 0, "allocations per frame: {per_frame:?}");
 }
 
@@ -138,7 +141,9 @@ fn the_supervisor_with_scoring_allocates_nothing_per_frame_after_warm_up() {
             let header = frames.frame.header;
             counted(|| supervisor.on_deadline(&header, Some(&frames.frame), 0, &mut out))
         } else {
-            counted(|| supervisor.on_candidates(&frames.candidates, Some(&frames.frame), 0, &mut out))
+            counted(|| {
+                supervisor.on_candidates(&frames.candidates, Some(&frames.frame), 0, &mut out)
+            })
         };
         per_frame.push(n);
         statuses[usize::from(o.status).min(7)] += 1;

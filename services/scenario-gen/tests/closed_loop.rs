@@ -6,15 +6,6 @@ use scenario::SceneType;
 use sim::planners::{ExpertPlanner, LogReplay};
 use sim::{EgoState, MetricConfig, Pose2, SimConfig, World, evaluate, simulate};
 
-const FAMILIES: [SceneType; 7] = [
-    SceneType::LeftTurnJunction,
-    SceneType::StraightJunction,
-    SceneType::RightTurnJunction,
-    SceneType::Straight,
-    SceneType::Roundabout,
-    SceneType::UTurn,
-    SceneType::Other,
-];
 
 fn world(seed: u64, family: SceneType) -> World {
     let g = scenario_gen::generate(seed, family).expect("generated");
@@ -24,7 +15,14 @@ fn world(seed: u64, family: SceneType) -> World {
 /// Worst corner distance outside the drivable area and worst lateral distance of the box
 /// centre from the logged path, over a closed-loop run.
 fn worst_offsets(world: &World, ego: &[EgoState], cfg: &SimConfig) -> (f64, f64) {
-    let path = sim::Polyline::new(world.ego_log.states.iter().flatten().map(|s| [s.x_m, s.y_m]));
+    let path = sim::Polyline::new(
+        world
+            .ego_log
+            .states
+            .iter()
+            .flatten()
+            .map(|s| [s.x_m, s.y_m]),
+    );
     let mut outside: f64 = 0.0;
     let mut lateral: f64 = 0.0;
     for e in ego {
@@ -42,7 +40,7 @@ fn worst_offsets(world: &World, ego: &[EgoState], cfg: &SimConfig) -> (f64, f64)
 fn log_replay_of_every_family_stays_in_the_drivable_area() {
     let cfg = SimConfig::default();
     let mut failures = Vec::new();
-    for family in FAMILIES {
+    for family in SceneType::ALL {
         for seed in [11u64, 12, 13] {
             let w = world(seed, family);
             let run = simulate(&w, &mut LogReplay, &cfg).expect("simulated");
@@ -56,7 +54,10 @@ fn log_replay_of_every_family_stays_in_the_drivable_area() {
             }
         }
     }
-    assert!(failures.is_empty(), "log replay leaves the road: {failures:#?}");
+    assert!(
+        failures.is_empty(),
+        "log replay leaves the road: {failures:#?}"
+    );
 }
 
 /// The logged start moved `lateral_m` to the left and turned by `yaw_rad`.
@@ -83,8 +84,7 @@ fn expert_returns_to_its_path_from_an_offset_start() {
             ..base
         };
         let run = simulate(&w, &mut ExpertPlanner::default(), &cfg).expect("simulated");
-        let path =
-            sim::Polyline::new(w.ego_log.states.iter().flatten().map(|s| [s.x_m, s.y_m]));
+        let path = sim::Polyline::new(w.ego_log.states.iter().flatten().map(|s| [s.x_m, s.y_m]));
         let lateral: Vec<f64> = run
             .history
             .ego
@@ -94,13 +94,21 @@ fn expert_returns_to_its_path_from_an_offset_start() {
                     .map_or(f64::INFINITY, |p| p.lateral_m.abs())
             })
             .collect();
-        assert!(lateral[0] > 1.0, "{family:?}: the start is offset ({:.2} m)", lateral[0]);
+        assert!(
+            lateral[0] > 1.0,
+            "{family:?}: the start is offset ({:.2} m)",
+            lateral[0]
+        );
         // back within 0.3 m within 5 s, and staying there for the next second
         let back = lateral
             .iter()
             .position(|&d| d <= 0.3)
             .unwrap_or_else(|| panic!("{family:?}: never back within 0.3 m: {lateral:?}"));
-        assert!(back <= 50, "{family:?}: back within 0.3 m only after {} s: {lateral:?}", back as f64 * 0.1);
+        assert!(
+            back <= 50,
+            "{family:?}: back within 0.3 m only after {} s: {lateral:?}",
+            back as f64 * 0.1
+        );
         let after = &lateral[back..(back + 10).min(lateral.len())];
         assert!(
             after.iter().all(|&d| d <= 0.5),
@@ -112,12 +120,26 @@ fn expert_returns_to_its_path_from_an_offset_start() {
 #[test]
 fn expert_from_the_logged_start_drives_like_the_log() {
     let cfg = SimConfig::default();
-    for family in [SceneType::LeftTurnJunction, SceneType::Roundabout, SceneType::Other] {
+    for family in [
+        SceneType::LeftTurnJunction,
+        SceneType::Roundabout,
+        SceneType::Other,
+    ] {
         let w = world(31, family);
         let run = simulate(&w, &mut ExpertPlanner::default(), &cfg).expect("simulated");
         let report = evaluate(&w, &run.history, &cfg.params, &MetricConfig::default());
-        assert_eq!(report.no_at_fault_collisions, 1.0, "{family:?}: at-fault collision");
-        assert_eq!(report.drivable_area_compliance, 1.0, "{family:?}: off the road");
-        assert!(report.progress > 0.9, "{family:?}: progress {}", report.progress);
+        assert_eq!(
+            report.no_at_fault_collisions, 1.0,
+            "{family:?}: at-fault collision"
+        );
+        assert_eq!(
+            report.drivable_area_compliance, 1.0,
+            "{family:?}: off the road"
+        );
+        assert!(
+            report.progress > 0.9,
+            "{family:?}: progress {}",
+            report.progress
+        );
     }
 }

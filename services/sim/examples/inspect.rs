@@ -16,7 +16,12 @@ fn main() -> Result<()> {
     let result = sim::simulate(&world, planner.as_mut(), &cfg)?;
     // the logged centre path, to measure the tracker's lateral error (not its lag along it)
     let log_path = sim::Polyline::new(
-        world.ego_log.states.iter().flatten().map(|s| [s.x_m, s.y_m]),
+        world
+            .ego_log
+            .states
+            .iter()
+            .flatten()
+            .map(|s| [s.x_m, s.y_m]),
     );
     let mut worst_lat: f64 = 0.0;
     let mut worst_out: f64 = 0.0;

@@ -285,10 +285,17 @@ mod tests {
 
     #[test]
     fn bootstrap_interval_covers_the_mean_and_narrows_with_more_scenarios() {
-        let few: Vec<f64> = (0..10).map(|i| if i % 2 == 0 { 100.0 } else { 0.0 }).collect();
-        let many: Vec<f64> = (0..1000).map(|i| if i % 2 == 0 { 100.0 } else { 0.0 }).collect();
+        let few: Vec<f64> = (0..10)
+            .map(|i| if i % 2 == 0 { 100.0 } else { 0.0 })
+            .collect();
+        let many: Vec<f64> = (0..1000)
+            .map(|i| if i % 2 == 0 { 100.0 } else { 0.0 })
+            .collect();
         let [lo, hi] = bootstrap_ci95(&few);
-        assert!(lo < 50.0 && hi > 50.0 && lo >= 0.0 && hi <= 100.0, "{lo} {hi}");
+        assert!(
+            lo < 50.0 && hi > 50.0 && lo >= 0.0 && hi <= 100.0,
+            "{lo} {hi}"
+        );
         let [lo2, hi2] = bootstrap_ci95(&many);
         assert!(lo2 < 50.0 && hi2 > 50.0);
         assert!(hi2 - lo2 < (hi - lo) / 3.0, "{lo2}-{hi2} vs {lo}-{hi}");

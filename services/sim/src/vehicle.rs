@@ -91,11 +91,7 @@ impl EgoState {
 
     /// The footprint box.
     pub fn footprint(&self, params: &VehicleParams) -> OrientedBox {
-        OrientedBox::new(
-            self.center_pose(params),
-            params.length_m(),
-            params.width_m,
-        )
+        OrientedBox::new(self.center_pose(params), params.length_m(), params.width_m)
     }
 
     /// Box centre position.

@@ -794,6 +794,10 @@ mod tests {
             &crate::SimConfig::default().params,
             &crate::MetricConfig::default(),
         );
-        assert!(report.score > 0.9, "log replay of a late ego scores {}", report.score);
+        assert!(
+            report.score > 0.9,
+            "log replay of a late ego scores {}",
+            report.score
+        );
     }
 }

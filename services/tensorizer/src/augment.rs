@@ -119,7 +119,9 @@ impl AugmentConfig {
         }
         let [lo, hi] = self.agent_demo_length_m;
         if !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo <= hi) {
-            return Err(format!("augment.agent_demo_length_m = {lo}..{hi}: not a range"));
+            return Err(format!(
+                "augment.agent_demo_length_m = {lo}..{hi}: not a range"
+            ));
         }
         Ok(())
     }
@@ -345,9 +347,7 @@ pub fn demo_candidates(s: &Scenario, t: usize, cfg: &AugmentConfig) -> Vec<usize
                 && (cfg.agent_demo_length_m[0]..=cfg.agent_demo_length_m[1]).contains(&a.length_m)
                 && t + T_F < s.num_steps
                 && (first..=t + T_F).all(|k| a.is_valid(k))
-                && (t..=t + T_F).any(|k| {
-                    a.vx[k].hypot(a.vy[k]) >= cfg.agent_demo_min_speed_mps
-                })
+                && (t..=t + T_F).any(|k| a.vx[k].hypot(a.vy[k]) >= cfg.agent_demo_min_speed_mps)
         })
         .map(|(i, _)| i)
         .collect()
@@ -421,7 +421,11 @@ mod tests {
         // rotated 45 deg, corner pointing at a's side
         let r = [0.0, 2.3, std::f64::consts::FRAC_PI_4, 2.0, 2.0];
         assert!(boxes_overlap(a, r, 0.0));
-        assert!(!boxes_overlap(a, [0.0, 2.5, std::f64::consts::FRAC_PI_4, 2.0, 2.0], 0.0));
+        assert!(!boxes_overlap(
+            a,
+            [0.0, 2.5, std::f64::consts::FRAC_PI_4, 2.0, 2.0],
+            0.0
+        ));
     }
 
     #[test]
@@ -436,7 +440,11 @@ mod tests {
         let orig = fut;
         assert!(refit_start(&mut fut, &mask, 20, dt, [8.0, 0.0, 0.0]));
         // first step: about v dt ahead, barely sideways
-        assert!((fut[0][0] - 0.8).abs() < 0.05 && fut[0][1].abs() < 0.05, "{:?}", fut[0]);
+        assert!(
+            (fut[0][0] - 0.8).abs() < 0.05 && fut[0][1].abs() < 0.05,
+            "{:?}",
+            fut[0]
+        );
         // join and after: the target
         assert_eq!(fut[19], orig[19]);
         assert_eq!(fut[40], orig[40]);

@@ -217,9 +217,8 @@ pub fn read_visited(path: &Path) -> Result<Vec<VisitedState>, DatasetError> {
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
         .map(|(i, l)| {
-            let v: VisitedState = serde_json::from_str(l).map_err(|e| {
-                DatasetError::Config(format!("{}:{}: {e}", path.display(), i + 1))
-            })?;
+            let v: VisitedState = serde_json::from_str(l)
+                .map_err(|e| DatasetError::Config(format!("{}:{}: {e}", path.display(), i + 1)))?;
             if v.history.is_empty() || v.label.len() != T_F {
                 return Err(DatasetError::Config(format!(
                     "{}:{}: a visited state needs a history and {T_F} label states (has {} and {})",
@@ -517,13 +516,7 @@ impl SampleBuilder<'_> {
             return None;
         }
         let cur = *self.history.last()?;
-        let ego_box = [
-            cur.x,
-            cur.y,
-            cur.heading,
-            e.length_m,
-            e.width_m,
-        ];
+        let ego_box = [cur.x, cur.y, cur.heading, e.length_m, e.width_m];
         let margin = self.augment.collision_margin_m;
         let f = &*self.frame;
         let agents = f.agents[..(f.agent_count as usize).min(f.agents.len())]
@@ -531,11 +524,25 @@ impl SampleBuilder<'_> {
             .filter(|a| a.history_valid[ipc_types::T_H - 1] == 1)
             .map(|a| {
                 let h = a.history[ipc_types::T_H - 1];
-                [h.x, h.y, h.heading, f64::from(a.length_m), f64::from(a.width_m)]
+                [
+                    h.x,
+                    h.y,
+                    h.heading,
+                    f64::from(a.length_m),
+                    f64::from(a.width_m),
+                ]
             });
         let statics = f.statics[..(f.static_count as usize).min(f.statics.len())]
             .iter()
-            .map(|o| [o.x, o.y, o.heading, f64::from(o.length_m), f64::from(o.width_m)]);
+            .map(|o| {
+                [
+                    o.x,
+                    o.y,
+                    o.heading,
+                    f64::from(o.length_m),
+                    f64::from(o.width_m),
+                ]
+            });
         if agents
             .chain(statics)
             .any(|b| augment::boxes_overlap(ego_box, b, margin))
@@ -839,7 +846,8 @@ fn build_scenario(
             let t = cut.step;
             let mut sample = Sample::new();
             if let Some(v) = cut.visited.and_then(|i| visited.get(i)) {
-                let history: Vec<MapState> = v.history.iter().map(VisitedState::map_state).collect();
+                let history: Vec<MapState> =
+                    v.history.iter().map(VisitedState::map_state).collect();
                 let label: Vec<MapState> = v.label.iter().map(VisitedState::map_state).collect();
                 match builder.build_visited(t, t as u64 + 1, &history, &label, &mut sample) {
                     Ok(_) => {

@@ -12,7 +12,9 @@ use std::io::Write;
 use std::path::PathBuf;
 
 #[derive(Parser, Debug)]
-#[command(about = "Record the states a model reaches in closed loop, labelled by the expert (DAgger)")]
+#[command(
+    about = "Record the states a model reaches in closed loop, labelled by the expert (DAgger)"
+)]
 struct Cli {
     /// Scenario files or directories of them (.json, .bin).
     #[arg(long, num_args = 1.., required = true)]
@@ -51,14 +53,20 @@ fn main() -> Result<()> {
     if cli.limit > 0 {
         files.truncate(cli.limit);
     }
-    anyhow::ensure!(!files.is_empty(), "no scenario files in {:?}", cli.scenarios);
+    anyhow::ensure!(
+        !files.is_empty(),
+        "no scenario files in {:?}",
+        cli.scenarios
+    );
     let mut c = EmoePlannerConfig::new(&cli.model);
     c.name = format!("emoe_{}", cli.post_processor);
     c.post_processor = cli.post_processor.clone();
     c.intra_threads = cli.ort_threads;
-    let mut planner = EmoePlanner::new(c).with_context(|| format!("loading {}", cli.model.display()))?;
+    let mut planner =
+        EmoePlanner::new(c).with_context(|| format!("loading {}", cli.model.display()))?;
     let mut out = std::io::BufWriter::new(
-        std::fs::File::create(&cli.out).with_context(|| format!("creating {}", cli.out.display()))?,
+        std::fs::File::create(&cli.out)
+            .with_context(|| format!("creating {}", cli.out.display()))?,
     );
     let bar = indicatif::ProgressBar::new(files.len() as u64);
     let (mut records, mut failed, mut expert_failures) = (0usize, Vec::new(), 0usize);

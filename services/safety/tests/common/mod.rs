@@ -128,7 +128,10 @@ fn fill_candidates(scn: &Scenario, t: usize, frame: &PerceptionFrame, c: &mut Pl
             let u = (step / 30.0).min(1.0);
             let lateral = shift * u * u * (3.0 - 2.0 * u);
             let (s, co) = p[2].sin_cos();
-            let q = to_ego(map_from_ego, [p[0] - s * lateral, p[1] + co * lateral, p[2]]);
+            let q = to_ego(
+                map_from_ego,
+                [p[0] - s * lateral, p[1] + co * lateral, p[2]],
+            );
             *out = [q[0] as f32, q[1] as f32, q[2] as f32, (pace * p[3]) as f32];
         }
         let prior = (-(5.0 * (pace - 1.0).abs() + 2.0 * shift.abs())).exp() as f32;

@@ -11,7 +11,7 @@
 //!   ahead of it), and IDM behind the nearest agent whose *logged* box at that future time is on
 //!   the path ahead.
 
-use super::HORIZON_STEPS;
+use super::{HORIZON_STEPS, RouteCursor};
 use crate::geometry::{Polyline, wrap_angle};
 use crate::idm::IdmParams;
 use crate::planner::{Plan, PlanError, Planner, PlannerInput};
@@ -74,8 +74,8 @@ pub struct ExpertPlanner {
     s_log: Vec<Option<f64>>,
     /// Logged speed per step.
     v_log: Vec<Option<f64>>,
-    /// The last projection's arc length, so folded paths (U-turns) do not jump legs.
-    cursor_s: Option<f64>,
+    /// The place on `path`, so folded paths (U-turns) do not jump legs.
+    cursor: RouteCursor,
 }
 
 impl ExpertPlanner {
@@ -129,7 +129,7 @@ impl ExpertPlanner {
         self.path = Polyline::new(pts);
         self.s_log = s_log;
         self.v_log = v_log;
-        self.cursor_s = None;
+        self.cursor.reset();
     }
 
     /// The logged expert's arc length and speed `t` steps into the scenario, extrapolated at
@@ -174,7 +174,7 @@ impl Planner for ExpertPlanner {
         self.path = Polyline::default();
         self.s_log.clear();
         self.v_log.clear();
-        self.cursor_s = None;
+        self.cursor.reset();
     }
 
     fn plan(&mut self, input: &PlannerInput<'_>) -> Result<Plan, PlanError> {
@@ -188,16 +188,10 @@ impl Planner for ExpertPlanner {
         let cfg = self.config;
         let dt = world.dt_s;
         let ego = input.ego();
-        let p = [ego.pose.x_m, ego.pose.y_m];
-        let pr = match self.cursor_s {
-            None => self.path.project(p),
-            Some(s) => self
-                .path
-                .project_window(p, s - 5.0, s + ego.speed_mps.abs() * 0.2 + 10.0)
-                .or_else(|| self.path.project(p)),
-        }
-        .ok_or(PlanError::NoRoute)?;
-        self.cursor_s = Some(pr.s_m);
+        let pr = self
+            .cursor
+            .locate_on(&self.path, ego)
+            .ok_or(PlanError::NoRoute)?;
         let s0 = pr.s_m;
         let d0 = pr.lateral_m;
         let heading_error = wrap_angle(ego.pose.heading_rad - pr.heading_rad);
@@ -240,10 +234,7 @@ impl Planner for ExpertPlanner {
                 let Some(st) = a.state(t.min(world.num_steps - 1)) else {
                     continue;
                 };
-                let Some(q) = self
-                    .path
-                    .project_window([st.x_m, st.y_m], s, s + 60.0)
-                else {
+                let Some(q) = self.path.project_window([st.x_m, st.y_m], s, s + 60.0) else {
                     continue;
                 };
                 if q.lateral_m.abs() > half_width + 0.5 * a.width_m {

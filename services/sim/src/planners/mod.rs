@@ -49,13 +49,22 @@ impl RouteCursor {
 
     /// The ego's rear axle projected on the route line.
     pub fn locate(&mut self, world: &World, ego: &EgoState) -> Option<PolylineProjection> {
+        self.locate_on(&world.route_line, ego)
+    }
+
+    /// The ego's rear axle projected on `line` near the last place (any line a planner keeps
+    /// its place on: the route, the expert's logged path).
+    pub fn locate_on(
+        &mut self,
+        line: &crate::geometry::Polyline,
+        ego: &EgoState,
+    ) -> Option<PolylineProjection> {
         let p = [ego.pose.x_m, ego.pose.y_m];
         let pr = match self.s_m {
-            None => world.route_line.project(p),
-            Some(s) => world
-                .route_line
+            None => line.project(p),
+            Some(s) => line
                 .project_window(p, s - 5.0, s + ego.speed_mps.abs() * 0.2 + 10.0)
-                .or_else(|| world.route_line.project(p)),
+                .or_else(|| line.project(p)),
         }?;
         self.s_m = Some(pr.s_m);
         Some(pr)
