@@ -47,5 +47,5 @@ def test_release_onnx_and_weights_agree():
 def test_installed_default_model_has_this_contract():
     installed = ROOT / "models" / "build" / "emoe.onnx"
     if not installed.is_file():
-        pytest.skip("models/build/emoe.onnx is installed by scripts/setup.sh")
+        pytest.fail("models/build/emoe.onnx is missing: run scripts/setup.sh (it installs the default model)")
     assert _meta(installed)["emoe.contract_hash"] == load_contract().contract_hash, "run scripts/setup.sh: it re-exports the default model"

@@ -171,9 +171,11 @@ BUILDER = REPO / "target" / "release" / "build-dataset"
 REAL = REPO.parent / "shared" / "data" / "real"
 
 
-@pytest.mark.skipif(not BUILDER.is_file() or not REAL.is_dir(), reason="needs the release build-dataset binary (scripts/setup.sh) and ../shared/data/real")
 def test_reads_shards_the_rust_builder_wrote(tmp_path: Path) -> None:
     import subprocess
+
+    if not BUILDER.is_file() or not REAL.is_dir():
+        pytest.fail(f"needs {BUILDER} (run scripts/setup.sh: it builds the release binaries) and ../shared/data/real")
 
     real = sorted(REAL.glob("argoverse2-sensor__*.json"))[0]
     subprocess.run([str(BUILDER), "--out", str(tmp_path), "--force-split", "train", "--stride", "20", str(real)], check=True, capture_output=True)
