@@ -6,7 +6,6 @@ use scenario::SceneType;
 use sim::planners::{ExpertPlanner, LogReplay};
 use sim::{EgoState, MetricConfig, Pose2, SimConfig, World, evaluate, simulate};
 
-
 fn world(seed: u64, family: SceneType) -> World {
     let g = scenario_gen::generate(seed, family).expect("generated");
     World::new(g.scenario).expect("simulable")
@@ -15,14 +14,7 @@ fn world(seed: u64, family: SceneType) -> World {
 /// Worst corner distance outside the drivable area and worst lateral distance of the box
 /// centre from the logged path, over a closed-loop run.
 fn worst_offsets(world: &World, ego: &[EgoState], cfg: &SimConfig) -> (f64, f64) {
-    let path = sim::Polyline::new(
-        world
-            .ego_log
-            .states
-            .iter()
-            .flatten()
-            .map(|s| [s.x_m, s.y_m]),
-    );
+    let path = world.ego_log.path();
     let mut outside: f64 = 0.0;
     let mut lateral: f64 = 0.0;
     for e in ego {
@@ -84,7 +76,7 @@ fn expert_returns_to_its_path_from_an_offset_start() {
             ..base
         };
         let run = simulate(&w, &mut ExpertPlanner::default(), &cfg).expect("simulated");
-        let path = sim::Polyline::new(w.ego_log.states.iter().flatten().map(|s| [s.x_m, s.y_m]));
+        let path = w.ego_log.path();
         let lateral: Vec<f64> = run
             .history
             .ego

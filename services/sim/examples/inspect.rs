@@ -15,14 +15,7 @@ fn main() -> Result<()> {
     let cfg = sim::SimConfig::default();
     let result = sim::simulate(&world, planner.as_mut(), &cfg)?;
     // the logged centre path, to measure the tracker's lateral error (not its lag along it)
-    let log_path = sim::Polyline::new(
-        world
-            .ego_log
-            .states
-            .iter()
-            .flatten()
-            .map(|s| [s.x_m, s.y_m]),
-    );
+    let log_path = world.ego_log.path();
     let mut worst_lat: f64 = 0.0;
     let mut worst_out: f64 = 0.0;
     let mut worst_log_out: f64 = 0.0;

@@ -40,6 +40,11 @@ impl AgentTrack {
     pub fn state(&self, t: usize) -> Option<AgentState> {
         self.states.get(t).copied().flatten()
     }
+
+    /// The observed positions joined into a line (the logged path).
+    pub fn path(&self) -> Polyline {
+        Polyline::new(self.states.iter().flatten().map(|s| [s.x_m, s.y_m]))
+    }
 }
 
 /// An object the ego sees at one step (replayed from the log or simulated).
@@ -667,7 +672,7 @@ impl World {
         );
         if route_line.is_empty() {
             // No usable route: the logged ego path stands in for it.
-            route_line = Polyline::new(ego_log.states.iter().flatten().map(|s| [s.x_m, s.y_m]));
+            route_line = ego_log.path();
         }
         let scene_type = scenario::SceneLabeller::new(&scenario, scenario::LabelConfig::default())
             .label_scenario()

@@ -345,11 +345,6 @@ impl<'a> SampleBuilder<'a> {
         })
     }
 
-    /// The scene type of the sample at step `t` (cheap: no frame is built).
-    pub fn scene_at(&self, t: usize) -> usize {
-        self.labeller.label(t).scene.index()
-    }
-
     /// The PerceptionFrame of the last `build` (what the replay feed would publish).
     pub fn frame(&self) -> &PerceptionFrame {
         &self.frame
