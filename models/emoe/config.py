@@ -166,6 +166,17 @@ class LossConfig:
     # nearest the ground truth's endpoint, as intention-point planners assign: a target that is
     # a function of the scene, not of the moving regression outputs)
     mode_assignment: str = "nearest"
+    # L_da, a drivable-area term (PLUTO's auxiliary cost, here from the map input itself): every
+    # mode's ego box corners at every drivable_step_stride-th step up to drivable_horizon_steps
+    # may not leave the union of the vehicle and bus lanes, each lane a chain of capsules around
+    # its centreline as wide as its boundary offsets (drivable_default_half_width_m where a lane
+    # has no boundaries); hinge on the distance outside, in metres. 0 turns it off.
+    w6_drivable: float = 0.0
+    drivable_horizon_steps: int = 40
+    drivable_step_stride: int = 4
+    drivable_radius_m: float = 60.0  # steps whose centre is farther out are not checked (the map input ends at 80 m)
+    drivable_default_half_width_m: float = 1.75
+    drivable_candidates: int = 16  # lane segments tried per step, nearest by midpoint first
 
     def validate(self) -> "LossConfig":
         if self.mode_assignment not in ("nearest", "anchor"):
@@ -180,6 +191,10 @@ class LossConfig:
                 raise ConfigError(f"loss config {f.name} must be >= 0, got {v!r}")
         if self.ego_circles < 1 or self.agent_circles < 1:
             raise ConfigError("loss config ego_circles and agent_circles must be >= 1")
+        for name in ("drivable_horizon_steps", "drivable_step_stride", "drivable_candidates"):
+            v = getattr(self, name)
+            if int(v) != v or v < 1:
+                raise ConfigError(f"loss config {name} must be an integer >= 1, got {v!r}")
         return self
 
 

@@ -34,6 +34,8 @@ Readings of the paper made explicit here:
 - L_pred: smooth L1 of (x, y, cos h, sin h) on valid agent steps (interacting agents weigh
   ``interaction_agent_weight``).
 - L_router (eq. 12): cross-entropy of the router logits towards the scene label.
+- L_da (not in the paper; PLUTO's drivable-area auxiliary loss in spirit): see
+  :func:`drivable_area_loss`. ``total`` adds ``w6_drivable * L_da``.
 """
 
 from __future__ import annotations
@@ -106,6 +108,88 @@ def arc_length(xy: Tensor) -> Tensor:
     start = torch.zeros_like(xy[..., :1, :])
     steps = torch.cat([start, xy], dim=-2).diff(dim=-2).norm(dim=-1)
     return steps.cumsum(dim=-1)
+
+
+def box_corners(xy: Tensor, cos_h: Tensor, sin_h: Tensor, length: Tensor, width: Tensor) -> Tensor:
+    """The four corners ``[..., 4, 2]`` of boxes centred on ``xy [..., 2]``."""
+    d = torch.stack([cos_h, sin_h], dim=-1)
+    n = torch.stack([-sin_h, cos_h], dim=-1)
+    hl, hw = (length / 2).unsqueeze(-1), (width / 2).unsqueeze(-1)
+    signs = ((1.0, 1.0), (1.0, -1.0), (-1.0, -1.0), (-1.0, 1.0))
+    return torch.stack([xy + sl * hl * d + sw * hw * n for sl, sw in signs], dim=-2)
+
+
+def drivable_area_loss(
+    xy: Tensor, cos_h: Tensor, sin_h: Tensor, inputs: dict[str, Tensor], cfg: LossConfig, contract: Contract | None = None
+) -> tuple[Tensor, Tensor]:
+    """How far the ego box leaves the lanes: ``(loss, outside)``.
+
+    ``xy [B, K, T, 2]``, ``cos_h``/``sin_h [B, K, T]``: box centres of K trajectories per sample
+    in the ego frame of the map input. The drivable area is the union of the sample's vehicle and
+    bus lanes (``map_points`` of polylines with ``is_vehicle_lane`` or ``is_bus_lane``), each lane
+    a chain of capsules around its centreline segments whose radius is the boundary offset on the
+    side the point lies (``drivable_default_half_width_m`` where the lane has no boundary). For
+    each checked step (every ``drivable_step_stride``-th up to ``drivable_horizon_steps``, centre
+    within ``drivable_radius_m``) and corner, ``outside`` is ``min over segments of relu(d - r)``
+    over the ``drivable_candidates`` segments whose midpoints are nearest the centre. ``loss`` is
+    the mean over checked corners; ``outside [B, K, S, 4]`` is 0 where a step is not checked.
+    """
+    c = contract or load_contract()
+    b, k, t = cos_h.shape
+    steps = torch.arange(cfg.drivable_step_stride - 1, min(t, cfg.drivable_horizon_steps), cfg.drivable_step_stride, device=xy.device)
+    xy, cos_h, sin_h = xy[:, :, steps], cos_h[:, :, steps], sin_h[:, :, steps]
+    norm = torch.sqrt(cos_h.pow(2) + sin_h.pow(2)).clamp(min=1e-6)
+    cos_h, sin_h = cos_h / norm, sin_h / norm
+    s = steps.numel()
+    ego = inputs["ego_state"].to(xy.dtype)
+    length = ego[:, c.channel("ego", "length")].abs()[:, None, None].expand(b, k, s)
+    width = ego[:, c.channel("ego", "width")].abs()[:, None, None].expand(b, k, s)
+    corners = box_corners(xy, cos_h, sin_h, length, width)  # [B, K, S, 4, 2]
+
+    mp = inputs["map_points"].to(xy.dtype)  # [B, M, P, C]
+    pmask = inputs["map_points_mask"].to(torch.bool)
+    attrs = inputs["map_attrs"].to(xy.dtype)
+    lane = inputs["map_mask"].to(torch.bool) & (
+        (attrs[..., c.channel("map_attr", "is_vehicle_lane")] > 0.5) | (attrs[..., c.channel("map_attr", "is_bus_lane")] > 0.5)
+    )
+    px, py = c.channel("map_point", "x"), c.channel("map_point", "y")
+    pts = mp[..., [px, py]]
+    left = mp[..., [c.channel("map_point", "left_dx"), c.channel("map_point", "left_dy")]].norm(dim=-1)
+    right = mp[..., [c.channel("map_point", "right_dx"), c.channel("map_point", "right_dy")]].norm(dim=-1)
+    fallback = cfg.drivable_default_half_width_m
+    left = torch.where(left > 0.1, left, torch.full_like(left, fallback))
+    right = torch.where(right > 0.1, right, torch.full_like(right, fallback))
+    seg_a, seg_b = pts[:, :, :-1].flatten(1, 2), pts[:, :, 1:].flatten(1, 2)  # [B, G, 2]
+    r_left = ((left[:, :, :-1] + left[:, :, 1:]) / 2).flatten(1)
+    r_right = ((right[:, :, :-1] + right[:, :, 1:]) / 2).flatten(1)
+    seg_ok = (pmask[:, :, :-1] & pmask[:, :, 1:] & lane[:, :, None]).flatten(1)  # [B, G]
+
+    centre = xy.reshape(b, k * s, 2)
+    n = min(cfg.drivable_candidates, seg_ok.shape[1])
+    with torch.no_grad():
+        mid = (seg_a + seg_b) / 2
+        d2 = (centre[:, :, None] - mid[:, None]).pow(2).sum(-1)  # [B, KS, G]
+        d2 = d2.masked_fill(~seg_ok[:, None], float("inf"))
+        cand = d2.topk(n, dim=-1, largest=False).indices  # [B, KS, n]
+        cand_ok = torch.gather(seg_ok[:, None].expand(-1, k * s, -1), 2, cand)
+    def pick(v: Tensor) -> Tensor:  # [B, G(, 2)] -> [B, KS, n(, 2)]
+        if v.ndim == 2:
+            return torch.gather(v[:, None].expand(-1, k * s, -1), 2, cand)
+        return torch.gather(v[:, None].expand(-1, k * s, -1, -1), 2, cand[..., None].expand(-1, -1, -1, 2))
+    a, bb, rl, rr = pick(seg_a), pick(seg_b), pick(r_left), pick(r_right)
+    p = corners.reshape(b, k * s, 4, 1, 2)
+    a, bb, rl, rr, ok = a[:, :, None], bb[:, :, None], rl[:, :, None], rr[:, :, None], cand_ok[:, :, None]
+    ab = bb - a
+    ap = p - a
+    u = ((ap * ab).sum(-1) / ab.pow(2).sum(-1).clamp(min=1e-6)).clamp(0.0, 1.0)
+    d = (ap - u[..., None] * ab).norm(dim=-1)  # [B, KS, 4, n]
+    cross = ab[..., 0] * ap[..., 1] - ab[..., 1] * ap[..., 0]
+    out = F.relu(d - torch.where(cross > 0, rl, rr)).masked_fill(~ok, float("inf"))
+    outside = out.amin(dim=-1)  # [B, KS, 4]
+    checked = torch.isfinite(outside) & (centre.norm(dim=-1) <= cfg.drivable_radius_m)[..., None]
+    outside = torch.where(checked, outside, torch.zeros_like(outside))
+    loss = outside.sum() / checked.sum().clamp(min=1)
+    return loss, outside.reshape(b, k, s, 4)
 
 
 def compute_losses(
@@ -222,12 +306,16 @@ def compute_losses(
     pred_loss = (sl1 * pw).sum() / pw.sum().clamp(min=1.0)
 
     router = F.cross_entropy(scene_logits, targets["scene_label"].to(torch.long))
+    drivable = traj.new_zeros(())
+    if cfg.w6_drivable > 0:
+        drivable, _ = drivable_area_loss(traj[..., ix : ix + 2], traj[..., ic], traj[..., isn], inputs, cfg, c)
     total = (
         cfg.w1_regression * reg
         + cfg.w2_classification * cls
         + cfg.w3_collision * col_total
         + cfg.w4_prediction * pred_loss
         + cfg.w5_router * router
+        + cfg.w6_drivable * drivable
     )
     return {
         "total": total,
@@ -237,5 +325,6 @@ def compute_losses(
         "order": order,
         "prediction": pred_loss,
         "router": router,
+        "drivable": drivable,
         "best_mode": best,
     }

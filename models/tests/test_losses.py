@@ -267,3 +267,86 @@ def test_collision_pairs_only_the_nearest_agents_and_is_exact_while_they_are_few
     full = compute_losses(out, inputs, targets, LossConfig(collision_agents=0), contract=contract)["collision"].item()
     capped = compute_losses(out, inputs, targets, LossConfig(collision_agents=8), contract=contract)["collision"].item()
     assert 0 < capped < full
+
+
+def _straight_lane_inputs(contract, half_width=1.75, boundaries=True):
+    """One vehicle lane along x from -10 to 90 m (centreline y = 0), its boundaries at
+    +-half_width (or none), and an ego box of 4 x 2 m."""
+    m, p = contract.cap("N_M"), contract.cap("L_P")
+    pts = torch.zeros(1, m, p, contract.num_channels("map_point"))
+    x = torch.linspace(-10.0, 90.0, p)
+    pts[0, 0, :, contract.channel("map_point", "x")] = x
+    pts[0, 0, :, contract.channel("map_point", "cos_d")] = 1.0
+    if boundaries:
+        pts[0, 0, :, contract.channel("map_point", "left_dy")] = half_width
+        pts[0, 0, :, contract.channel("map_point", "right_dy")] = -half_width
+    pmask = torch.zeros(1, m, p, dtype=torch.uint8)
+    pmask[0, 0] = 1
+    attrs = torch.zeros(1, m, contract.num_channels("map_attr"))
+    attrs[0, 0, contract.channel("map_attr", "is_vehicle_lane")] = 1.0
+    # a crosswalk polyline beside the lane is not drivable area for this loss
+    pts[0, 1, :, contract.channel("map_point", "x")] = x
+    pts[0, 1, :, contract.channel("map_point", "y")] = 6.0
+    pmask[0, 1] = 1
+    attrs[0, 1, contract.channel("map_attr", "is_crosswalk")] = 1.0
+    mmask = torch.zeros(1, m, dtype=torch.uint8)
+    mmask[0, :2] = 1
+    ego = torch.zeros(1, contract.num_channels("ego"))
+    ego[0, contract.channel("ego", "length")] = 4.0
+    ego[0, contract.channel("ego", "width")] = 2.0
+    return {"ego_state": ego, "map_points": pts, "map_points_mask": pmask, "map_attrs": attrs, "map_mask": mmask}
+
+
+def test_drivable_area_loss_is_the_distance_the_box_leaves_the_lane(contract):
+    from emoe.losses import drivable_area_loss
+
+    inputs = _straight_lane_inputs(contract)
+    cfg = LossConfig(drivable_horizon_steps=8, drivable_step_stride=1)
+    t = 8
+    xy = torch.zeros(1, 3, t, 2)
+    xy[..., 0] = torch.arange(1.0, t + 1)
+    xy[0, 1, :, 1] = 1.5  # the box's left edge at y = 2.5: 0.75 m outside the 1.75 m boundary
+    xy[0, 2, :, 1] = 6.0  # on the crosswalk, 5 m from the lane: the corners are 3.25-5.25 m out
+    cos_h, sin_h = torch.ones(1, 3, t), torch.zeros(1, 3, t)
+    xy.requires_grad_(True)
+    loss, outside = drivable_area_loss(xy, cos_h, sin_h, inputs, cfg, contract)
+    assert outside.shape == (1, 3, t, 4)
+    assert outside[0, 0].abs().max().item() == 0.0
+    # two corners on the left, 0.75 m out; the right ones inside
+    assert sorted(outside[0, 1, 0].tolist()) == pytest.approx([0.0, 0.0, 0.75, 0.75], abs=1e-5)
+    assert sorted(outside[0, 2, 0].tolist()) == pytest.approx([3.25, 3.25, 5.25, 5.25], abs=1e-5)
+    assert loss.item() == pytest.approx((2 * 0.75 + 2 * 3.25 + 2 * 5.25) / 12, abs=1e-5)
+    loss.backward()
+    # the gradient pulls the offset box back towards the lane (descending lowers y)
+    assert xy.grad[0, 1, :, 1].min().item() > 0
+    assert xy.grad[0, 0].abs().max().item() == 0.0
+
+
+def test_drivable_area_loss_checks_only_the_horizon_and_the_radius(contract):
+    from emoe.losses import drivable_area_loss
+
+    inputs = _straight_lane_inputs(contract, boundaries=False)  # the default half width
+    cfg = LossConfig(drivable_horizon_steps=4, drivable_step_stride=2, drivable_radius_m=50.0, drivable_default_half_width_m=2.0)
+    xy = torch.zeros(1, 1, 8, 2)
+    xy[..., 0] = torch.tensor([1.0, 2, 3, 4, 5, 6, 7, 8])
+    xy[0, 0, 1, 1] = 2.0  # step 2 (checked) is 1 m out with the 2 m default half width
+    xy[0, 0, 5:, 1] = 10.0  # beyond the horizon: not checked
+    loss, outside = drivable_area_loss(xy, torch.ones(1, 1, 8), torch.zeros(1, 1, 8), inputs, cfg, contract)
+    assert outside.shape == (1, 1, 2, 4)  # steps 2 and 4 (0-based 1 and 3)
+    assert sorted(outside[0, 0, 0].tolist()) == pytest.approx([0.0, 0.0, 1.0, 1.0], abs=1e-5)
+    assert outside[0, 0, 1].abs().max().item() == 0.0
+    far = xy.clone()
+    far[0, 0, :, 0] += 100.0  # every step beyond the radius: nothing checked, loss 0
+    loss, outside = drivable_area_loss(far, torch.ones(1, 1, 8), torch.zeros(1, 1, 8), inputs, cfg, contract)
+    assert loss.item() == 0.0
+
+
+def test_drivable_term_enters_the_total(contract):
+    out, inputs, targets = _case(contract)
+    inputs.update({k: v for k, v in _straight_lane_inputs(contract).items() if k != "ego_state"})
+    out["trajectories"][0, 1, :, contract.channel("model_traj", "y")] = 5.0
+    base = compute_losses(out, inputs, targets, CFG, contract=contract)
+    with_da = compute_losses(out, inputs, targets, dataclasses.replace(CFG, w6_drivable=2.0, drivable_step_stride=1), contract=contract)
+    assert base["drivable"].item() == 0.0
+    assert with_da["drivable"].item() > 0.5
+    assert with_da["total"].item() == pytest.approx(base["total"].item() + 2.0 * with_da["drivable"].item(), rel=1e-5)
