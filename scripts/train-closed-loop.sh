@@ -42,3 +42,21 @@ fi
   --config models/configs/dataset-dagger.json --visited "$data/visited-r1.jsonl" "$data/gen-train"
 # the last epoch on both
 train --data "$data/ds-cl" "$data/ds-visited"
+[ -f "$runs/cl1-final.onnx" ] || (cd models && python -m emoe.export --checkpoint "$runs/cl1/last.pt" --out "$runs/cl1-final.onnx")
+
+# Stage 2 (session 5): DAgger round 2 with the stage-1 model on 300 further training scenarios
+# (files 88-387, two collectors side by side, one per core), then a fine-tune with the
+# drivable-area loss (models/configs/cpu-closed-loop-da.json: w6_drivable 2, 2 x 450 steps at a
+# 2e-4 peak) on ds-cl plus both DAgger rounds, each listed 4 times (about 15 % of the draws).
+if [ ! -f "$data/visited-r2.jsonl" ]; then
+  files=("$data"/gen-train/*.bin)
+  target/release/dagger-collect --scenarios "${files[@]:87:150}" --model "$runs/cl1-final.onnx" --every 5 --out "$data/visited-r2a.jsonl" &
+  target/release/dagger-collect --scenarios "${files[@]:237:150}" --model "$runs/cl1-final.onnx" --every 5 --out "$data/visited-r2b.jsonl"
+  wait
+  cat "$data/visited-r2a.jsonl" "$data/visited-r2b.jsonl" > "$data/visited-r2.jsonl"
+fi
+[ -f "$data/ds-visited-r2/manifest.json" ] || target/release/build-dataset --out "$data/ds-visited-r2" \
+  --config models/configs/dataset-dagger.json --visited "$data/visited-r2.jsonl" "$data/gen-train"
+v1="$data/ds-visited"; v2="$data/ds-visited-r2"
+(cd models && python -m emoe.train --out "$runs/cl2" --config configs/cpu-closed-loop-da.json \
+  --init-from "$runs/cl1/last.pt" --init-partial --resume --data "$data/ds-cl" $v1 $v1 $v1 $v1 $v2 $v2 $v2 $v2)

@@ -28,10 +28,12 @@ from typing import Any
 import numpy as np
 import torch
 
-from .config import VARIANTS, Config, ConfigError
+from .config import VARIANTS, Config, ConfigError, LossConfig
 from .contract import load_contract
 from .dataset import DatasetError, ShardDataset, anchors_svg, kmeans_anchors
-from .losses import compute_losses
+from .losses import compute_losses, drivable_area_loss
+
+OFF_LANE_M = 0.3  # nuPlan's drivable-area tolerance
 from .model import EMoEPlanner, build_model
 
 
@@ -117,6 +119,12 @@ def evaluate(model: EMoEPlanner, ds: ShardDataset, batch_size: int, device: torc
     count = 0
     p_ade_sum = p_fde_sum = 0.0
     p_steps = p_agents = 0
+    # how often a plan leaves the lanes (a box corner > OFF_LANE_M outside within the first 4 s,
+    # L_da's geometry with its defaults), for the top-1 plan, any of the K modes, and the ground
+    # truth itself (what the lane-union approximation charges a plan that stays on the road)
+    da_cfg = LossConfig()
+    ix, ic, isn = c.channel("model_traj", "x"), c.channel("model_traj", "cos_h"), c.channel("model_traj", "sin_h")
+    off_top = off_modes = off_gt = 0.0
     for start in range(0, n, batch_size):
         idx = np.arange(start, min(n, start + batch_size))
         inputs, targets = ds.batch(idx, device)
@@ -150,6 +158,14 @@ def evaluate(model: EMoEPlanner, ds: ShardDataset, batch_size: int, device: torc
         pf = perr.gather(-1, plast.unsqueeze(-1)).squeeze(-1)
         p_fde_sum += float(pf[has].sum())
         p_agents += int(has.sum())
+        full = out["trajectories"]
+        _, outside = drivable_area_loss(full[..., ix : ix + 2], full[..., ic], full[..., isn], inputs, da_cfg, c)
+        off = (outside.amax(dim=(-1, -2)) > OFF_LANE_M)  # [B, K]
+        off_top += float(off[torch.arange(len(idx), device=device), best][valid].sum())
+        off_modes += float(off.float().mean(-1)[valid].sum())
+        gh = targets["gt_ego_future"][..., c.channel("traj", "heading")]
+        _, gt_out = drivable_area_loss(gt[:, None], gh.cos()[:, None], gh.sin()[:, None], inputs, da_cfg, c)
+        off_gt += float((gt_out.amax(dim=(-1, -2))[:, 0] > OFF_LANE_M)[valid].sum())
         routed = out["scene_probabilities"].argmax(-1)
         for t, p in zip(targets["scene_label"].tolist(), routed.tolist()):
             conf[t, p] += 1
@@ -165,6 +181,9 @@ def evaluate(model: EMoEPlanner, ds: ShardDataset, batch_size: int, device: torc
         "router_accuracy": float(np.trace(conf) / max(1, conf.sum())),
         "router_accuracy_per_scene": per_scene,
         "router_confusion": conf.tolist(),
+        "off_lane_top1": off_top / max(1, count),
+        "off_lane_modes": off_modes / max(1, count),
+        "off_lane_ground_truth": off_gt / max(1, count),
         "prediction_ade_m": p_ade_sum / max(1, p_steps),
         "prediction_fde_m": p_fde_sum / max(1, p_agents),
     }
