@@ -21,13 +21,42 @@ struct Row {
     p50_us: f64,
     p99_us: f64,
     max_us: f64,
+    /// Frames whose answer carried each reason bit, as "name: count, ..."
+    reasons: String,
+}
+
+/// Frames per reason bit, as "name: count, ...".
+fn reason_counts(counts: &[usize; reason::NAMES.len()]) -> String {
+    let parts: Vec<String> = reason::NAMES
+        .iter()
+        .zip(counts)
+        .filter(|(_, n)| **n > 0)
+        .map(|((_, name), n)| format!("{name}: {n}"))
+        .collect();
+    if parts.is_empty() {
+        "-".into()
+    } else {
+        parts.join(", ")
+    }
+}
+
+fn count_reasons(counts: &mut [usize; reason::NAMES.len()], bits: u32) {
+    for (i, (b, _)) in reason::NAMES.iter().enumerate() {
+        counts[i] += usize::from(bits & b != 0);
+    }
 }
 
 fn quantile(sorted: &[f64], q: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * q).round() as usize]
 }
 
-fn row(scenario: &str, name: &'static str, us: &mut [f64], chosen: usize) -> Row {
+fn row(
+    scenario: &str,
+    name: &'static str,
+    us: &mut [f64],
+    chosen: usize,
+    reasons: &[usize; reason::NAMES.len()],
+) -> Row {
     us.sort_by(f64::total_cmp);
     Row {
         scenario: scenario.to_string(),
@@ -37,7 +66,30 @@ fn row(scenario: &str, name: &'static str, us: &mut [f64], chosen: usize) -> Row
         p50_us: quantile(us, 0.5),
         p99_us: quantile(us, 0.99),
         max_us: us[us.len() - 1],
+        reasons: reason_counts(reasons),
     }
+}
+
+/// A parked car where the most probable candidate is 3 s ahead.
+fn block_the_path(frames: &mut common::RealFrames) {
+    let f = &mut frames.frame;
+    let n = f.static_count as usize;
+    if n >= FRAME_STATICS {
+        return;
+    }
+    let c = &frames.candidates;
+    let p = safety::ego_to_map(c.map_from_ego, c.trajectories[0][29]);
+    f.statics[n] = FrameStatic {
+        track_id: 999_999,
+        x: p[0],
+        y: p[1],
+        heading: p[2],
+        length_m: 4.5,
+        width_m: 2.0,
+        kind: static_kind::PARKED_VEHICLE,
+        _pad: [0; 7],
+    };
+    f.static_count += 1;
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -46,16 +98,27 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         std::path::PathBuf::from,
     );
     let mut rows = Vec::new();
-    let mut all: Vec<(&'static str, Vec<f64>, usize)> = safety::POST_PROCESSORS
-        .iter()
-        .map(|&n| (n, Vec::new(), 0))
-        .collect();
+    // (label, post-processor, blocked): "blocked" puts a parked car on the logged ego path 3 s
+    // ahead, so that every candidate is checked and refused (the default's worst case: 24
+    // candidates through every check, then the emergency-brake test and the fallback)
+    let mut all: Vec<(
+        &'static str,
+        &'static str,
+        bool,
+        Vec<f64>,
+        usize,
+        [usize; 12],
+    )> = vec![
+        ("basic", "basic", false, Vec::new(), 0, [0; 12]),
+        ("scoring", "scoring", false, Vec::new(), 0, [0; 12]),
+        ("basic, blocked", "basic", true, Vec::new(), 0, [0; 12]),
+    ];
     for path in common::real_scenarios() {
         let scn = common::load(&path);
         let name = path
             .file_stem()
             .map_or_else(String::new, |s| s.to_string_lossy().into());
-        for (pp, all_us, all_chosen) in &mut all {
+        for (label, pp, blocked, all_us, all_chosen, all_reasons) in &mut all {
             let config = SafetyConfig {
                 post_processor: (*pp).into(),
                 ..Default::default()
@@ -65,28 +128,34 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let mut out = SafeTrajectory::boxed_zeroed();
             let mut us = Vec::new();
             let mut chosen = 0;
+            let mut reasons = [0usize; reason::NAMES.len()];
             for t in frames.steps() {
                 if !frames.build(t) {
                     continue;
+                }
+                if *blocked {
+                    block_the_path(&mut frames);
                 }
                 let start = Instant::now();
                 let o =
                     supervisor.on_candidates(&frames.candidates, Some(&frames.frame), 0, &mut out);
                 us.push(start.elapsed().as_secs_f64() * 1e6);
                 chosen += usize::from(o.status == plan_status::CANDIDATE);
+                count_reasons(&mut reasons, o.reasons);
+                count_reasons(all_reasons, o.reasons);
             }
             all_us.extend_from_slice(&us);
             *all_chosen += chosen;
-            let r = row(&name, pp, &mut us, chosen);
+            let r = row(&name, label, &mut us, chosen, &reasons);
             println!(
-                "{:>8} {name}: p50 {:.0} us  p99 {:.0} us  max {:.0} us  ({} frames, {} chose a candidate)",
-                r.post_processor, r.p50_us, r.p99_us, r.max_us, r.frames, r.chosen
+                "{:>8} {name}: p50 {:.0} us  p99 {:.0} us  max {:.0} us  ({} frames, {} chose a candidate; reasons {})",
+                r.post_processor, r.p50_us, r.p99_us, r.max_us, r.frames, r.chosen, r.reasons
             );
             rows.push(r);
         }
     }
-    for (pp, us, chosen) in &mut all {
-        let r = row("all", pp, us, *chosen);
+    for (label, _, _, us, chosen, reasons) in &mut all {
+        let r = row("all", label, us, *chosen, reasons);
         println!(
             "{:>8} all: p50 {:.0} us  p99 {:.0} us  max {:.0} us  ({} frames)",
             r.post_processor, r.p50_us, r.p99_us, r.max_us, r.frames
@@ -107,25 +176,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
          call per frame (validation, the post-processor, the stage's bookkeeping), every step with \
          a full ego history of the {} real scenarios; frames from the perception adapter, 24 \
          candidates shaped from the logged ego future (`services/safety/tests/common`). One \
-         thread; {cores} cores, load average {load} when it ended.\n",
+         thread; {cores} cores, load average {load} when it ended. \"basic, blocked\": the same \
+         frames with a parked car put where the most probable candidate is 3 s ahead, so every \
+         candidate goes through the default checks and is refused (the worst case). Reasons: \
+         frames whose answer carried each reason bit.\n",
         common::real_scenarios().len()
     )?;
     writeln!(
         md,
-        "| scenario | post-processor | frames | chose a candidate | p50 us | p99 us | max us |"
+        "| scenario | post-processor | frames | chose a candidate | p50 us | p99 us | max us | reasons |"
     )?;
-    writeln!(md, "| --- | --- | ---: | ---: | ---: | ---: | ---: |")?;
+    writeln!(md, "| --- | --- | ---: | ---: | ---: | ---: | ---: | --- |")?;
     let mut json = String::from("[\n");
     for (i, r) in rows.iter().enumerate() {
         writeln!(
             md,
-            "| {} | {} | {} | {} | {:.0} | {:.0} | {:.0} |",
-            r.scenario, r.post_processor, r.frames, r.chosen, r.p50_us, r.p99_us, r.max_us
-        )?;
-        write!(
-            json,
-            "  {{\"scenario\": \"{}\", \"post_processor\": \"{}\", \"frames\": {}, \"chosen\": {}, \
-             \"p50_us\": {:.1}, \"p99_us\": {:.1}, \"max_us\": {:.1}}}{}\n",
+            "| {} | {} | {} | {} | {:.0} | {:.0} | {:.0} | {} |",
             r.scenario,
             r.post_processor,
             r.frames,
@@ -133,6 +199,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             r.p50_us,
             r.p99_us,
             r.max_us,
+            r.reasons
+        )?;
+        write!(
+            json,
+            "  {{\"scenario\": \"{}\", \"post_processor\": \"{}\", \"frames\": {}, \"chosen\": {}, \
+             \"p50_us\": {:.1}, \"p99_us\": {:.1}, \"max_us\": {:.1}, \"reasons\": \"{}\"}}{}\n",
+            r.scenario,
+            r.post_processor,
+            r.frames,
+            r.chosen,
+            r.p50_us,
+            r.p99_us,
+            r.max_us,
+            r.reasons,
             if i + 1 < rows.len() { "," } else { "" }
         )?;
     }

@@ -1,5 +1,5 @@
-//! PlanCandidates -> SafeTrajectory: the [`PostProcessor`] trait and its default ("basic"),
-//! kinematic validity checks, and the [`Supervisor`] that answers every frame: with a checked
+//! PlanCandidates -> SafeTrajectory: the [`PostProcessor`] trait and its default ("basic":
+//! kinematic limits, at-fault collisions and the drivable area, an emergency brake), and the [`Supervisor`] that answers every frame: with a checked
 //! candidate, else the last safe plan shifted in time while enough of it is left, else a
 //! comfortable stop.
 //!
@@ -23,6 +23,7 @@
 //! post-processor simulates at the rear axle and converts both ways (see its module).
 
 mod basic;
+mod checks;
 mod error;
 mod limits;
 mod scoring;
@@ -32,6 +33,7 @@ mod supervisor;
 mod transform;
 
 pub use basic::BasicPostProcessor;
+pub use checks::CheckConfig;
 pub use error::{NoCandidate, SafetyError};
 pub use limits::{KinematicLimits, Limit, Violation, check_candidate};
 pub use scoring::{ScoringConfig, ScoringPostProcessor};
@@ -86,7 +88,10 @@ pub fn post_processor_by_name(
     config: &SafetyConfig,
 ) -> Result<Box<dyn PostProcessor>, SafetyError> {
     match name {
-        "basic" => Ok(Box::new(BasicPostProcessor::new(config.limits))),
+        "basic" => Ok(Box::new(BasicPostProcessor::new(
+            config.limits,
+            config.checks,
+        ))),
         "scoring" => Ok(Box::new(ScoringPostProcessor::new(
             config.limits,
             config.scoring,

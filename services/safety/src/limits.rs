@@ -193,6 +193,57 @@ pub(crate) fn straight(v0: f64, accel: f64) -> [[f32; 4]; T_F] {
     pts
 }
 
+/// The frame and candidates the post-processors' tests share.
+#[cfg(test)]
+pub(crate) mod tests_fixtures {
+    use super::straight;
+    use ipc_types::prelude::*;
+
+    /// Frame 1: the ego at the origin heading +x at 10 m/s on a straight 3.5 m lane along x
+    /// (speed limit 15 m/s), no agents.
+    pub(crate) fn frame() -> Box<PerceptionFrame> {
+        let mut f = PerceptionFrame::boxed_zeroed();
+        f.header.contract_hash = contract_hash();
+        f.header.frame_id = 1;
+        f.ego.history_valid = [1; T_H];
+        f.ego.history[T_H - 1] = MapState {
+            x: 0.0,
+            y: 0.0,
+            heading: 0.0,
+            vx: 10.0,
+            vy: 0.0,
+        };
+        f.lane_count = 1;
+        let lane = &mut f.lanes[0];
+        lane.centerline.count = 2;
+        lane.centerline.points[..2].copy_from_slice(&[[-20.0, 0.0], [300.0, 0.0]]);
+        lane.left_boundary.count = 2;
+        lane.left_boundary.points[..2].copy_from_slice(&[[-20.0, 1.75], [300.0, 1.75]]);
+        lane.right_boundary.count = 2;
+        lane.right_boundary.points[..2].copy_from_slice(&[[-20.0, -1.75], [300.0, -1.75]]);
+        lane.has_speed_limit = 1;
+        lane.speed_limit_mps = 15.0;
+        f
+    }
+
+    /// Candidates of frame 1: candidate 0 (p = 0.6) cruises at 10 m/s; candidate 1 (p = 0.3)
+    /// brakes to a stop at 3 m/s^2 (after 16.7 m); the rest cruise with tiny probabilities.
+    pub(crate) fn candidates() -> Box<PlanCandidates> {
+        let mut c = PlanCandidates::boxed_zeroed();
+        c.header.contract_hash = contract_hash();
+        c.header.frame_id = 1;
+        c.candidate_count = K_A as u32;
+        for k in 0..K_A {
+            c.trajectories[k] = straight(10.0, 0.0);
+            c.probabilities[k] = 0.1 / (K_A - 2) as f32;
+        }
+        c.trajectories[1] = straight(10.0, -3.0);
+        c.probabilities[0] = 0.6;
+        c.probabilities[1] = 0.3;
+        c
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

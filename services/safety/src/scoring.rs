@@ -22,6 +22,7 @@
 //! (`tests/no_alloc.rs` counts it).
 
 use crate::basic::{ego_speed_mps, rank_by_probability};
+use crate::checks::{AgentFutures, Obstacles, nearest_lane, on_a_lane};
 use crate::limits::{KinematicLimits, check_candidate};
 use crate::stop::{StartState, StopProfile, comfortable_stop};
 use crate::transform::{ego_to_map, wrap_angle};
@@ -73,8 +74,6 @@ const MAX_LAT_ACCEL: f64 = 4.89;
 const MAX_YAW_RATE: f64 = 0.95;
 const MAX_YAW_ACCEL: f64 = 1.93;
 const MAX_LON_JERK: f64 = 4.13;
-/// Box of an agent whose size the stage does not know (no frame), m.
-const DEFAULT_AGENT_SIZE: (f64, f64) = (4.5, 2.0);
 /// nuPlan's driving-direction window: 1 s of steps.
 const DIRECTION_WINDOW: usize = 10;
 const _: () = assert!((DIRECTION_WINDOW as f64 * DT_S - 1.0).abs() < 1e-9);
@@ -101,47 +100,6 @@ struct Scored {
     index: usize,
     rollout: Rollout,
     points: [[f64; TRAJ_CH]; T_F],
-}
-
-/// The obstacles of one frame over the horizon, every box in one buffer: obstacle `i` is
-/// `boxes[spans[i].0..][..spans[i].1]`, one box per simulated step, or a single box for one that
-/// stands still.
-#[derive(Debug, Clone, Default)]
-struct Obstacles {
-    boxes: Vec<OrientedBox>,
-    spans: Vec<(usize, usize)>,
-}
-
-impl Obstacles {
-    fn with_capacity(horizon_steps: usize) -> Self {
-        let moving = N_A + FRAME_AGENTS;
-        Obstacles {
-            boxes: Vec::with_capacity(moving * horizon_steps + FRAME_STATICS),
-            spans: Vec::with_capacity(moving + FRAME_STATICS),
-        }
-    }
-
-    fn clear(&mut self) {
-        self.boxes.clear();
-        self.spans.clear();
-    }
-
-    fn push(&mut self, boxes: impl Iterator<Item = OrientedBox>) {
-        let start = self.boxes.len();
-        self.boxes.extend(boxes);
-        self.spans.push((start, self.boxes.len() - start));
-    }
-
-    /// Every obstacle's box at step `t` (a standing one's single box at any step).
-    fn at(&self, t: usize) -> impl Iterator<Item = &OrientedBox> {
-        self.spans
-            .iter()
-            .filter_map(move |&(start, len)| match len {
-                1 => Some(&self.boxes[start]),
-                _ if t < len => Some(&self.boxes[start + t]),
-                _ => None,
-            })
-    }
 }
 
 /// What the post-processor holds between frames so that a frame allocates nothing: every buffer
@@ -240,65 +198,6 @@ impl ScoringPostProcessor {
 }
 
 impl Settings {
-    fn fill_obstacles(
-        &self,
-        c: &PlanCandidates,
-        frame: Option<&PerceptionFrame>,
-        out: &mut Obstacles,
-    ) {
-        let n = self.config.horizon_steps;
-        out.clear();
-        let size_of = |track_id: u64| -> (f64, f64) {
-            frame
-                .and_then(|f| {
-                    f.agents[..(f.agent_count as usize).min(FRAME_AGENTS)]
-                        .iter()
-                        .find(|a| a.track_id == track_id)
-                        .map(|a| (f64::from(a.length_m), f64::from(a.width_m)))
-                })
-                .unwrap_or(DEFAULT_AGENT_SIZE)
-        };
-        // the model's predictions (ego frame -> map frame)
-        for a in 0..N_A {
-            if c.prediction_mask[a] != 1 {
-                continue;
-            }
-            let (l, w) = size_of(c.agent_track_ids[a]);
-            out.push((0..n).map(|t| {
-                let p = c.predictions[a][t.min(T_F - 1)];
-                let m = ego_to_map(c.map_from_ego, [p[0], p[1], p[2], 0.0]);
-                OrientedBox::new(Pose2::new(m[0], m[1], m[2]), l, w)
-            }));
-        }
-        let Some(f) = frame else {
-            return;
-        };
-        // constant-velocity extrapolations of the tracks
-        for a in &f.agents[..(f.agent_count as usize).min(FRAME_AGENTS)] {
-            if a.history_valid[T_H - 1] != 1 {
-                continue;
-            }
-            let s = a.history[T_H - 1];
-            let (l, w) = (f64::from(a.length_m), f64::from(a.width_m));
-            out.push((0..n).map(|t| {
-                let dt = (t + 1) as f64 * DT_S;
-                OrientedBox::new(
-                    Pose2::new(s.x + s.vx * dt, s.y + s.vy * dt, s.heading),
-                    l,
-                    w,
-                )
-            }));
-        }
-        // static objects stand still: one box each
-        for s in &f.statics[..(f.static_count as usize).min(FRAME_STATICS)] {
-            out.push(std::iter::once(OrientedBox::new(
-                Pose2::new(s.x, s.y, s.heading),
-                f64::from(s.length_m),
-                f64::from(s.width_m),
-            )));
-        }
-    }
-
     /// The ego's rear-axle state now: the frame's ego pose is the box centre (the contract's
     /// reference point), moved back to the rear axle the tracker and bicycle work at.
     fn initial_state(&self, c: &PlanCandidates, frame: Option<&PerceptionFrame>) -> EgoState {
@@ -429,91 +328,6 @@ impl Settings {
     }
 }
 
-/// Squared distance from `p` to the segment a-b. Squared: the lane look-ups only compare
-/// distances, and libm's `hypot` took two thirds of a frame when they took roots.
-fn segment_distance2(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
-    let (ux, uy) = (b[0] - a[0], b[1] - a[1]);
-    let len2 = ux * ux + uy * uy;
-    let t = if len2 > 0.0 {
-        (((p[0] - a[0]) * ux + (p[1] - a[1]) * uy) / len2).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    let (dx, dy) = (p[0] - a[0] - t * ux, p[1] - a[1] - t * uy);
-    dx * dx + dy * dy
-}
-
-/// Ray casting: a ray from `p` towards +x crosses the closed polygon's border an odd number of
-/// times exactly when `p` is inside.
-fn point_in_polygon(p: [f64; 2], poly: &[[f64; 2]]) -> bool {
-    let mut inside = false;
-    for (i, &a) in poly.iter().enumerate() {
-        let b = poly[(i + 1) % poly.len()];
-        if (a[1] > p[1]) != (b[1] > p[1]) {
-            let x = a[0] + (p[1] - a[1]) / (b[1] - a[1]) * (b[0] - a[0]);
-            if p[0] < x {
-                inside = !inside;
-            }
-        }
-    }
-    inside
-}
-
-fn lane_polygon_contains(p: [f64; 2], lane: &FrameLane) -> bool {
-    let (l, r) = (&lane.left_boundary, &lane.right_boundary);
-    let (nl, nr) = (l.count as usize, r.count as usize);
-    if nl >= 2 && nr >= 2 {
-        let mut poly = [[0.0f64; 2]; 2 * LANE_POINTS];
-        for (i, q) in l.points[..nl.min(LANE_POINTS)].iter().enumerate() {
-            poly[i] = [f64::from(q[0]), f64::from(q[1])];
-        }
-        for (i, q) in r.points[..nr.min(LANE_POINTS)].iter().rev().enumerate() {
-            poly[nl + i] = [f64::from(q[0]), f64::from(q[1])];
-        }
-        return point_in_polygon(p, &poly[..nl + nr]);
-    }
-    // no boundaries: a 3.5 m wide lane around the centreline
-    let c = &lane.centerline;
-    let n = (c.count as usize).min(LANE_POINTS);
-    c.points[..n].windows(2).any(|w| {
-        let a = [f64::from(w[0][0]), f64::from(w[0][1])];
-        let b = [f64::from(w[1][0]), f64::from(w[1][1])];
-        segment_distance2(p, a, b) <= 1.75 * 1.75
-    })
-}
-
-fn on_a_lane(p: [f64; 2], f: &PerceptionFrame) -> bool {
-    f.lanes[..(f.lane_count as usize).min(FRAME_LANES)]
-        .iter()
-        .any(|l| lane_polygon_contains(p, l))
-}
-
-/// The lane whose centreline is nearest to `p` (within 5 m) and its direction there.
-fn nearest_lane(p: [f64; 2], f: &PerceptionFrame) -> Option<(&FrameLane, [f64; 2])> {
-    let mut best: Option<(f64, &FrameLane, [f64; 2])> = None;
-    for lane in &f.lanes[..(f.lane_count as usize).min(FRAME_LANES)] {
-        let c = &lane.centerline;
-        let n = (c.count as usize).min(LANE_POINTS);
-        for w in c.points[..n].windows(2) {
-            let a = [f64::from(w[0][0]), f64::from(w[0][1])];
-            let b = [f64::from(w[1][0]), f64::from(w[1][1])];
-            let (ux, uy) = (b[0] - a[0], b[1] - a[1]);
-            if ux * ux + uy * uy <= 1e-18 {
-                continue;
-            }
-            let d2 = segment_distance2(p, a, b);
-            if d2 <= 5.0 * 5.0 && best.is_none_or(|(bd2, _, _)| d2 < bd2) {
-                best = Some((d2, lane, [ux, uy]));
-            }
-        }
-    }
-    // one root, for the segment chosen
-    best.map(|(_, l, [ux, uy])| {
-        let len = (ux * ux + uy * uy).sqrt();
-        (l, [ux / len, uy / len])
-    })
-}
-
 impl PostProcessor for ScoringPostProcessor {
     fn name(&self) -> &'static str {
         "scoring"
@@ -534,7 +348,12 @@ impl PostProcessor for ScoringPostProcessor {
         // the buffers are taken out for the frame so that `simulate` can borrow `self`
         let mut obstacles = std::mem::take(&mut self.buffers.obstacles);
         let mut scored = std::mem::take(&mut self.buffers.scored);
-        settings.fill_obstacles(candidates, frame, &mut obstacles);
+        obstacles.fill(
+            candidates,
+            frame,
+            settings.config.horizon_steps,
+            AgentFutures::PredictedAndConstantVelocity,
+        );
         scored.clear();
         let mut reasons = reason::NONE;
         for &k in &order[..n] {
@@ -680,47 +499,7 @@ fn choose(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::limits::straight;
-
-    fn frame() -> Box<PerceptionFrame> {
-        let mut f = PerceptionFrame::boxed_zeroed();
-        f.header.contract_hash = contract_hash();
-        f.ego.history_valid[T_H - 1] = 1;
-        f.ego.history[T_H - 1] = MapState {
-            x: 0.0,
-            y: 0.0,
-            heading: 0.0,
-            vx: 10.0,
-            vy: 0.0,
-        };
-        f.lane_count = 1;
-        let lane = &mut f.lanes[0];
-        lane.centerline.count = 2;
-        lane.centerline.points[..2].copy_from_slice(&[[-20.0, 0.0], [300.0, 0.0]]);
-        lane.left_boundary.count = 2;
-        lane.left_boundary.points[..2].copy_from_slice(&[[-20.0, 1.75], [300.0, 1.75]]);
-        lane.right_boundary.count = 2;
-        lane.right_boundary.points[..2].copy_from_slice(&[[-20.0, -1.75], [300.0, -1.75]]);
-        lane.has_speed_limit = 1;
-        lane.speed_limit_mps = 15.0;
-        f
-    }
-
-    /// Candidate 0 (p = 0.6) cruises at 10 m/s; candidate 1 (p = 0.3) brakes to a stop at
-    /// 3 m/s^2; the rest cruise with tiny probabilities.
-    fn candidates() -> Box<PlanCandidates> {
-        let mut c = PlanCandidates::boxed_zeroed();
-        c.header.contract_hash = contract_hash();
-        c.candidate_count = K_A as u32;
-        for k in 0..K_A {
-            c.trajectories[k] = straight(10.0, 0.0);
-            c.probabilities[k] = 0.1 / (K_A - 2) as f32;
-        }
-        c.trajectories[1] = straight(10.0, -3.0);
-        c.probabilities[0] = 0.6;
-        c.probabilities[1] = 0.3;
-        c
-    }
+    use crate::limits::tests_fixtures::{candidates, frame};
 
     fn stopped_car_at(f: &mut PerceptionFrame, x: f64) {
         f.static_count = 1;

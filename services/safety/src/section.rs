@@ -11,6 +11,30 @@ pub struct SectionError {
     pub problem: String,
 }
 
+/// Every key `[safety]` knows.
+pub const KEYS: [&str; 7] = [
+    "post_processor",
+    "min_horizon_s",
+    "collision_horizon_s",
+    "drivable_horizon_s",
+    "drivable_interval_s",
+    "emergency_ttc_s",
+    "emergency_decel_mps2",
+];
+
+/// The numeric field a key sets.
+fn number_field<'a>(c: &'a mut SafetyConfig, key: &str) -> Option<&'a mut f64> {
+    Some(match key {
+        "min_horizon_s" => &mut c.min_horizon_s,
+        "collision_horizon_s" => &mut c.checks.collision_horizon_s,
+        "drivable_horizon_s" => &mut c.checks.drivable_horizon_s,
+        "drivable_interval_s" => &mut c.checks.drivable_interval_s,
+        "emergency_ttc_s" => &mut c.checks.emergency_ttc_s,
+        "emergency_decel_mps2" => &mut c.checks.emergency_decel_mps2,
+        _ => return None,
+    })
+}
+
 /// The safety library's config from the `[safety]` table; keys not given keep their defaults.
 pub fn safety_config_from_section(section: &toml::Table) -> Result<SafetyConfig, SectionError> {
     let mut c = SafetyConfig::default();
@@ -26,14 +50,14 @@ pub fn safety_config_from_section(section: &toml::Table) -> Result<SafetyConfig,
                     .ok_or_else(|| err(key, "expected a string"))?
                     .to_string();
             }
-            "min_horizon_s" => {
-                c.min_horizon_s = value
+            other => {
+                let Some(field) = number_field(&mut c, other) else {
+                    return Err(err(other, &format!("unknown (known: {})", KEYS.join(", "))));
+                };
+                *field = value
                     .as_float()
                     .or(value.as_integer().map(|i| i as f64))
                     .ok_or_else(|| err(key, "expected a number"))?;
-            }
-            other => {
-                return Err(err(other, "unknown (known: post_processor, min_horizon_s)"));
             }
         }
     }
@@ -46,11 +70,14 @@ mod tests {
 
     #[test]
     fn keys_are_read_and_unknown_or_mistyped_keys_named() {
-        let t: toml::Table =
-            toml::from_str("post_processor = \"scoring\"\nmin_horizon_s = 2").expect("toml");
+        let t: toml::Table = toml::from_str(
+            "post_processor = \"scoring\"\nmin_horizon_s = 2\nemergency_ttc_s = 1.2",
+        )
+        .expect("toml");
         let c = safety_config_from_section(&t).expect("valid section");
         assert_eq!(c.post_processor, "scoring");
         assert_eq!(c.min_horizon_s, 2.0);
+        assert_eq!(c.checks.emergency_ttc_s, 1.2);
         let bad: toml::Table = toml::from_str("min_horizon_s = \"long\"").expect("toml");
         assert_eq!(
             safety_config_from_section(&bad).expect_err("mistyped").key,

@@ -15,6 +15,8 @@ pub struct SafetyConfig {
     /// Which [`PostProcessor`] chooses among candidates (default "basic").
     pub post_processor: String,
     pub limits: KinematicLimits,
+    /// Collision, drivable-area and emergency-brake thresholds of the "basic" post-processor.
+    pub checks: crate::CheckConfig,
     pub stop: StopProfile,
     /// Tuning of the "scoring" post-processor (unused by "basic").
     pub scoring: crate::ScoringConfig,
@@ -32,6 +34,7 @@ impl Default for SafetyConfig {
         SafetyConfig {
             post_processor: "basic".into(),
             limits: KinematicLimits::default(),
+            checks: crate::CheckConfig::default(),
             stop: StopProfile::default(),
             scoring: crate::ScoringConfig::default(),
             min_horizon_s: 3.0,
@@ -116,6 +119,10 @@ impl Supervisor {
         post: Box<dyn PostProcessor>,
     ) -> Result<Supervisor, SafetyError> {
         config.stop.validate().map_err(SafetyError::InvalidConfig)?;
+        config
+            .checks
+            .validate()
+            .map_err(SafetyError::InvalidConfig)?;
         if !(config.min_horizon_s > 0.0 && config.min_horizon_s <= T_F as f64 * DT_S) {
             return Err(SafetyError::InvalidConfig(
                 "min_horizon_s must be in (0, 8] s",

@@ -1,8 +1,8 @@
 //! The safety stage allocates nothing per frame after warm-up: a counting global allocator
 //! (this test binary only) counts the allocations this thread makes inside
-//! `ScoringPostProcessor::process` and inside `Supervisor::on_candidates` (the stage's per-frame
-//! call, validation and fallbacks included) over 100 frames of a real scenario, after one
-//! warm-up frame. The frames and candidates are built between the counted calls (see
+//! `ScoringPostProcessor::process` and inside `Supervisor::on_candidates` with "scoring" and with
+//! the default "basic" (the stage's per-frame call, checks, validation and fallbacks included)
+//! over 100 frames of a real scenario, after one warm-up frame. The frames and candidates are built between the counted calls (see
 //! `common`), with counting off.
 
 mod common;
@@ -123,10 +123,21 @@ fn scoring_allocates_nothing_per_frame_after_warm_up() {
 
 #[test]
 fn the_supervisor_with_scoring_allocates_nothing_per_frame_after_warm_up() {
+    supervisor_allocates_nothing_per_frame_after_warm_up("scoring");
+}
+
+#[test]
+fn the_supervisor_with_the_default_checks_allocates_nothing_per_frame_after_warm_up() {
+    // "basic": kinematic limits, collisions with predictions / tracks / statics, the lanes
+    assert_eq!(SafetyConfig::default().post_processor, "basic");
+    supervisor_allocates_nothing_per_frame_after_warm_up("basic");
+}
+
+fn supervisor_allocates_nothing_per_frame_after_warm_up(post_processor: &str) {
     let scn = longest_real_scenario();
     let mut frames = RealFrames::new(&scn);
     let config = SafetyConfig {
-        post_processor: "scoring".into(),
+        post_processor: post_processor.into(),
         ..Default::default()
     };
     let mut supervisor = Supervisor::new(config).expect("scoring exists");
@@ -148,7 +159,9 @@ fn the_supervisor_with_scoring_allocates_nothing_per_frame_after_warm_up() {
         per_frame.push(n);
         statuses[usize::from(o.status).min(7)] += 1;
     }
-    println!("supervisor (scoring): allocations per frame {per_frame:?}; statuses {statuses:?}");
+    println!(
+        "supervisor ({post_processor}): allocations per frame {per_frame:?}; statuses {statuses:?}"
+    );
     assert!(statuses[usize::from(plan_status::CANDIDATE)] > FRAMES / 2);
     assert_eq!(
         per_frame[1..].iter().sum::<u64>(),

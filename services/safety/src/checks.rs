@@ -1,0 +1,741 @@
+//! The safety checks of a candidate that both post-processors share: the obstacles over the
+//! horizon (the model's predicted futures, the frame's tracks at constant velocity, the static
+//! objects), the collision of the ego's box along a trajectory with them (oriented boxes,
+//! parry2d's cuboid test through [`sim::OrientedBox`]), the drivable area (the union of the
+//! frame's lane polygons), and the time to collision along the ego's current motion.
+//!
+//! Collisions are counted nuPlan's way, as at-fault only: the ego must be moving (a stopped ego
+//! hit by someone is not refusing anything), and the obstacle's centre must be ahead of the
+//! ego's rear axle (being run into from behind is not the plan's fault).
+//!
+//! Memory: [`Obstacles::with_capacity`] and [`DrivableArea::new`] size every buffer from the
+//! contract's capacities, so a frame's checks allocate nothing (`tests/no_alloc.rs`).
+
+use crate::transform::ego_to_map;
+use ipc_types::prelude::*;
+use sim::{OrientedBox, Pose2, VehicleParams};
+
+/// Box of an agent whose size the stage does not know (no frame), m.
+pub(crate) const DEFAULT_AGENT_SIZE: (f64, f64) = (4.5, 2.0);
+/// At or below this speed (m/s) the ego is standing: a contact is not its fault.
+const STANDING_MPS: f64 = 0.05;
+
+/// Thresholds of the checks the default post-processor runs on every candidate it would
+/// publish (`[safety]` keys of the same names; see `config/planner.toml`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CheckConfig {
+    /// How far ahead a candidate is checked for collisions, s (default 4.0, PDM-Closed's
+    /// horizon: constant-velocity futures of other agents say little beyond it).
+    pub collision_horizon_s: f64,
+    /// How far ahead a candidate must stay on the drivable area, s (default 4.0: the frame's
+    /// lanes are those within 120 m, so farther ahead the map may simply end).
+    pub drivable_horizon_s: f64,
+    /// The drivable area is checked every this many seconds along the candidate (default 0.5:
+    /// at 15 m/s a box moves 7.5 m, more than its length, so a departure of more than half a
+    /// second is always seen).
+    pub drivable_interval_s: f64,
+    /// When no candidate passes and the ego, moving on as it does now (constant speed and yaw
+    /// rate), hits an obstacle within this time, s, the post-processor publishes an emergency
+    /// brake instead of leaving the comfortable fallback to the supervisor (default 1.5).
+    pub emergency_ttc_s: f64,
+    /// Deceleration of that emergency brake, m/s^2 (default 7.0: hard, under the kinematic
+    /// limit of 8).
+    pub emergency_decel_mps2: f64,
+}
+
+impl Default for CheckConfig {
+    fn default() -> Self {
+        CheckConfig {
+            collision_horizon_s: 4.0,
+            drivable_horizon_s: 4.0,
+            drivable_interval_s: 0.5,
+            emergency_ttc_s: 1.5,
+            emergency_decel_mps2: 7.0,
+        }
+    }
+}
+
+impl CheckConfig {
+    /// Checks the thresholds are usable.
+    pub fn validate(&self) -> Result<(), &'static str> {
+        let horizon = T_F as f64 * DT_S;
+        let in_horizon = |v: f64| v >= DT_S && v <= horizon;
+        if !in_horizon(self.collision_horizon_s) {
+            return Err("collision_horizon_s must be in [0.1, 8] s");
+        }
+        if !in_horizon(self.drivable_horizon_s) {
+            return Err("drivable_horizon_s must be in [0.1, 8] s");
+        }
+        if !(self.drivable_interval_s >= DT_S && self.drivable_interval_s <= horizon) {
+            return Err("drivable_interval_s must be in [0.1, 8] s");
+        }
+        if !(self.emergency_ttc_s >= 0.0 && self.emergency_ttc_s <= horizon) {
+            return Err("emergency_ttc_s must be in [0, 8] s (0: never)");
+        }
+        if !(self.emergency_decel_mps2 > 0.0 && self.emergency_decel_mps2 <= 9.8) {
+            return Err("emergency_decel_mps2 must be in (0, 9.8] m/s^2");
+        }
+        Ok(())
+    }
+
+    /// A duration as a number of 0.1 s steps, at least 1 and at most T_F.
+    pub(crate) fn steps(s: f64) -> usize {
+        ((s / DT_S).round() as usize).clamp(1, T_F)
+    }
+}
+
+/// The ego's box about a trajectory point (box centre): its size and where its rear axle is.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct EgoShape {
+    pub length_m: f64,
+    pub width_m: f64,
+    /// Box centre to rear axle, m (the at-fault test is about the rear axle, as nuPlan's).
+    pub rear_axle_to_center_m: f64,
+}
+
+impl EgoShape {
+    /// The frame's ego size where it gives one, else nuPlan's Pacifica (the simulator's ego).
+    pub fn of(frame: Option<&PerceptionFrame>) -> EgoShape {
+        let pacifica = VehicleParams::pacifica();
+        let valid = |v: f64| v.is_finite() && v > 0.5 && v < 30.0;
+        let (l, w) = frame
+            .map(|f| (f.ego.length_m, f.ego.width_m))
+            .filter(|&(l, w)| valid(l) && valid(w))
+            .unwrap_or((pacifica.length_m(), pacifica.width_m));
+        EgoShape {
+            length_m: l,
+            width_m: w,
+            rear_axle_to_center_m: pacifica.rear_axle_to_center_m(),
+        }
+    }
+
+    /// The box at a map-frame point `[x, y, heading, v]`.
+    pub fn at(&self, p: &[f64; TRAJ_CH]) -> OrientedBox {
+        OrientedBox::new(Pose2::new(p[0], p[1], p[2]), self.length_m, self.width_m)
+    }
+
+    fn radius_m(&self) -> f64 {
+        0.5 * (self.length_m * self.length_m + self.width_m * self.width_m).sqrt()
+    }
+
+    /// Whether a contact of the ego at `p` with `other` is the ego's fault: `other`'s centre is
+    /// ahead of the rear axle.
+    fn at_fault(&self, p: &[f64; TRAJ_CH], other: &OrientedBox) -> bool {
+        let (s, c) = p[2].sin_cos();
+        let ahead = (other.center.x_m - p[0]) * c + (other.center.y_m - p[1]) * s;
+        ahead + self.rear_axle_to_center_m > 0.0
+    }
+}
+
+/// Which futures of the frame's agents become obstacles.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum AgentFutures {
+    /// The model's prediction where the candidates carry one for the track; the frame's track
+    /// at constant velocity for every other agent (the default post-processor).
+    PredictedElseConstantVelocity,
+    /// Both, for every agent ("scoring": a rollout must survive either).
+    PredictedAndConstantVelocity,
+}
+
+/// `[min x, min y, max x, max y]`.
+type Aabb = [f64; 4];
+
+fn grow(b: &mut Aabb, x: f64, y: f64, r: f64) {
+    b[0] = b[0].min(x - r);
+    b[1] = b[1].min(y - r);
+    b[2] = b[2].max(x + r);
+    b[3] = b[3].max(y + r);
+}
+
+const EMPTY: Aabb = [
+    f64::INFINITY,
+    f64::INFINITY,
+    f64::NEG_INFINITY,
+    f64::NEG_INFINITY,
+];
+
+fn overlap(a: &Aabb, b: &Aabb) -> bool {
+    a[0] <= b[2] && b[0] <= a[2] && a[1] <= b[3] && b[1] <= a[3]
+}
+
+fn contains(b: &Aabb, p: [f64; 2]) -> bool {
+    p[0] >= b[0] && p[0] <= b[2] && p[1] >= b[1] && p[1] <= b[3]
+}
+
+/// The obstacles of one frame over the horizon, every box in one buffer: obstacle `i` is
+/// `boxes[spans[i].0..][..spans[i].1]`, one box per step, or a single box for one that stands
+/// still; `bounds[i]` holds all its boxes (a cheap first test per trajectory).
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Obstacles {
+    boxes: Vec<OrientedBox>,
+    spans: Vec<(usize, usize)>,
+    bounds: Vec<Aabb>,
+}
+
+impl Obstacles {
+    /// Room for every obstacle a frame can hold over `horizon_steps`.
+    pub fn with_capacity(horizon_steps: usize) -> Self {
+        let moving = N_A + FRAME_AGENTS;
+        Obstacles {
+            boxes: Vec::with_capacity(moving * horizon_steps + FRAME_STATICS),
+            spans: Vec::with_capacity(moving + FRAME_STATICS),
+            bounds: Vec::with_capacity(moving + FRAME_STATICS),
+        }
+    }
+
+    fn clear(&mut self) {
+        self.boxes.clear();
+        self.spans.clear();
+        self.bounds.clear();
+    }
+
+    fn push(&mut self, boxes: impl Iterator<Item = OrientedBox>) {
+        let start = self.boxes.len();
+        let mut b = EMPTY;
+        for o in boxes {
+            grow(&mut b, o.center.x_m, o.center.y_m, o.radius_m());
+            self.boxes.push(o);
+        }
+        self.spans.push((start, self.boxes.len() - start));
+        self.bounds.push(b);
+    }
+
+    /// The number of obstacles.
+    #[cfg(test)]
+    pub fn len(&self) -> usize {
+        self.spans.len()
+    }
+
+    /// Every obstacle's box at step `t` (a standing one's single box at any step).
+    pub fn at(&self, t: usize) -> impl Iterator<Item = &OrientedBox> {
+        self.spans
+            .iter()
+            .filter_map(move |&(start, len)| match len {
+                1 => Some(&self.boxes[start]),
+                _ if t < len => Some(&self.boxes[start + t]),
+                _ => None,
+            })
+    }
+
+    /// Fills the obstacles of a frame over `horizon_steps` steps of 0.1 s (t = 0 is 0.1 s
+    /// ahead, as the candidates' points): the model's predictions (ego frame -> map frame, with
+    /// the frame's box sizes), the frame's tracks at constant velocity as `futures` says, and
+    /// the static objects standing still.
+    pub fn fill(
+        &mut self,
+        c: &PlanCandidates,
+        frame: Option<&PerceptionFrame>,
+        horizon_steps: usize,
+        futures: AgentFutures,
+    ) {
+        let n = horizon_steps;
+        self.clear();
+        let agents = frame.map_or(&[][..], |f| {
+            &f.agents[..(f.agent_count as usize).min(FRAME_AGENTS)]
+        });
+        let size_of = |track_id: u64| -> (f64, f64) {
+            agents
+                .iter()
+                .find(|a| a.track_id == track_id)
+                .map(|a| (f64::from(a.length_m), f64::from(a.width_m)))
+                .unwrap_or(DEFAULT_AGENT_SIZE)
+        };
+        let predicted = |track_id: u64| {
+            (0..N_A).any(|a| c.prediction_mask[a] == 1 && c.agent_track_ids[a] == track_id)
+        };
+        for a in 0..N_A {
+            if c.prediction_mask[a] != 1 {
+                continue;
+            }
+            let (l, w) = size_of(c.agent_track_ids[a]);
+            self.push((0..n).map(|t| {
+                let p = c.predictions[a][t.min(T_F - 1)];
+                let m = ego_to_map(c.map_from_ego, [p[0], p[1], p[2], 0.0]);
+                OrientedBox::new(Pose2::new(m[0], m[1], m[2]), l, w)
+            }));
+        }
+        let Some(f) = frame else {
+            return;
+        };
+        for a in agents {
+            if a.history_valid[T_H - 1] != 1 {
+                continue;
+            }
+            if futures == AgentFutures::PredictedElseConstantVelocity && predicted(a.track_id) {
+                continue;
+            }
+            let s = a.history[T_H - 1];
+            let (l, w) = (f64::from(a.length_m), f64::from(a.width_m));
+            self.push((0..n).map(|t| {
+                let dt = (t + 1) as f64 * DT_S;
+                OrientedBox::new(
+                    Pose2::new(s.x + s.vx * dt, s.y + s.vy * dt, s.heading),
+                    l,
+                    w,
+                )
+            }));
+        }
+        for s in &f.statics[..(f.static_count as usize).min(FRAME_STATICS)] {
+            self.push(std::iter::once(OrientedBox::new(
+                Pose2::new(s.x, s.y, s.heading),
+                f64::from(s.length_m),
+                f64::from(s.width_m),
+            )));
+        }
+    }
+
+    /// The first step (0 = 0.1 s ahead) within `steps` at which the ego's box along `points`
+    /// (map frame, box centre) touches an obstacle, at fault (see the module docs).
+    pub fn first_collision(
+        &self,
+        ego: &EgoShape,
+        points: &[[f64; TRAJ_CH]; T_F],
+        steps: usize,
+    ) -> Option<usize> {
+        let steps = steps.min(T_F);
+        let mut reach = EMPTY;
+        for p in &points[..steps] {
+            grow(&mut reach, p[0], p[1], ego.radius_m());
+        }
+        let mut first: Option<usize> = None;
+        for (i, &(start, len)) in self.spans.iter().enumerate() {
+            if !overlap(&reach, &self.bounds[i]) {
+                continue;
+            }
+            let until = first.unwrap_or(steps);
+            for (t, p) in points[..until].iter().enumerate() {
+                let o = match len {
+                    1 => &self.boxes[start],
+                    _ if t < len => &self.boxes[start + t],
+                    _ => break,
+                };
+                if p[3] > STANDING_MPS && ego.at(p).intersects(o) && ego.at_fault(p, o) {
+                    first = Some(t);
+                    break;
+                }
+            }
+        }
+        first
+    }
+}
+
+/// The ego moving on as it does now, constant speed and yaw rate, from its box centre in the
+/// map frame: `[x, y, heading, v]` at t = 0.1 s .. `steps` x 0.1 s into `out`.
+pub(crate) fn constant_motion(frame: &PerceptionFrame, out: &mut [[f64; TRAJ_CH]; T_F]) {
+    let s = frame.ego.history[T_H - 1];
+    let v = s.vx * s.heading.cos() + s.vy * s.heading.sin();
+    let w = frame.ego.yaw_rate_radps;
+    let w = if w.is_finite() { w } else { 0.0 };
+    let (mut x, mut y, mut h) = (s.x, s.y, s.heading);
+    for p in out.iter_mut() {
+        // midpoint heading: exact enough over 0.1 s
+        let hm = h + 0.5 * w * DT_S;
+        x += v * DT_S * hm.cos();
+        y += v * DT_S * hm.sin();
+        h += w * DT_S;
+        *p = [x, y, crate::transform::wrap_angle(h), v];
+    }
+}
+
+/// Squared distance from `p` to the segment a-b. Squared: the lane look-ups only compare
+/// distances, and libm's `hypot` took two thirds of a frame when they took roots.
+pub(crate) fn segment_distance2(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
+    let (ux, uy) = (b[0] - a[0], b[1] - a[1]);
+    let len2 = ux * ux + uy * uy;
+    let t = if len2 > 0.0 {
+        (((p[0] - a[0]) * ux + (p[1] - a[1]) * uy) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let (dx, dy) = (p[0] - a[0] - t * ux, p[1] - a[1] - t * uy);
+    dx * dx + dy * dy
+}
+
+/// Half the width of a lane the frame gives no boundaries for, m.
+const DEFAULT_HALF_WIDTH_M: f64 = 1.75;
+
+fn pt(q: [f32; 2]) -> [f64; 2] {
+    [f64::from(q[0]), f64::from(q[1])]
+}
+
+/// Whether `p` is on `lane`: inside the polygon of its left boundary forward and its right
+/// boundary backward (ray casting: a ray from `p` towards +x crosses the border an odd number
+/// of times exactly when `p` is inside), or, without boundaries, within 1.75 m of its
+/// centreline.
+pub(crate) fn lane_polygon_contains(p: [f64; 2], lane: &FrameLane) -> bool {
+    let (l, r) = (&lane.left_boundary, &lane.right_boundary);
+    let (nl, nr) = (
+        (l.count as usize).min(LANE_POINTS),
+        (r.count as usize).min(LANE_POINTS),
+    );
+    if nl >= 2 && nr >= 2 {
+        let n = nl + nr;
+        let at = |i: usize| {
+            if i < nl {
+                pt(l.points[i])
+            } else {
+                pt(r.points[nr - 1 - (i - nl)])
+            }
+        };
+        let mut inside = false;
+        let mut a = at(n - 1);
+        for i in 0..n {
+            let b = at(i);
+            if (a[1] > p[1]) != (b[1] > p[1]) {
+                let x = a[0] + (p[1] - a[1]) / (b[1] - a[1]) * (b[0] - a[0]);
+                if p[0] < x {
+                    inside = !inside;
+                }
+            }
+            a = b;
+        }
+        return inside;
+    }
+    let c = &lane.centerline;
+    let n = (c.count as usize).min(LANE_POINTS);
+    c.points[..n].windows(2).any(|w| {
+        segment_distance2(p, pt(w[0]), pt(w[1])) <= DEFAULT_HALF_WIDTH_M * DEFAULT_HALF_WIDTH_M
+    })
+}
+
+/// Whether `p` is on any of the frame's lanes (no index: the scoring post-processor's test).
+pub(crate) fn on_a_lane(p: [f64; 2], f: &PerceptionFrame) -> bool {
+    f.lanes[..(f.lane_count as usize).min(FRAME_LANES)]
+        .iter()
+        .any(|l| lane_polygon_contains(p, l))
+}
+
+/// The lane whose centreline is nearest to `p` (within 5 m) and its direction there.
+pub(crate) fn nearest_lane(p: [f64; 2], f: &PerceptionFrame) -> Option<(&FrameLane, [f64; 2])> {
+    let mut best: Option<(f64, &FrameLane, [f64; 2])> = None;
+    for lane in &f.lanes[..(f.lane_count as usize).min(FRAME_LANES)] {
+        let c = &lane.centerline;
+        let n = (c.count as usize).min(LANE_POINTS);
+        for w in c.points[..n].windows(2) {
+            let (a, b) = (pt(w[0]), pt(w[1]));
+            let (ux, uy) = (b[0] - a[0], b[1] - a[1]);
+            if ux * ux + uy * uy <= 1e-18 {
+                continue;
+            }
+            let d2 = segment_distance2(p, a, b);
+            if d2 <= 5.0 * 5.0 && best.is_none_or(|(bd2, _, _)| d2 < bd2) {
+                best = Some((d2, lane, [ux, uy]));
+            }
+        }
+    }
+    // one root, for the segment chosen
+    best.map(|(_, l, [ux, uy])| {
+        let len = (ux * ux + uy * uy).sqrt();
+        (l, [ux / len, uy / len])
+    })
+}
+
+/// Whether the segments a-b and c-d meet (touching counts).
+fn segments_cross(a: [f64; 2], b: [f64; 2], c: [f64; 2], d: [f64; 2]) -> bool {
+    let orient = |p: [f64; 2], q: [f64; 2], r: [f64; 2]| {
+        (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
+    };
+    let (d1, d2) = (orient(c, d, a), orient(c, d, b));
+    let (d3, d4) = (orient(a, b, c), orient(a, b, d));
+    if ((d1 > 0.0 && d2 < 0.0) || (d1 < 0.0 && d2 > 0.0))
+        && ((d3 > 0.0 && d4 < 0.0) || (d3 < 0.0 && d4 > 0.0))
+    {
+        return true;
+    }
+    let on = |p: [f64; 2], q: [f64; 2], r: [f64; 2], o: f64| {
+        o == 0.0
+            && r[0] >= p[0].min(q[0])
+            && r[0] <= p[0].max(q[0])
+            && r[1] >= p[1].min(q[1])
+            && r[1] <= p[1].max(q[1])
+    };
+    on(c, d, a, d1) || on(c, d, b, d2) || on(a, b, c, d3) || on(a, b, d, d4)
+}
+
+/// The frame's drivable area, indexed once per frame: the lanes with their bounding boxes, so
+/// that a point is tested against the polygons of the few lanes whose box holds it (the last
+/// lane that held a point first: consecutive corners are mostly on the same lane), and the road
+/// edges (the drivable area's borders) with theirs.
+///
+/// A corner on no lane is not yet off the road: lane polygons leave gaps (junctions, merges,
+/// shoulders) that are drivable. Where the frame has road edges, a corner on no lane is off the
+/// road only when the way to it crosses one: the path of the box centre from the ego's current
+/// position, then the line from the centre to the corner. Without road edges the lanes decide.
+#[derive(Debug, Clone)]
+pub(crate) struct DrivableArea {
+    bounds: Vec<Aabb>,
+    edge_bounds: Vec<Aabb>,
+    hint: usize,
+}
+
+impl DrivableArea {
+    pub fn new() -> Self {
+        DrivableArea {
+            bounds: Vec::with_capacity(FRAME_LANES),
+            edge_bounds: Vec::with_capacity(FRAME_ROAD_EDGES),
+            hint: 0,
+        }
+    }
+
+    /// No lanes: the drivable area is unknown (no frame).
+    pub fn clear(&mut self) {
+        self.bounds.clear();
+        self.edge_bounds.clear();
+        self.hint = 0;
+    }
+
+    /// Whether the segment a-b crosses one of the road edges of `f` (indexed by `build`).
+    fn crosses_an_edge(&self, a: [f64; 2], b: [f64; 2], f: &PerceptionFrame) -> bool {
+        let mut seg = EMPTY;
+        grow(&mut seg, a[0], a[1], 0.0);
+        grow(&mut seg, b[0], b[1], 0.0);
+        self.edge_bounds.iter().zip(&f.road_edges).any(|(eb, e)| {
+            overlap(eb, &seg)
+                && e.points[..(e.count as usize).min(ROAD_EDGE_POINTS)]
+                    .windows(2)
+                    .any(|w| segments_cross(a, b, pt(w[0]), pt(w[1])))
+        })
+    }
+
+    /// Indexes the lanes and road edges of `f`.
+    pub fn build(&mut self, f: &PerceptionFrame) {
+        self.clear();
+        for e in &f.road_edges[..(f.road_edge_count as usize).min(FRAME_ROAD_EDGES)] {
+            let mut b = EMPTY;
+            for q in &e.points[..(e.count as usize).min(ROAD_EDGE_POINTS)] {
+                grow(&mut b, f64::from(q[0]), f64::from(q[1]), 0.0);
+            }
+            self.edge_bounds.push(b);
+        }
+        for lane in &f.lanes[..(f.lane_count as usize).min(FRAME_LANES)] {
+            let mut b = EMPTY;
+            let (l, r) = (&lane.left_boundary, &lane.right_boundary);
+            if l.count >= 2 && r.count >= 2 {
+                for line in [l, r] {
+                    for q in &line.points[..(line.count as usize).min(LANE_POINTS)] {
+                        grow(&mut b, f64::from(q[0]), f64::from(q[1]), 0.0);
+                    }
+                }
+            } else {
+                let c = &lane.centerline;
+                for q in &c.points[..(c.count as usize).min(LANE_POINTS)] {
+                    grow(
+                        &mut b,
+                        f64::from(q[0]),
+                        f64::from(q[1]),
+                        DEFAULT_HALF_WIDTH_M,
+                    );
+                }
+            }
+            self.bounds.push(b);
+        }
+    }
+
+    /// Whether the index holds lanes (without, the drivable area is unknown).
+    pub fn is_empty(&self) -> bool {
+        self.bounds.is_empty()
+    }
+
+    /// Whether `p` is on one of the lanes of `f` (the frame [`DrivableArea::build`] indexed).
+    pub fn contains(&mut self, p: [f64; 2], f: &PerceptionFrame) -> bool {
+        let lanes = &f.lanes[..self.bounds.len().min(FRAME_LANES)];
+        let h = self.hint;
+        if h < lanes.len() && contains(&self.bounds[h], p) && lane_polygon_contains(p, &lanes[h]) {
+            return true;
+        }
+        for (i, lane) in lanes.iter().enumerate() {
+            if i != h && contains(&self.bounds[i], p) && lane_polygon_contains(p, lane) {
+                self.hint = i;
+                return true;
+            }
+        }
+        false
+    }
+
+    /// The first step checked (every `every` steps within `steps`, the last one included) at
+    /// which a corner of the ego's box along `points` leaves the drivable area of `f` (see the
+    /// type's docs); `origin` is the ego's box centre now. `None` when the frame has no lanes
+    /// (nothing to tell).
+    pub fn first_off_road(
+        &mut self,
+        ego: &EgoShape,
+        origin: [f64; 2],
+        points: &[[f64; TRAJ_CH]; T_F],
+        steps: usize,
+        every: usize,
+        f: &PerceptionFrame,
+    ) -> Option<usize> {
+        if self.is_empty() {
+            return None;
+        }
+        let steps = steps.min(T_F);
+        let every = every.max(1);
+        let mut t = (every - 1).min(steps - 1);
+        // the centre's path up to here is known not to cross a road edge (checked lazily: only
+        // when a corner is on no lane, and each step's segment once)
+        let (mut from, mut path_done) = (origin, 0);
+        loop {
+            let corners = ego.at(&points[t]).corners();
+            let off_lane = corners.map(|c| !self.contains(c, f));
+            if off_lane.contains(&true) {
+                if self.edge_bounds.is_empty() {
+                    return Some(t);
+                }
+                let centre = [points[t][0], points[t][1]];
+                let path_crosses = points[path_done..=t].iter().any(|p| {
+                    let to = [p[0], p[1]];
+                    let crossed = self.crosses_an_edge(from, to, f);
+                    from = to;
+                    crossed
+                });
+                path_done = t + 1;
+                let corner_beyond = corners
+                    .iter()
+                    .zip(off_lane)
+                    .any(|(&c, off)| off && self.crosses_an_edge(centre, c, f));
+                if path_crosses || corner_beyond {
+                    return Some(t);
+                }
+            }
+            if t + 1 == steps {
+                return None;
+            }
+            t = (t + every).min(steps - 1);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn straight_lane(f: &mut PerceptionFrame, i: usize, y: f32) {
+        let lane = &mut f.lanes[i];
+        lane.centerline.count = 2;
+        lane.centerline.points[..2].copy_from_slice(&[[-20.0, y], [300.0, y]]);
+        lane.left_boundary.count = 2;
+        lane.left_boundary.points[..2].copy_from_slice(&[[-20.0, y + 1.75], [300.0, y + 1.75]]);
+        lane.right_boundary.count = 2;
+        lane.right_boundary.points[..2].copy_from_slice(&[[-20.0, y - 1.75], [300.0, y - 1.75]]);
+    }
+
+    #[test]
+    fn the_index_agrees_with_the_plain_lane_test() {
+        let mut f = PerceptionFrame::boxed_zeroed();
+        f.lane_count = 3;
+        straight_lane(&mut f, 0, 0.0);
+        straight_lane(&mut f, 1, 3.5);
+        // a lane without boundaries, away from the others
+        let c = &mut f.lanes[2].centerline;
+        c.count = 2;
+        c.points[..2].copy_from_slice(&[[0.0, 20.0], [50.0, 20.0]]);
+        let mut index = DrivableArea::new();
+        index.build(&f);
+        for x in [-30.0, -10.0, 0.0, 49.0, 299.0, 301.0] {
+            for y in [-2.0, -1.7, 0.0, 1.8, 5.2, 5.3, 18.3, 20.0, 21.7, 22.0] {
+                assert_eq!(
+                    index.contains([x, y], &f),
+                    on_a_lane([x, y], &f),
+                    "({x}, {y})"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn a_box_that_drives_off_the_side_is_seen_at_the_first_step_checked() {
+        let mut f = PerceptionFrame::boxed_zeroed();
+        f.lane_count = 1;
+        straight_lane(&mut f, 0, 0.0);
+        let mut index = DrivableArea::new();
+        index.build(&f);
+        let ego = EgoShape::of(None);
+        let mut pts = [[0.0; TRAJ_CH]; T_F];
+        for (t, p) in pts.iter_mut().enumerate() {
+            // 1 m to the left per second: the left corners leave the lane (1.75 m) after 0.6 s
+            let time = (t + 1) as f64 * DT_S;
+            *p = [10.0 * time, 1.0 * time, 0.0, 10.0];
+        }
+        assert_eq!(
+            index.first_off_road(&ego, [0.0, 0.0], &pts, 40, 5, &f),
+            Some(9)
+        );
+        assert_eq!(
+            index.first_off_road(&ego, [0.0, 0.0], &pts, 40, 1, &f),
+            Some(6)
+        );
+        assert_eq!(index.first_off_road(&ego, [0.0, 0.0], &pts, 5, 5, &f), None);
+    }
+
+    #[test]
+    fn a_gap_between_lanes_is_drivable_inside_the_road_edges() {
+        // two lanes along x with a 3 m gap between them (y 1.75 .. 4.75), road edges at
+        // y = -1.75 and y = 8.25: a box driving 1 m/s to the left crosses the gap, still on the
+        // road; one that keeps going crosses the left edge
+        let mut f = PerceptionFrame::boxed_zeroed();
+        f.lane_count = 2;
+        straight_lane(&mut f, 0, 0.0);
+        straight_lane(&mut f, 1, 6.5);
+        f.road_edge_count = 2;
+        for (e, y) in f.road_edges.iter_mut().zip([-1.8f32, 8.3]) {
+            e.count = 2;
+            e.points[..2].copy_from_slice(&[[-20.0, y], [300.0, y]]);
+        }
+        let mut index = DrivableArea::new();
+        index.build(&f);
+        let ego = EgoShape::of(None);
+        let mut pts = [[0.0; TRAJ_CH]; T_F];
+        for (t, p) in pts.iter_mut().enumerate() {
+            let time = (t + 1) as f64 * DT_S;
+            *p = [10.0 * time, 1.0 * time, 0.0, 10.0];
+        }
+        // the left corners pass 8.3 m when the centre is at 7.15 m: after 7.2 s
+        assert_eq!(
+            index.first_off_road(&ego, [0.0, 0.0], &pts, 80, 1, &f),
+            Some(71)
+        );
+        assert_eq!(
+            index.first_off_road(&ego, [0.0, 0.0], &pts, 60, 5, &f),
+            None
+        );
+        // without the edges the gap is off the road
+        f.road_edge_count = 0;
+        index.build(&f);
+        assert_eq!(
+            index.first_off_road(&ego, [0.0, 0.0], &pts, 60, 1, &f),
+            Some(6)
+        );
+    }
+
+    #[test]
+    fn contacts_are_at_fault_only_when_moving_into_something_ahead() {
+        let mut o = Obstacles::with_capacity(40);
+        let c = PlanCandidates::boxed_zeroed();
+        o.fill(&c, None, 40, AgentFutures::PredictedElseConstantVelocity);
+        assert_eq!(o.len(), 0);
+        // a box standing 20 m ahead
+        o.push(std::iter::once(OrientedBox::new(
+            Pose2::new(20.0, 0.0, 0.0),
+            4.5,
+            2.0,
+        )));
+        let ego = EgoShape::of(None);
+        let mut pts = [[0.0; TRAJ_CH]; T_F];
+        for (t, p) in pts.iter_mut().enumerate() {
+            *p = [10.0 * (t + 1) as f64 * DT_S, 0.0, 0.0, 10.0];
+        }
+        // the fronts meet when the ego's centre is 20 - 2.25 - 2.588 = 15.16 m on: step 15
+        assert_eq!(o.first_collision(&ego, &pts, 40), Some(15));
+        assert_eq!(o.first_collision(&ego, &pts, 15), None);
+        // standing still on top of it: not at fault
+        for p in &mut pts {
+            *p = [18.0, 0.0, 0.0, 0.0];
+        }
+        assert_eq!(o.first_collision(&ego, &pts, 40), None);
+        // driving away from a box behind: the contact is the other's fault
+        for (t, p) in pts.iter_mut().enumerate() {
+            *p = [24.0 + (t + 1) as f64 * DT_S, 0.0, 0.0, 1.0];
+        }
+        assert_eq!(o.first_collision(&ego, &pts, 40), None);
+    }
+}
