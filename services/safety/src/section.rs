@@ -83,6 +83,11 @@ mod tests {
             safety_config_from_section(&bad).expect_err("mistyped").key,
             "min_horizon_s"
         );
+        for key in &KEYS[1..] {
+            let t: toml::Table = toml::from_str(&format!("{key} = 0.7")).expect("toml");
+            let c = safety_config_from_section(&t).expect("a numeric key");
+            assert_ne!(c, SafetyConfig::default(), "{key} sets nothing");
+        }
         let unknown: toml::Table = toml::from_str("speed = 3").expect("toml");
         assert!(
             safety_config_from_section(&unknown)
