@@ -188,6 +188,35 @@ fn default_model_poll_ms() -> u64 {
     500
 }
 
+/// How the launcher keeps the pipeline served when a stage dies (`[supervision]`, optional:
+/// every key has a default).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SupervisionConfig {
+    /// Restarts of one stage allowed within `restart_window_s`; one more death in the window
+    /// stops the pipeline (the stage keeps dying). 0: never restart (a death stops the
+    /// pipeline). Default 5.
+    pub max_restarts: u32,
+    /// The window the restarts are counted in, seconds (default 60).
+    pub restart_window_s: f64,
+    /// Back-off before the first restart in the window, milliseconds; it doubles with every
+    /// further restart in the window (default 100).
+    pub backoff_initial_ms: u64,
+    /// The back-off never grows beyond this, milliseconds (default 2000).
+    pub backoff_max_ms: u64,
+}
+
+impl Default for SupervisionConfig {
+    fn default() -> Self {
+        SupervisionConfig {
+            max_restarts: 5,
+            restart_window_s: 60.0,
+            backoff_initial_ms: 100,
+            backoff_max_ms: 2000,
+        }
+    }
+}
+
 /// The tensorizer's section, handed to `tensorizer::TensorizerConfig` by the stage binary.
 pub type TensorizerSection = toml::Table;
 /// The safety stage's section, handed to the safety library by the stage binary.
@@ -207,6 +236,8 @@ pub struct PlannerConfig {
     pub inference: InferenceConfig,
     #[serde(default)]
     pub safety: SafetyConfig,
+    #[serde(default)]
+    pub supervision: SupervisionConfig,
 }
 
 /// A config file that could not be used; the message names the file and the key.
@@ -314,6 +345,22 @@ impl PlannerConfig {
         }
         if let Err(e) = self.ipc.validate() {
             return Err(("ipc", e.to_string()));
+        }
+        let s = &self.supervision;
+        if !(s.restart_window_s.is_finite() && s.restart_window_s > 0.0) {
+            return Err((
+                "supervision.restart_window_s",
+                format!("{} must be a positive number", s.restart_window_s),
+            ));
+        }
+        if s.backoff_initial_ms > s.backoff_max_ms {
+            return Err((
+                "supervision.backoff_initial_ms",
+                format!(
+                    "{} is more than supervision.backoff_max_ms = {}",
+                    s.backoff_initial_ms, s.backoff_max_ms
+                ),
+            ));
         }
         Ok(())
     }

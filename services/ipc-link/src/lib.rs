@@ -33,7 +33,7 @@ mod shm;
 
 pub use config::{
     AdapterConfig, ConfigError, InferenceConfig, IpcSettings, PipelineConfig, PlannerConfig,
-    SafetyConfig, ServiceNames, TensorizerSection,
+    SafetyConfig, ServiceNames, SupervisionConfig, TensorizerSection,
 };
 pub use control::{
     ControlClient, ControlMessage, ControlServer, HeldRequest, MAX_ACTIVE_REQUESTS_PER_CLIENT,
@@ -46,7 +46,8 @@ pub use link::{
     DomainCleanup, Ipc, LinkPublisher, LinkSubscriber, Loan, Received, catch_termination_signals,
 };
 pub use run_file::{
-    RunFileError, RunFileWriter, RunRecord, read_run_file, reason_names, status_name,
+    RunEvent, RunFileError, RunFileWriter, RunRecord, append_run_event, read_run_events,
+    read_run_file, reason_names, status_name,
 };
 pub use shm::{ShmMapping, mapping_of};
 

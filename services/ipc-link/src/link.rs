@@ -119,6 +119,33 @@ impl Ipc {
         Ok(cleanup)
     }
 
+    /// Removes the resources of the domain's nodes whose process has died (a killed stage):
+    /// its ports leave the services, so a publisher waiting on the dead subscriber's full
+    /// buffer (`RetryUntilDelivered`) goes on, and a restarted stage finds its port slots free.
+    /// Live nodes are untouched. Returns how many dead nodes were removed. The launcher calls
+    /// it as soon as it has reaped a stage that died; a stage's own node creation does the same
+    /// (`cleanup-dead-nodes-on-creation` in `config/iceoryx2.toml`), but only once it starts.
+    pub fn remove_dead_nodes(settings: &IpcSettings) -> Result<usize, LinkError> {
+        settings.validate()?;
+        let config = settings.iceoryx2_config()?;
+        let mut removed = 0;
+        Node::<Srv>::list(&config, |state| {
+            if let NodeState::Dead(dead) = state
+                && dead
+                    .blocking_remove_stale_resources(Duration::from_secs(1))
+                    .is_ok()
+            {
+                removed += 1;
+            }
+            CallbackProgression::Continue
+        })
+        .map_err(|e| LinkError::Node {
+            node: format!("domain {}", settings.prefix),
+            reason: format!("listing nodes: {e:?}"),
+        })?;
+        Ok(removed)
+    }
+
     pub fn settings(&self) -> &IpcSettings {
         &self.settings
     }

@@ -117,6 +117,45 @@ impl RunRecord {
     }
 }
 
+/// A line the launcher appends to the run file when it restarts a stage (the frame lines are
+/// the safety stage's): which stage died, how, and how long the launcher waited.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunEvent {
+    /// `"restart"`.
+    pub event: String,
+    pub stage: String,
+    /// How the stage ended (`signal: 9 (SIGKILL)`, `exit status: 1`).
+    pub exit: String,
+    /// The restart's number for this stage in this run, from 1.
+    pub attempt: u32,
+    /// `CLOCK_MONOTONIC` ns when the death was seen.
+    pub died_ns: u64,
+    /// The back-off before the new process started, ms.
+    pub backoff_ms: u64,
+}
+
+/// Appends `event` to the run file at `path` as one line in one write (the safety stage
+/// appends to the same file; `O_APPEND` keeps whole lines apart).
+pub fn append_run_event(path: &Path, event: &RunEvent) -> Result<(), RunFileError> {
+    let err = |source| RunFileError::Io {
+        path: path.display().to_string(),
+        source,
+    };
+    let mut line = serde_json::to_string(event).map_err(|e| err(std::io::Error::other(e)))?;
+    line.push('\n');
+    std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .and_then(|mut f| f.write_all(line.as_bytes()))
+        .map_err(err)
+}
+
+/// Whether a run-file line is a [`RunEvent`] rather than a frame's record.
+fn is_event_line(line: &str) -> bool {
+    line.trim_start().starts_with("{\"event\"")
+}
+
 /// Errors reading or writing a run file; each names the file (and line).
 #[derive(Debug, thiserror::Error)]
 pub enum RunFileError {
@@ -134,7 +173,8 @@ pub enum RunFileError {
 }
 
 /// Appends records to a run file, one flushed line each, so a stage that is killed loses at
-/// most the line it was writing.
+/// most the line it was writing. The file is opened for appending: a restarted safety stage
+/// goes on where the one before stopped (the launcher empties the file when a run starts).
 pub struct RunFileWriter {
     path: String,
     out: std::io::BufWriter<std::fs::File>,
@@ -149,7 +189,11 @@ impl RunFileWriter {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(err)?;
         }
-        let file = std::fs::File::create(path).map_err(err)?;
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .map_err(err)?;
         Ok(Self {
             path: path.display().to_string(),
             out: std::io::BufWriter::new(file),
@@ -167,8 +211,21 @@ impl RunFileWriter {
     }
 }
 
-/// Reads every record of a run file.
+/// Reads every frame record of a run file (the launcher's [`RunEvent`] lines are skipped:
+/// [`read_run_events`]).
 pub fn read_run_file(path: &Path) -> Result<Vec<RunRecord>, RunFileError> {
+    read_lines(path, |line| !is_event_line(line))
+}
+
+/// Reads the launcher's [`RunEvent`] lines of a run file (restarts).
+pub fn read_run_events(path: &Path) -> Result<Vec<RunEvent>, RunFileError> {
+    read_lines(path, is_event_line)
+}
+
+fn read_lines<T: serde::de::DeserializeOwned>(
+    path: &Path,
+    keep: impl Fn(&str) -> bool,
+) -> Result<Vec<T>, RunFileError> {
     let p = path.display().to_string();
     let file = std::fs::File::open(path).map_err(|source| RunFileError::Io {
         path: p.clone(),
@@ -180,7 +237,7 @@ pub fn read_run_file(path: &Path) -> Result<Vec<RunRecord>, RunFileError> {
             path: p.clone(),
             source,
         })?;
-        if line.trim().is_empty() {
+        if line.trim().is_empty() || !keep(&line) {
             continue;
         }
         let r = serde_json::from_str(&line).map_err(|e| RunFileError::Parse {
@@ -191,4 +248,42 @@ pub fn read_run_file(path: &Path) -> Result<Vec<RunRecord>, RunFileError> {
         records.push(r);
     }
     Ok(records)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ipc_types::Zeroable;
+
+    #[test]
+    fn a_restarted_writer_appends_and_events_are_read_apart() {
+        let path = std::env::temp_dir().join(format!("emoe-run-file-{}.jsonl", std::process::id()));
+        let _ = std::fs::remove_file(&path);
+        let mut plan = SafeTrajectory::boxed_zeroed();
+        plan.header.frame_id = 1;
+        RunFileWriter::create(&path)
+            .and_then(|mut w| w.write(&RunRecord::of(&plan, None)))
+            .expect("first writer");
+        let event = RunEvent {
+            event: "restart".into(),
+            stage: "safety".into(),
+            exit: "signal: 9 (SIGKILL)".into(),
+            attempt: 1,
+            died_ns: 7,
+            backoff_ms: 100,
+        };
+        append_run_event(&path, &event).expect("event");
+        plan.header.frame_id = 2;
+        // the restarted stage opens the same file again: nothing before is lost
+        RunFileWriter::create(&path)
+            .and_then(|mut w| w.write(&RunRecord::of(&plan, None)))
+            .expect("second writer");
+        let records = read_run_file(&path).expect("records");
+        assert_eq!(
+            records.iter().map(|r| r.frame_id).collect::<Vec<_>>(),
+            [1, 2]
+        );
+        assert_eq!(read_run_events(&path).expect("events"), [event]);
+        let _ = std::fs::remove_file(&path);
+    }
 }

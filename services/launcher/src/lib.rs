@@ -16,6 +16,7 @@
 mod bins;
 mod inproc;
 mod report;
+mod restart;
 mod supervise;
 
 pub use bins::{STAGE_BINARIES, StageBinaries};
@@ -23,4 +24,5 @@ pub use inproc::{InProcessChain, InProcessTimes};
 pub use report::{
     LatencyRow, LatencyStats, Run, format_plan_summary, format_report, latency_rows, read_run,
 };
+pub use restart::{Restart, RestartPolicy};
 pub use supervise::{Feed, LaunchOptions, LaunchOutcome, StageExit, launch};

@@ -117,6 +117,18 @@ fn main() -> anyhow::Result<()> {
             options.stop_timeout = Duration::from_secs_f64(stop_timeout_s.max(0.1));
             let outcome = launch(&bins, &options)?;
             println!("run file: {}", outcome.run_file.display());
+            if !outcome.restarts.is_empty() {
+                println!("restarts: {}", outcome.restarts.len());
+                for r in &outcome.restarts {
+                    println!(
+                        "  {} #{} after {} (back-off {} ms)",
+                        r.stage,
+                        r.attempt,
+                        r.exit,
+                        r.backoff.as_millis()
+                    );
+                }
+            }
             match read_run(&outcome.run_file) {
                 Ok(run) => print!("{}\n{}", format_report(&run), format_plan_summary(&run)),
                 Err(e) => eprintln!("no report: {e}"),

@@ -1,18 +1,28 @@
-//! Starts the four stages as child processes, watches them, stops them. One thread waits on
-//! signals only (SIGCHLD for a child's exit, SIGINT/SIGTERM from the user, SIGUSR1 from the
-//! stop timer): no polling. Every child is reaped; a stage that dies while the pipeline runs
-//! stops the rest and is named in the error.
+//! Starts the four stages as child processes, watches them, restarts them, stops them. One
+//! thread waits on signals only (SIGCHLD for a child's exit, SIGINT/SIGTERM from the user,
+//! SIGUSR1 from the stop and back-off timers): no polling. Every child is reaped.
+//!
+//! A stage that dies while the pipeline runs is restarted (`[supervision]`: a budget of
+//! restarts per window, exponential back-off), each restart logged and appended to the run file
+//! as a [`ipc_link::RunEvent`]. As soon as the death is seen, the dead node's iceoryx2 resources
+//! are removed ([`Ipc::remove_dead_nodes`]), so the stage before it, whose publisher may be
+//! waiting on the dead subscriber's full buffer, goes on at once. While a stage is down the
+//! safety stage answers every frame at its deadline with its fallback; a dead safety stage is
+//! restarted like the others. The pipeline stops on the user's signal, at the end of a replay,
+//! when a stage keeps dying (its budget used) or when the feed (the perception adapter) fails:
+//! the replay is the source of the frames, and a new one would start the scenario over.
 
 use std::path::PathBuf;
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
-use ipc_link::{Ipc, PlannerConfig};
+use ipc_link::{Ipc, PlannerConfig, RunEvent, append_run_event};
 use signal_hook::consts::{SIGCHLD, SIGINT, SIGTERM, SIGUSR1};
 use signal_hook::iterator::Signals;
 
 use crate::bins::StageBinaries;
+use crate::restart::{Restart, RestartPolicy};
 
 /// Where frames come from.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -83,12 +93,21 @@ pub struct LaunchOutcome {
     pub exits: Vec<StageExit>,
     /// SIGINT or SIGTERM when the user stopped the run.
     pub stopped_by_signal: Option<i32>,
+    /// Every restart of a stage that died, in order.
+    pub restarts: Vec<Restart>,
 }
+
+/// The stage that feeds the pipeline: not restarted (see the module docs).
+const FEED: &str = "perception-adapter";
 
 struct Stage {
     name: &'static str,
+    command: Command,
     child: Child,
     status: Option<ExitStatus>,
+    policy: RestartPolicy,
+    /// When a stage that died is to be started again.
+    restart_at: Option<Instant>,
 }
 
 #[derive(PartialEq, Eq)]
@@ -107,9 +126,18 @@ fn terminate(stage: &Stage) {
     }
 }
 
+/// SIGUSR1 to this process after `delay`: wakes the signal wait for a timer.
+fn wake_after(delay: Duration) {
+    std::thread::spawn(move || {
+        std::thread::sleep(delay);
+        let _ = signal_hook::low_level::raise(SIGUSR1);
+    });
+}
+
 /// Starts the pipeline and supervises it until it ends: the replay's last frame answered,
-/// a signal, or a stage dying (an error naming the stage). Children are always reaped and the
-/// iceoryx2 domain cleaned before this returns.
+/// a signal, a stage that keeps dying or the feed failing (an error naming the stage). A stage
+/// that dies is restarted within its budget. Children are always reaped and the iceoryx2
+/// domain cleaned before this returns.
 pub fn launch(bins: &StageBinaries, options: &LaunchOptions) -> anyhow::Result<LaunchOutcome> {
     let config_path = std::path::absolute(&options.config)
         .with_context(|| format!("config {}", options.config.display()))?;
@@ -124,6 +152,11 @@ pub fn launch(bins: &StageBinaries, options: &LaunchOptions) -> anyhow::Result<L
     {
         bail!("scenario {} does not exist", s.display());
     }
+    // The run's file starts empty; the safety stage appends to it (a restarted one goes on).
+    if let Some(dir) = run_file.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("run directory {}", dir.display()))?;
+    }
+    std::fs::File::create(&run_file).with_context(|| format!("run file {}", run_file.display()))?;
 
     // Registered before the first child starts, so no exit or Ctrl-C can slip through.
     let mut signals = Signals::new([SIGCHLD, SIGINT, SIGTERM, SIGUSR1])?;
@@ -172,15 +205,18 @@ pub fn launch(bins: &StageBinaries, options: &LaunchOptions) -> anyhow::Result<L
         if let Some(ms) = options.deadline_ms {
             adapter.arg("--deadline-ms").arg(ms.to_string());
         }
-        plan.push(("perception-adapter", adapter));
+        plan.push((FEED, adapter));
     }
     let mut failure: Option<String> = None;
     for (name, mut cmd) in plan {
         match cmd.spawn() {
             Ok(child) => stages.push(Stage {
                 name,
+                command: cmd,
                 child,
                 status: None,
+                policy: RestartPolicy::new(&config.supervision),
+                restart_at: None,
             }),
             Err(e) => {
                 let program = match (name, options.safety_command.as_deref()) {
@@ -206,26 +242,103 @@ pub fn launch(bins: &StageBinaries, options: &LaunchOptions) -> anyhow::Result<L
     };
     let mut terminated = false;
     let mut stopped_by_signal = None;
+    let mut restarts: Vec<Restart> = Vec::new();
     loop {
+        let now = Instant::now();
         for s in stages.iter_mut().filter(|s| s.status.is_none()) {
             let Ok(Some(status)) = s.child.try_wait() else {
                 continue;
             };
             s.status = Some(status);
             tracing::info!(stage = s.name, %status, "stage exited");
-            let replay_done = s.name == "perception-adapter" && status.success();
-            if phase == Phase::Running {
-                if !replay_done {
-                    failure = Some(format!("stage {} died: {status}", s.name));
+            let replay_done = s.name == FEED && status.success();
+            if phase != Phase::Running {
+                if !status.success() && failure.is_none() && stopped_by_signal.is_none() {
+                    failure = Some(format!("stage {} did not stop cleanly: {status}", s.name));
                 }
-                phase = Phase::Stopping {
-                    since: Instant::now(),
-                };
-            } else if !status.success() && failure.is_none() && stopped_by_signal.is_none() {
-                failure = Some(format!("stage {} did not stop cleanly: {status}", s.name));
+                continue;
             }
+            if replay_done {
+                phase = Phase::Stopping { since: now };
+                continue;
+            }
+            if s.name == FEED {
+                failure = Some(format!("stage {} died: {status}", s.name));
+                phase = Phase::Stopping { since: now };
+                continue;
+            }
+            // Free the dead node's ports now, not when the new process starts: the stage
+            // before it may be waiting on its full buffer.
+            match Ipc::remove_dead_nodes(&ipc) {
+                Ok(n) => tracing::debug!(stage = s.name, dead_nodes = n, "dead nodes removed"),
+                Err(e) => tracing::warn!(stage = s.name, error = %e, "removing dead nodes"),
+            }
+            let Some(backoff) = s.policy.on_death(now) else {
+                let c = &config.supervision;
+                failure = Some(format!(
+                    "stage {} keeps dying: {status} after {} restarts within {} s \
+                     (supervision.max_restarts, supervision.restart_window_s)",
+                    s.name, c.max_restarts, c.restart_window_s
+                ));
+                phase = Phase::Stopping { since: now };
+                continue;
+            };
+            let restart = Restart {
+                stage: s.name,
+                exit: status.to_string(),
+                attempt: s.policy.total(),
+                backoff,
+            };
+            tracing::warn!(
+                stage = s.name,
+                %status,
+                attempt = restart.attempt,
+                backoff_ms = backoff.as_millis() as u64,
+                "stage died: restarting it"
+            );
+            let event = RunEvent {
+                event: "restart".into(),
+                stage: s.name.into(),
+                exit: restart.exit.clone(),
+                attempt: restart.attempt,
+                died_ns: ipc_types::monotonic_ns(),
+                backoff_ms: backoff.as_millis() as u64,
+            };
+            if let Err(e) = append_run_event(&run_file, &event) {
+                tracing::error!(error = %e, "run file");
+            }
+            restarts.push(restart);
+            s.restart_at = Some(now + backoff);
+            wake_after(backoff);
         }
-        if stages.iter().all(|s| s.status.is_some()) {
+        if phase == Phase::Running {
+            for s in stages.iter_mut() {
+                if s.restart_at.is_none_or(|t| t > Instant::now()) {
+                    continue;
+                }
+                s.restart_at = None;
+                match s.command.spawn() {
+                    Ok(child) => {
+                        tracing::info!(stage = s.name, pid = child.id(), "stage restarted");
+                        s.child = child;
+                        s.status = None;
+                    }
+                    Err(e) => {
+                        failure = Some(format!("stage {}: cannot restart it: {e}", s.name));
+                        phase = Phase::Stopping {
+                            since: Instant::now(),
+                        };
+                    }
+                }
+            }
+        } else {
+            // no restart once the pipeline stops
+            stages.iter_mut().for_each(|s| s.restart_at = None);
+        }
+        if stages
+            .iter()
+            .all(|s| s.status.is_some() && s.restart_at.is_none())
+        {
             break;
         }
         if let Phase::Stopping { since } = phase {
@@ -233,11 +346,7 @@ pub fn launch(bins: &StageBinaries, options: &LaunchOptions) -> anyhow::Result<L
                 stages.iter().for_each(terminate);
                 terminated = true;
                 // wakes the wait below when the stages have had their time
-                let timeout = options.stop_timeout;
-                std::thread::spawn(move || {
-                    std::thread::sleep(timeout);
-                    let _ = signal_hook::low_level::raise(SIGUSR1);
-                });
+                wake_after(options.stop_timeout);
             } else if since.elapsed() >= options.stop_timeout {
                 for s in stages.iter_mut().filter(|s| s.status.is_none()) {
                     tracing::warn!(stage = s.name, "did not stop after SIGTERM: killing it");
@@ -292,6 +401,7 @@ pub fn launch(bins: &StageBinaries, options: &LaunchOptions) -> anyhow::Result<L
             })
             .collect(),
         stopped_by_signal,
+        restarts,
     })
 }
 
