@@ -358,3 +358,22 @@ pub fn comparable_bytes(plan: &ipc_types::SafeTrajectory) -> Vec<u8> {
     unsafe { std::slice::from_raw_parts(ptr, core::mem::size_of::<ipc_types::SafeTrajectory>()) }
         .to_vec()
 }
+
+/// The pid of the running stage process `binary` (e.g. `inference`) of the pipeline whose
+/// iceoryx2 prefix is `prefix`, found in /proc by its command line (`<bin_dir>/<binary> ...
+/// --prefix <prefix>`); `None` when there is none.
+pub fn stage_pid(binary: &str, prefix: &str) -> Option<i32> {
+    let exe = bin_dir().join(binary);
+    let exe = exe.to_string_lossy();
+    std::fs::read_dir("/proc").ok()?.flatten().find_map(|e| {
+        let pid: i32 = e.file_name().to_str()?.parse().ok()?;
+        let cmdline = std::fs::read(e.path().join("cmdline")).ok()?;
+        let args: Vec<&[u8]> = cmdline.split(|&b| b == 0).collect();
+        let is_stage = args.first().is_some_and(|a| *a == exe.as_bytes());
+        let ours = args
+            .windows(2)
+            .any(|w| w[0] == b"--prefix" && w[1] == prefix.as_bytes());
+        // a zombie (killed, not reaped yet) has an empty command line: not running
+        (is_stage && ours).then_some(pid)
+    })
+}
