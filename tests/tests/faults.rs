@@ -32,8 +32,11 @@ struct Answer {
 }
 
 /// Kills `stage` with SIGKILL once the controller has `kill_after` answers, and watches the
-/// rest of the replay.
-fn kill_during_replay(stage: &str, kill_after: usize) {
+/// rest of the replay. `expect_fallbacks`: the outage is long enough that frames must be
+/// answered without the model (the inference stage reloads its model); a restarted tensorizer
+/// or safety stage may be back before any deadline passes (the frames in flight reach it
+/// through the PerceptionFrame link's history).
+fn kill_during_replay(stage: &str, kill_after: usize, expect_fallbacks: bool) {
     require_model_and_ort();
     let _ = bin_dir();
     let deadline_ms: f64 = std::env::var("EMOE_FAULTS_DEADLINE_MS")
@@ -169,36 +172,41 @@ fn kill_during_replay(stage: &str, kill_after: usize) {
         .collect();
     assert_eq!(records, (1..=expected).collect::<Vec<_>>());
 
-    // the outage: after the kill (and the few frames the model had answered before it died,
-    // still on their way), answers without the model until it serves again; every one of them
-    // a flagged fallback, and there was at least one
+    // an answer without the model is always a flagged fallback
+    for a in &answers {
+        if !a.from_model {
+            assert_ne!(
+                a.flags & flags::FALLBACK,
+                0,
+                "frame {} answered without the model is not flagged as a fallback",
+                a.frame_id
+            );
+            assert_ne!(a.status, plan_status::CANDIDATE, "frame {}", a.frame_id);
+        }
+    }
+    // the outage: after the kill (and the few frames answered before it died, still on their
+    // way), the answers without the model until it serves again
     let after_kill = answers.iter().position(|a| a.received_ns >= killed_ns);
     let after_kill = after_kill.expect("answers after the kill");
     let first_fallback = answers[after_kill..]
         .iter()
         .position(|a| !a.from_model)
         .map(|i| after_kill + i);
-    let first_fallback = first_fallback
-        .unwrap_or_else(|| panic!("no answer without the model after the kill: {answers:?}"));
-    assert!(
-        first_fallback - after_kill < planner.ipc.subscriber_buffer,
-        "{} answers from the model after the kill: more than were in flight",
-        first_fallback - after_kill
-    );
-    let back = answers[first_fallback..]
+    if expect_fallbacks {
+        let first = first_fallback
+            .unwrap_or_else(|| panic!("no answer without the model after the kill: {answers:?}"));
+        assert!(
+            first - after_kill < planner.ipc.subscriber_buffer,
+            "{} answers from the model after the kill: more than were in flight",
+            first - after_kill
+        );
+    }
+    let outage_from = first_fallback.unwrap_or(after_kill);
+    let back = answers[outage_from..]
         .iter()
         .position(|a| a.from_model)
-        .map(|i| first_fallback + i);
-    let outage = &answers[first_fallback..back.unwrap_or(answers.len())];
-    for a in outage {
-        assert_ne!(
-            a.flags & flags::FALLBACK,
-            0,
-            "frame {} during the outage is not flagged as a fallback",
-            a.frame_id
-        );
-        assert_ne!(a.status, plan_status::CANDIDATE, "frame {}", a.frame_id);
-    }
+        .map(|i| outage_from + i);
+    let outage = &answers[outage_from..back.unwrap_or(answers.len())];
     // ... and the model serves again after the restart
     let back = back.unwrap_or_else(|| {
         panic!(
@@ -206,8 +214,6 @@ fn kill_during_replay(stage: &str, kill_after: usize) {
             outage.len()
         )
     });
-    let from_model_after = answers[back..].iter().filter(|a| a.from_model).count();
-    assert!(from_model_after > 0);
 
     // the figures (printed; appended for scripts/faults.sh)
     let worst_gap_ms = answers
@@ -218,10 +224,14 @@ fn kill_during_replay(stage: &str, kill_after: usize) {
         .windows(2)
         .map(|w| (w[1].received_ns - w[0].received_ns) as f64 / 1e6)
         .fold(0.0, f64::max);
+    // the first answer from the model received after the new process was started
     let restarted_ns = restart.died_ns + restart.backoff_ms * 1_000_000;
-    let served_after_restart_ms =
-        (answers[back].received_ns as f64 - restarted_ns as f64).max(0.0) / 1e6;
-    let outage_ms = (answers[back].received_ns - killed_ns) as f64 / 1e6;
+    let served = answers[back..]
+        .iter()
+        .find(|a| a.from_model && a.received_ns >= restarted_ns)
+        .map_or(answers[back].received_ns, |a| a.received_ns);
+    let served_after_restart_ms = (served as f64 - restarted_ns as f64).max(0.0) / 1e6;
+    let outage_ms = (served - killed_ns) as f64 / 1e6;
     let line = format!(
         "{{\"stage\": \"{stage}\", \"fault\": \"SIGKILL\", \"frames\": {expected}, \
          \"killed_after_answers\": {kill_after}, \"fallback_answers\": {}, \
@@ -245,10 +255,17 @@ fn kill_during_replay(stage: &str, kill_after: usize) {
 
 #[test]
 fn inference_killed_mid_replay_is_restarted_and_every_frame_answered() {
-    kill_during_replay("inference", 20);
+    kill_during_replay("inference", 20, true);
 }
 
 #[test]
 fn tensorizer_killed_mid_replay_is_restarted_and_every_frame_answered() {
-    kill_during_replay("tensorizer", 20);
+    kill_during_replay("tensorizer", 20, false);
+}
+
+#[test]
+fn safety_killed_mid_replay_is_restarted_and_every_frame_answered() {
+    // the frames in flight when it died reach the new process through the PerceptionFrame
+    // link's history; it goes on after the last answer of the run file
+    kill_during_replay("safety", 20, false);
 }

@@ -32,6 +32,12 @@ pub struct IpcSettings {
     pub max_publishers: usize,
     /// Processes per service.
     pub max_nodes: usize,
+    /// PerceptionFrames the feed's publisher keeps for a subscriber that connects late (at most
+    /// `subscriber_buffer`): a restarted safety stage or tensorizer receives the frames that
+    /// were in flight when the old one died (a timed feed keeps `subscriber_buffer - 1` in
+    /// flight). Default 3. Only the PerceptionFrame link keeps a history: the other links' late
+    /// samples would be for frames already answered.
+    pub frame_history: usize,
 }
 
 impl Default for IpcSettings {
@@ -44,6 +50,7 @@ impl Default for IpcSettings {
             max_subscribers: 4,
             max_publishers: 2,
             max_nodes: 8,
+            frame_history: 3,
         }
     }
 }

@@ -46,8 +46,8 @@ pub use link::{
     DomainCleanup, Ipc, LinkPublisher, LinkSubscriber, Loan, Received, catch_termination_signals,
 };
 pub use run_file::{
-    RunEvent, RunFileError, RunFileWriter, RunRecord, append_run_event, read_run_events,
-    read_run_file, reason_names, status_name,
+    RunEvent, RunFileError, RunFileWriter, RunRecord, append_run_event, last_answered_frame_id,
+    read_run_events, read_run_file, reason_names, status_name,
 };
 pub use shm::{ShmMapping, mapping_of};
 

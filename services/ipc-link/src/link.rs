@@ -162,7 +162,7 @@ impl Ipc {
         })
     }
 
-    fn pubsub<T: Debug + ZeroCopySend>(
+    fn pubsub<T: Debug + ZeroCopySend + 'static>(
         &self,
         name: &str,
     ) -> Result<publish_subscribe::PortFactory<Srv, T, ()>, LinkError> {
@@ -175,12 +175,23 @@ impl Ipc {
             .enable_safe_overflow(false)
             .subscriber_max_buffer_size(s.subscriber_buffer)
             .subscriber_max_borrowed_samples(s.subscriber_max_borrowed)
-            .history_size(0)
+            .history_size(Self::history_of::<T>(s))
             .max_subscribers(s.max_subscribers)
             .max_publishers(s.max_publishers)
             .max_nodes(s.max_nodes)
             .open_or_create()
             .map_err(|e| LinkError::service(name, "open publish-subscribe service", e))
+    }
+
+    /// The history of a publish-subscribe service of payload `T`: `frame_history` (at most the
+    /// buffer) for PerceptionFrame, 0 for the rest. Every process opening the service asks for
+    /// the same, so the order they start in does not matter.
+    fn history_of<T: 'static>(s: &IpcSettings) -> usize {
+        if core::any::TypeId::of::<T>() == core::any::TypeId::of::<ipc_types::PerceptionFrame>() {
+            s.frame_history.min(s.subscriber_buffer)
+        } else {
+            0
+        }
     }
 
     fn event(&self, name: &str) -> Result<event::PortFactory<Srv>, LinkError> {
@@ -240,7 +251,7 @@ impl Ipc {
     }
 
     /// The receiving end of link `name`.
-    pub fn subscriber<T: Debug + ZeroCopySend>(
+    pub fn subscriber<T: Debug + ZeroCopySend + 'static>(
         &self,
         name: &str,
     ) -> Result<LinkSubscriber<T>, LinkError> {
@@ -335,6 +346,26 @@ pub struct LinkPublisher<T: Debug + ZeroCopySend + Zeroable + 'static> {
 impl<T: Debug + ZeroCopySend + Zeroable + 'static> LinkPublisher<T> {
     pub fn name(&self) -> &str {
         &self.name
+    }
+
+    /// Connects subscribers that came since the last send now and hands them the link's
+    /// history (a restarted stage gets the frames in flight), then wakes the receivers. A
+    /// publisher otherwise does this at its next send, which a feed waiting for answers may
+    /// not make.
+    pub fn refresh_connections(&self) -> Result<(), LinkError> {
+        self.publisher
+            .update_connections()
+            .map_err(|e| LinkError::service(&self.name, "connect to subscribers", e))?;
+        self.announce()
+    }
+
+    /// Wakes the receivers without a sample (a stage that just came up tells the feed, which
+    /// then refreshes its connections).
+    pub fn announce(&self) -> Result<(), LinkError> {
+        self.notifier
+            .notify()
+            .map(|_| ())
+            .map_err(|e| LinkError::service(&self.name, "notify", e))
     }
 
     /// Subscribers connected to this link now (all processes).

@@ -217,6 +217,30 @@ pub fn read_run_file(path: &Path) -> Result<Vec<RunRecord>, RunFileError> {
     read_lines(path, |line| !is_event_line(line))
 }
 
+/// The last frame answered in a run file (the highest frame id of its answers, `late` lines
+/// and events aside), for a restarted safety stage to go on after it; `None` when the file does
+/// not exist or holds no answer. A torn last line (the stage was killed while writing it) is
+/// skipped.
+pub fn last_answered_frame_id(path: &Path) -> Result<Option<u64>, RunFileError> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(source) => {
+            return Err(RunFileError::Io {
+                path: path.display().to_string(),
+                source,
+            });
+        }
+    };
+    Ok(text
+        .lines()
+        .filter(|l| !l.trim().is_empty() && !is_event_line(l))
+        .filter_map(|l| serde_json::from_str::<RunRecord>(l).ok())
+        .filter(|r| !r.late)
+        .map(|r| r.frame_id)
+        .max())
+}
+
 /// Reads the launcher's [`RunEvent`] lines of a run file (restarts).
 pub fn read_run_events(path: &Path) -> Result<Vec<RunEvent>, RunFileError> {
     read_lines(path, is_event_line)
@@ -284,6 +308,17 @@ mod tests {
             [1, 2]
         );
         assert_eq!(read_run_events(&path).expect("events"), [event]);
+        // a torn last line (killed mid-write) does not hide the last complete answer
+        std::fs::OpenOptions::new()
+            .append(true)
+            .open(&path)
+            .and_then(|mut f| f.write_all(b"{\"frame_id\": 3, \"scen"))
+            .expect("torn line");
+        assert_eq!(last_answered_frame_id(&path).expect("read"), Some(2));
+        assert_eq!(
+            last_answered_frame_id(&path.with_extension("none")).expect("missing"),
+            None
+        );
         let _ = std::fs::remove_file(&path);
     }
 }

@@ -168,7 +168,7 @@ fn main() -> anyhow::Result<()> {
         &[&answers],
         || next_wake_ns.get(),
         |_wake| {
-            answers.drain(|plan| {
+            let handled = answers.drain(|plan| {
                 let expected = completed + 1;
                 let id = plan.header.frame_id;
                 if id != expected {
@@ -180,6 +180,12 @@ fn main() -> anyhow::Result<()> {
                 last_progress_ns = monotonic_ns();
                 Ok(())
             })?;
+            if handled == 0 && completed < published {
+                // Woken without an answer while frames are in flight: a safety stage that came
+                // back says hello. Hand it the frames in flight (the link's history) now; the
+                // next send would, but the feed sends no more until they are answered.
+                frames.refresh_connections()?;
+            }
             if !problems.is_empty() {
                 return Ok(LoopControl::Stop);
             }

@@ -74,6 +74,7 @@ class PostProcessor:
             .signal_handling_mode(iox2.SignalHandlingMode.HandleTerminationRequests)
             .create(iox2.ServiceType.Ipc)
         )
+        self.frame_type = contract.PerceptionFrame
         self.cand_sub, self.cand_listener = self._subscriber(services["plan_candidates"], contract.PlanCandidates, ipc_cfg)
         self.frame_sub, self.frame_listener = self._subscriber(services["perception_frame"], contract.PerceptionFrame, ipc_cfg)
         self.pub, self.notifier = self._publisher(services["safe_trajectory"], contract.SafeTrajectory, ipc_cfg)
@@ -90,7 +91,9 @@ class PostProcessor:
             .enable_safe_overflow(False)
             .subscriber_max_buffer_size(c.get("subscriber_buffer", 4))
             .subscriber_max_borrowed_samples(c.get("subscriber_max_borrowed", 4))
-            .history_size(0)
+            # the PerceptionFrame link keeps a history for a restarted stage (ipc.frame_history,
+            # ipc_link's IpcSettings); every opener must ask for the same
+            .history_size(min(c.get("frame_history", 3), c.get("subscriber_buffer", 4)) if payload is self.frame_type else 0)
             .max_subscribers(c.get("max_subscribers", 4))
             .max_publishers(c.get("max_publishers", 2))
             .max_nodes(c.get("max_nodes", 8))

@@ -79,6 +79,8 @@ fn main() -> anyhow::Result<()> {
     frames.connect()?;
     candidates.connect()?;
     let max_held = ipc_settings.subscriber_max_borrowed;
+    // tell the feed this stage is (back) up: it hands over the frames in flight
+    plans.announce()?;
     tracing::info!(stage = STAGE, prefix = %ipc_settings.prefix, post_processor = supervisor.post_processor_name(), "ready");
 
     let mut counters = StageCounters::default();
@@ -86,8 +88,20 @@ fn main() -> anyhow::Result<()> {
     let mut late_candidates: u64 = 0;
     let mut previous: Option<Header> = None;
     let mut pending: VecDeque<Pending> = VecDeque::new();
-    // The last frame id answered: answers go out in frame order, each exactly once.
-    let mut answered: u64 = 0;
+    // The last frame id answered: answers go out in frame order, each exactly once. A stage
+    // restarted after a crash goes on after the last answer its run file holds (the frames
+    // still in flight then come from the PerceptionFrame link's history).
+    let mut answered: u64 = match &args.run_file {
+        Some(p) => ipc_link::last_answered_frame_id(p)?.unwrap_or(0),
+        None => 0,
+    };
+    if answered > 0 {
+        tracing::warn!(
+            stage = STAGE,
+            answered,
+            "restarted: going on after frame {answered}"
+        );
+    }
 
     // Publishes the answer written by `write` for `header`'s frame and records it.
     let mut publish = |received_ns: u64,
@@ -101,14 +115,13 @@ fn main() -> anyhow::Result<()> {
         let stamp = out.header.stamp_mut(Stage::Safety);
         stamp.received_ns = received_ns;
         stamp.published_ns = monotonic_ns();
-        let line = run_file
-            .borrow()
-            .is_some()
-            .then(|| RunRecord::of(&out, candidates));
-        out.send()?;
-        if let Some(line) = line {
-            record(&line);
+        // Recorded before it is sent: a stage restarted after a crash goes on after the last
+        // answer of the run file, so an answer sent but not recorded would go out twice. (The
+        // window left: killed between the two, the frame is recorded but never answered.)
+        if run_file.borrow().is_some() {
+            record(&RunRecord::of(&out, candidates));
         }
+        out.send()?;
         Ok(true)
     };
 
