@@ -45,10 +45,13 @@ for r in rows:
     )
 md += [
     "",
-    "Not in the matrix yet: the safety stage killed (a restarted safety stage does not receive the "
-    "frames the dead one held: history 0 on the links, so the feed waits for their answers until "
-    "`adapter.answer_timeout_ms`), the feed killed (not restarted: the pipeline stops), and faults "
-    "other than SIGKILL.",
+    "A restarted tensorizer or safety stage receives the frames that were in flight through the "
+    "PerceptionFrame link's history (`[ipc] frame_history`), so few or no frames need a fallback; "
+    "a restarted inference stage loads and warms up its model first (about a second here), the "
+    "safety stage answers the frames meanwhile at their deadline. Not in the matrix yet: the feed "
+    "killed (not restarted: the pipeline stops), faults other than SIGKILL (a hung stage, a stage "
+    "that exits at once on every start: its budget stops the pipeline, `launcher::RestartPolicy` "
+    "unit tests).",
     "",
 ]
 open(os.path.join(out_dir, "faults.md"), "w").write("\n".join(md))
