@@ -208,7 +208,7 @@ impl PostProcessor for BasicPostProcessor {
 mod tests {
     use super::*;
     use crate::limits::straight;
-    use crate::limits::tests_fixtures::{candidates, frame};
+    use crate::limits::tests_fixtures::{candidates, frame, left_curve_100m};
     use crate::{SafetyConfig, Supervisor};
 
     /// A car standing in the lane `x` m ahead, as a tracked agent (speed 0).
@@ -348,15 +348,7 @@ mod tests {
     fn leaving_the_road_is_refused_as_off_road() {
         let mut c = candidates();
         // candidate 0: a 100 m radius left curve, out of the 3.5 m lane within 2 s
-        for (t, p) in c.trajectories[0].iter_mut().enumerate() {
-            let th = 0.1 * (t + 1) as f64 * DT_S;
-            *p = [
-                (100.0 * th.sin()) as f32,
-                (100.0 * (1.0 - th.cos())) as f32,
-                th as f32,
-                10.0,
-            ];
-        }
+        c.trajectories[0] = left_curve_100m();
         let choice = run(&c, Some(&frame())).expect("a candidate");
         assert_eq!(choice.candidate_index, 1);
         assert_eq!(choice.reasons, reason::OFF_ROAD);

@@ -226,6 +226,21 @@ pub(crate) mod tests_fixtures {
         f
     }
 
+    /// 10 m/s on a 100 m radius left curve from the origin: out of a 3.5 m lane within 2 s.
+    pub(crate) fn left_curve_100m() -> [[f32; 4]; T_F] {
+        let mut pts = [[0.0f32; 4]; T_F];
+        for (t, p) in pts.iter_mut().enumerate() {
+            let th = 0.1 * (t + 1) as f64 * DT_S;
+            *p = [
+                (100.0 * th.sin()) as f32,
+                (100.0 * (1.0 - th.cos())) as f32,
+                th as f32,
+                10.0,
+            ];
+        }
+        pts
+    }
+
     /// Candidates of frame 1: candidate 0 (p = 0.6) cruises at 10 m/s; candidate 1 (p = 0.3)
     /// brakes to a stop at 3 m/s^2 (after 16.7 m); the rest cruise with tiny probabilities.
     pub(crate) fn candidates() -> Box<PlanCandidates> {

@@ -499,7 +499,7 @@ fn choose(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::limits::tests_fixtures::{candidates, frame};
+    use crate::limits::tests_fixtures::{candidates, frame, left_curve_100m};
 
     fn stopped_car_at(f: &mut PerceptionFrame, x: f64) {
         f.static_count = 1;
@@ -568,15 +568,7 @@ mod tests {
     fn leaving_the_lane_loses_to_staying_in_it() {
         let mut c = candidates();
         // candidate 0: a 100 m radius left curve, out of the 3.5 m lane within 2 s
-        for (t, p) in c.trajectories[0].iter_mut().enumerate() {
-            let th = 0.1 * (t + 1) as f64 * DT_S;
-            *p = [
-                (100.0 * th.sin()) as f32,
-                (100.0 * (1.0 - th.cos())) as f32,
-                th as f32,
-                10.0,
-            ];
-        }
+        c.trajectories[0] = left_curve_100m();
         let (r, _) = run(&c, &frame());
         let choice = r.expect("a candidate");
         assert_ne!(choice.candidate_index, 0);
