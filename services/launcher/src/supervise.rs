@@ -276,7 +276,7 @@ pub fn launch(bins: &StageBinaries, options: &LaunchOptions) -> anyhow::Result<L
             let Some(backoff) = s.policy.on_death(now) else {
                 let c = &config.supervision;
                 failure = Some(format!(
-                    "stage {} keeps dying: {status} after {} restarts within {} s \
+                    "stage {} died: {status}; it keeps dying: {} restarts within {} s \
                      (supervision.max_restarts, supervision.restart_window_s)",
                     s.name, c.max_restarts, c.restart_window_s
                 ));
