@@ -20,6 +20,7 @@
 mod convert;
 pub mod dagger;
 mod evaluation;
+pub mod map_scaling;
 mod planner;
 mod top1;
 

@@ -16,6 +16,7 @@ mod io;
 mod labels;
 mod map;
 mod route;
+mod synthetic;
 mod types;
 mod validate;
 
@@ -30,4 +31,5 @@ pub use interaction::{
 pub use io::scenario_files;
 pub use labels::{LabelConfig, SCENARIO_LABEL_STEP, SceneLabel, SceneLabeller, SceneType};
 pub use map::{LaneGraph, LaneMatch};
+pub use synthetic::GridCity;
 pub use types::{Agent, AgentType, FORMAT_NAME, FORMAT_VERSION, Lane, LaneKind, Point2, Scenario};
