@@ -153,10 +153,14 @@ pub const SCENARIO_LABEL_STEP: usize = 19;
 
 impl<'a> SceneLabeller<'a> {
     pub fn new(scenario: &'a Scenario, config: LabelConfig) -> Self {
-        let graph = LaneGraph::new(scenario);
+        Self::with_graph(scenario, LaneGraph::new(scenario), config)
+    }
+
+    /// The labeller over a lane graph of `scenario` built already (its index shared).
+    pub fn with_graph(scenario: &'a Scenario, graph: LaneGraph<'a>, config: LabelConfig) -> Self {
         let roundabout = roundabout_lanes(&graph);
         let route_line = scenario
-            .route_or_derived()
+            .route_or_derived_with(&graph)
             .iter()
             .filter_map(|id| graph.lane(id))
             .flat_map(|l| l.centerline.iter().copied())

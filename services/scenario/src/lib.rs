@@ -16,6 +16,7 @@ mod io;
 mod labels;
 mod map;
 mod route;
+mod spatial;
 mod synthetic;
 mod types;
 mod validate;
@@ -30,6 +31,7 @@ pub use interaction::{
 };
 pub use io::scenario_files;
 pub use labels::{LabelConfig, SCENARIO_LABEL_STEP, SceneLabel, SceneLabeller, SceneType};
-pub use map::{LaneGraph, LaneMatch};
+pub use map::{LaneGraph, LaneIndex, LaneMatch};
+pub use spatial::{Aabb, BoxGrid, aabb_of, aabb_overlap};
 pub use synthetic::GridCity;
 pub use types::{Agent, AgentType, FORMAT_NAME, FORMAT_VERSION, Lane, LaneKind, Point2, Scenario};

@@ -1,18 +1,90 @@
 //! Map queries over a scenario's lanes: lookup by id, nearest lane to a pose, projection onto
 //! a lane, intersection membership derived from the graph where the source does not say.
+//!
+//! Geometric searches go through a [`LaneIndex`] (a grid over the centrelines' boxes), so a
+//! query costs what is near it, not what is on the map; each has a `_brute_force` twin, the
+//! definition by scanning every lane, that the tests hold the index to.
 
 use crate::geometry::{Projection, project_onto_polyline, wrap_angle};
+use crate::spatial::{Aabb, BoxGrid, aabb_of};
 use crate::types::{Lane, LaneKind, Point2, Scenario};
 use std::collections::HashMap;
+use std::sync::Arc;
 
-/// An index over a scenario's lanes. Cheap to build (one pass), so callers build it per
-/// scenario and keep it while they query.
+/// Grid cell of the lane index: a few cells per straight lane, a junction's connectors in one
+/// or two.
+const LANE_CELL_M: f64 = 25.0;
+
+/// The per-map work on a scenario's lanes, done once and owned (no borrow of the lanes), so
+/// it can be kept and shared (`Arc`) by everything that queries the same map: a grid over the
+/// centrelines' boxes and the intersection flags. Every query takes the lanes it was built
+/// from.
+#[derive(Debug, Clone, Default)]
+pub struct LaneIndex {
+    grid: BoxGrid,
+    /// Per lane: whether it lies in an intersection (given, or derived from the graph).
+    intersection: Vec<bool>,
+}
+
+impl LaneIndex {
+    /// The index of `lanes`: [`LaneGraph::from_lanes`]'s.
+    pub fn new(lanes: &[Lane]) -> Self {
+        let graph = LaneGraph::from_lanes(lanes);
+        Arc::unwrap_or_clone(graph.index)
+    }
+
+    /// Lanes indexed.
+    pub fn len(&self) -> usize {
+        self.grid.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.grid.is_empty()
+    }
+
+    /// Whether lane `i` lies in an intersection (see [`LaneGraph::is_intersection`]).
+    pub fn is_intersection(&self, i: usize) -> bool {
+        self.intersection.get(i).copied().unwrap_or(false)
+    }
+
+    /// Lanes whose centreline box overlaps `query`, ascending, into `out`.
+    pub fn lanes_in(&self, query: Aabb, out: &mut Vec<usize>) {
+        self.grid.query(query, out);
+    }
+
+    /// [`LaneGraph::nearest_lane`] over `lanes`, the lanes this index was built from.
+    pub fn nearest_lane(
+        &self,
+        lanes: &[Lane],
+        p: Point2,
+        heading_rad: Option<f64>,
+        max_heading_error_rad: f64,
+        max_distance_m: f64,
+        kinds: &[LaneKind],
+    ) -> Option<LaneMatch> {
+        debug_assert_eq!(lanes.len(), self.len(), "the index of other lanes");
+        let mut candidates = Vec::new();
+        self.grid.query_near(p, max_distance_m, &mut candidates);
+        nearest_among(
+            lanes,
+            candidates.into_iter(),
+            p,
+            heading_rad,
+            max_heading_error_rad,
+            max_distance_m,
+            kinds,
+        )
+    }
+}
+
+/// A scenario's lanes with lookups by id and the [`LaneIndex`]. Building it derives the
+/// intersection flags (a grid query per lane); callers build it once per scenario and keep
+/// it while they query, or share its index ([`LaneGraph::with_index`]).
 #[derive(Debug, Clone)]
 pub struct LaneGraph<'a> {
     lanes: &'a [Lane],
     by_id: HashMap<&'a str, usize>,
-    /// Per lane: whether it lies in an intersection (given, or derived from the graph).
-    intersection: Vec<bool>,
+    index: Arc<LaneIndex>,
 }
 
 /// The lane a pose was matched to.
@@ -31,20 +103,41 @@ impl<'a> LaneGraph<'a> {
     }
 
     pub fn from_lanes(lanes: &'a [Lane]) -> Self {
-        let by_id = lanes
+        let boxes = lanes
             .iter()
-            .enumerate()
-            .map(|(i, l)| (l.id.as_str(), i))
+            .map(|l| aabb_of(l.centerline.iter().copied()))
             .collect();
         let mut graph = Self {
             lanes,
-            by_id,
-            intersection: Vec::new(),
+            by_id: by_id(lanes),
+            index: Arc::new(LaneIndex {
+                grid: BoxGrid::new(boxes, LANE_CELL_M),
+                intersection: Vec::new(),
+            }),
         };
-        graph.intersection = (0..lanes.len())
-            .map(|i| graph.derive_intersection(i))
+        let mut candidates = Vec::new();
+        let flags = (0..lanes.len())
+            .map(|i| graph.derive_intersection(i, &mut candidates))
             .collect();
+        if let Some(index) = Arc::get_mut(&mut graph.index) {
+            index.intersection = flags;
+        }
         graph
+    }
+
+    /// The graph of `lanes` with an index built from the same lanes earlier (no derivation,
+    /// one pass for the ids). `None` when the index is of a different number of lanes.
+    pub fn with_index(lanes: &'a [Lane], index: Arc<LaneIndex>) -> Option<Self> {
+        (index.len() == lanes.len()).then(|| Self {
+            lanes,
+            by_id: by_id(lanes),
+            index,
+        })
+    }
+
+    /// The per-map index, to keep or share.
+    pub fn index(&self) -> &Arc<LaneIndex> {
+        &self.index
     }
 
     pub fn lanes(&self) -> &'a [Lane] {
@@ -112,31 +205,49 @@ impl<'a> LaneGraph<'a> {
     /// Whether lane `i` lies in an intersection: the source's flag, or where it is null, the
     /// graph's shape (see `derive_intersection`).
     pub fn is_intersection(&self, i: usize) -> bool {
-        self.intersection.get(i).copied().unwrap_or(false)
+        self.index.is_intersection(i)
     }
 
     /// A lane without a flag is taken as an intersection connector when it leaves a fork
     /// (its predecessor has several successors) and enters a join (its successor has several
     /// predecessors), or when its centreline crosses the centreline of a lane it is not
-    /// connected to: both happen in junctions and rarely elsewhere.
-    fn derive_intersection(&self, i: usize) -> bool {
-        let lane = &self.lanes[i];
-        if let Some(flag) = lane.is_intersection {
+    /// connected to: both happen in junctions and rarely elsewhere. Crossing lanes have
+    /// overlapping boxes, so only the grid's candidates are tested.
+    fn derive_intersection(&self, i: usize, candidates: &mut Vec<usize>) -> bool {
+        if let Some(flag) = self.fork_join_flag(i) {
             return flag;
+        }
+        self.index.grid.query(self.index.grid.aabb(i), candidates);
+        candidates.iter().any(|&j| self.crosses_unconnected(i, j))
+    }
+
+    /// [`LaneGraph::is_intersection`] by its definition, testing lane `i` against every lane:
+    /// the reference the index is held to.
+    pub fn derive_intersection_brute_force(&self, i: usize) -> bool {
+        if let Some(flag) = self.fork_join_flag(i) {
+            return flag;
+        }
+        (0..self.lanes.len()).any(|j| self.crosses_unconnected(i, j))
+    }
+
+    /// The source's flag, or `true` for a fork-to-join connector; `None`: decided by crossings.
+    fn fork_join_flag(&self, i: usize) -> Option<bool> {
+        if let Some(flag) = self.lanes[i].is_intersection {
+            return Some(flag);
         }
         let from_fork = self.predecessors(i).any(|p| self.successors(p).count() > 1);
         let into_join = self.successors(i).any(|s| self.predecessors(s).count() > 1);
-        if from_fork && into_join {
-            return true;
-        }
-        self.lanes.iter().enumerate().any(|(j, other)| {
-            j != i
-                && other.kind == lane.kind
-                && !self.is_successor(i, j)
-                && !self.is_successor(j, i)
-                && !self.is_neighbor(i, j)
-                && polylines_cross(&lane.centerline, &other.centerline)
-        })
+        (from_fork && into_join).then_some(true)
+    }
+
+    fn crosses_unconnected(&self, i: usize, j: usize) -> bool {
+        let (lane, other) = (&self.lanes[i], &self.lanes[j]);
+        j != i
+            && other.kind == lane.kind
+            && !self.is_successor(i, j)
+            && !self.is_successor(j, i)
+            && !self.is_neighbor(i, j)
+            && polylines_cross(&lane.centerline, &other.centerline)
     }
 
     /// Projection of `p` onto lane `i`'s centreline.
@@ -156,39 +267,89 @@ impl<'a> LaneGraph<'a> {
         max_distance_m: f64,
         kinds: &[LaneKind],
     ) -> Option<LaneMatch> {
-        let mut best: Option<(f64, LaneMatch)> = None;
-        for (i, lane) in self.lanes.iter().enumerate() {
-            if !kinds.is_empty() && !kinds.contains(&lane.kind) {
-                continue;
-            }
-            if !near_bbox(&lane.centerline, p, max_distance_m) {
-                continue;
-            }
-            let Some(proj) = project_onto_polyline(&lane.centerline, p) else {
-                continue;
-            };
-            if proj.distance_m > max_distance_m {
-                continue;
-            }
-            let heading_error_rad = heading_rad.map_or(0.0, |h| wrap_angle(h - proj.heading_rad));
-            if heading_error_rad.abs() > max_heading_error_rad {
-                continue;
-            }
-            // A small heading term breaks ties between overlapping lanes in junctions.
-            let cost = proj.distance_m + 2.0 * heading_error_rad.abs();
-            if best.as_ref().is_none_or(|(c, _)| cost < *c) {
-                best = Some((
-                    cost,
-                    LaneMatch {
-                        lane_index: i,
-                        projection: proj,
-                        heading_error_rad,
-                    },
-                ));
-            }
-        }
-        best.map(|(_, m)| m)
+        self.index.nearest_lane(
+            self.lanes,
+            p,
+            heading_rad,
+            max_heading_error_rad,
+            max_distance_m,
+            kinds,
+        )
     }
+
+    /// [`LaneGraph::nearest_lane`] by scanning every lane: the reference the index is held to.
+    pub fn nearest_lane_brute_force(
+        &self,
+        p: Point2,
+        heading_rad: Option<f64>,
+        max_heading_error_rad: f64,
+        max_distance_m: f64,
+        kinds: &[LaneKind],
+    ) -> Option<LaneMatch> {
+        nearest_among(
+            self.lanes,
+            0..self.lanes.len(),
+            p,
+            heading_rad,
+            max_heading_error_rad,
+            max_distance_m,
+            kinds,
+        )
+    }
+}
+
+fn by_id(lanes: &[Lane]) -> HashMap<&str, usize> {
+    lanes
+        .iter()
+        .enumerate()
+        .map(|(i, l)| (l.id.as_str(), i))
+        .collect()
+}
+
+/// The nearest-lane rule over `candidates` in ascending order (ties go to the first, as over
+/// all lanes in map order).
+fn nearest_among(
+    lanes: &[Lane],
+    candidates: impl Iterator<Item = usize>,
+    p: Point2,
+    heading_rad: Option<f64>,
+    max_heading_error_rad: f64,
+    max_distance_m: f64,
+    kinds: &[LaneKind],
+) -> Option<LaneMatch> {
+    let mut best: Option<(f64, LaneMatch)> = None;
+    for i in candidates {
+        let lane = &lanes[i];
+        if !kinds.is_empty() && !kinds.contains(&lane.kind) {
+            continue;
+        }
+        if !near_bbox(&lane.centerline, p, max_distance_m) {
+            continue;
+        }
+        let Some(proj) = project_onto_polyline(&lane.centerline, p) else {
+            continue;
+        };
+        if proj.distance_m > max_distance_m {
+            continue;
+        }
+        let heading_error_rad = heading_rad.map_or(0.0, |h| wrap_angle(h - proj.heading_rad));
+        if heading_error_rad.abs() > max_heading_error_rad {
+            continue;
+        }
+        // A small heading term breaks ties between overlapping lanes in junctions.
+        let cost = proj.distance_m + 2.0 * heading_error_rad.abs();
+        if best.as_ref().is_none_or(|(c, _)| cost < *c) {
+            best = Some((
+                cost,
+                LaneMatch {
+                    lane_index: i,
+                    projection: proj,
+                    heading_error_rad,
+                },
+            ));
+        }
+    }
+    best.map(|(_, m)| m)
 }
 
 fn near_bbox(points: &[Point2], p: Point2, margin: f64) -> bool {

@@ -27,11 +27,25 @@ impl Scenario {
         }
     }
 
+    /// [`Scenario::route_or_derived`] over a lane graph of this scenario built already.
+    pub fn route_or_derived_with(&self, graph: &LaneGraph<'_>) -> Vec<String> {
+        match &self.route {
+            Some(r) if !r.is_empty() => r.clone(),
+            _ => self.derive_route_with(graph),
+        }
+    }
+
     /// Derives the route from the ego's logged path: the lanes its positions map to (with
     /// heading agreement and hysteresis, so it does not flicker between overlapping lanes),
     /// joined through successors where the matches skip lanes, then extended ahead.
     pub fn derive_route(&self) -> Vec<String> {
-        let graph = LaneGraph::new(self);
+        self.derive_route_with(&LaneGraph::new(self))
+    }
+
+    /// [`Scenario::derive_route`] over a lane graph of this scenario built already (a graph of
+    /// other lanes gives a meaningless route).
+    pub fn derive_route_with(&self, graph: &LaneGraph<'_>) -> Vec<String> {
+        debug_assert_eq!(graph.lanes().len(), self.lanes.len());
         let ego = self.ego();
         let vehicle_kinds = [LaneKind::Vehicle, LaneKind::Bus];
         let poses: Vec<(Point2, f64)> = (0..self.num_steps).filter_map(|t| ego.pose(t)).collect();
@@ -39,14 +53,14 @@ impl Scenario {
         let mut current: Option<usize> = None;
         for &(p, h) in &poses {
             if let Some(c) = current
-                && on_lane(&graph, c, p, h)
+                && on_lane(graph, c, p, h)
             {
                 continue;
             }
             let next = current
-                .and_then(|c| best_of(&graph, ahead_of(&graph, c), p, h))
+                .and_then(|c| best_of(graph, ahead_of(graph, c), p, h))
                 .or_else(|| {
-                    current.and_then(|c| best_of(&graph, graph.neighbors(c).collect(), p, h))
+                    current.and_then(|c| best_of(graph, graph.neighbors(c).collect(), p, h))
                 })
                 .or_else(|| {
                     graph
@@ -69,8 +83,8 @@ impl Scenario {
                 current = Some(n);
             }
         }
-        let mut route = bridge(&graph, &seq);
-        extend(&graph, &mut route);
+        let mut route = bridge(graph, &seq);
+        extend(graph, &mut route);
         route
             .into_iter()
             .map(|i| self.lanes[i].id.clone())

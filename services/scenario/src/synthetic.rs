@@ -4,7 +4,9 @@
 //! crosswalks, kerbs and a few agents around an ego driving through the middle. Map-size
 //! benchmarks and the index-versus-brute-force tests build their maps here.
 
-use crate::types::{Agent, AgentType, FORMAT_NAME, FORMAT_VERSION, Lane, LaneKind, Point2, Scenario};
+use crate::types::{
+    Agent, AgentType, FORMAT_NAME, FORMAT_VERSION, Lane, LaneKind, Point2, Scenario,
+};
 
 /// The shape of a grid city.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -193,16 +195,10 @@ impl GridCity {
                     };
                     let (a, _) = self.exit(c, side);
                     let (b, _) = self.entry(far, opposite);
-                    lanes.push(lane(
-                        format!("road_{i}_{j}_{side:?}_out"),
-                        self.line(a, b),
-                    ));
+                    lanes.push(lane(format!("road_{i}_{j}_{side:?}_out"), self.line(a, b)));
                     let (a, _) = self.exit(far, opposite);
                     let (b, _) = self.entry(c, side);
-                    lanes.push(lane(
-                        format!("road_{i}_{j}_{side:?}_back"),
-                        self.line(a, b),
-                    ));
+                    lanes.push(lane(format!("road_{i}_{j}_{side:?}_back"), self.line(a, b)));
                     let d = side.dir();
                     let left = [-d[1], d[0]];
                     for s in [KERB_M, -KERB_M] {

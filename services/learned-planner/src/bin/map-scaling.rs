@@ -12,7 +12,10 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 
 #[derive(Parser)]
-#[command(name = "map-scaling", about = "What a map's size costs the planning chain")]
+#[command(
+    name = "map-scaling",
+    about = "What a map's size costs the planning chain"
+)]
 struct Cli {
     /// Lane counts of the generated grid cities (the nearest grid is built).
     #[arg(long, value_delimiter = ',', default_value = "100,1000,10000")]
@@ -89,7 +92,10 @@ fn main() -> Result<()> {
     } else {
         let mut config = EmoePlannerConfig::new(&cli.model);
         config.name = "emoe".into();
-        Some(EmoePlanner::new(config).context("the closed-loop step's planner (or --no-closed-loop)")?)
+        Some(
+            EmoePlanner::new(config)
+                .context("the closed-loop step's planner (or --no-closed-loop)")?,
+        )
     };
     let mut run = MapScalingRun {
         label: cli.label.clone(),
@@ -114,9 +120,10 @@ fn main() -> Result<()> {
             bail!("no real scenarios under {:?} (or pass --no-real)", cli.real);
         }
         for f in files {
-            let name = f
-                .file_stem()
-                .map_or_else(|| f.display().to_string(), |s| s.to_string_lossy().into_owned());
+            let name = f.file_stem().map_or_else(
+                || f.display().to_string(),
+                |s| s.to_string_lossy().into_owned(),
+            );
             maps.push((name, f));
         }
     }
@@ -175,6 +182,10 @@ fn main() -> Result<()> {
     std::fs::write(&md_path, md).with_context(|| md_path.display().to_string())?;
     std::fs::write(&json_path, serde_json::to_string_pretty(&run)?)
         .with_context(|| json_path.display().to_string())?;
-    eprintln!("map-scaling: wrote {} and {}", md_path.display(), json_path.display());
+    eprintln!(
+        "map-scaling: wrote {} and {}",
+        md_path.display(),
+        json_path.display()
+    );
     Ok(())
 }
