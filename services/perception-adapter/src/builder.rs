@@ -9,8 +9,12 @@ use ipc_types::{
     agent_type, contract_hash, flags, lane_kind, static_kind, traffic_light, tristate,
     validate_perception_frame,
 };
-use scenario::{Agent, AgentType, LaneGraph, LaneKind, Scenario};
+use scenario::{Agent, AgentType, BoxGrid, LaneGraph, LaneIndex, LaneKind, Scenario, aabb_of};
 use std::collections::HashSet;
+use std::sync::Arc;
+
+/// Grid cells of the frame's map elements: a 120 m radius is about ten cells across.
+const MAP_CELL_M: f64 = 25.0;
 
 /// The `track_id` a scenario agent gets in every frame: its index in `scenario.agents` plus
 /// one (0 marks padding in FeatureTensors). Stable over the frames of one scenario.
@@ -79,23 +83,6 @@ pub struct FrameStats {
     pub truncated: bool,
 }
 
-/// Builds PerceptionFrames from one scenario. Construction does the per-scenario work once
-/// (route, junction flags, lanes resampled to `LANE_POINTS`, road edges cut into chunks); a
-/// frame then costs distance checks and copies.
-pub struct FrameBuilder<'a> {
-    scenario: &'a Scenario,
-    graph: LaneGraph<'a>,
-    config: FrameBuilderConfig,
-    /// Per scenario lane, in scenario order, ready to copy.
-    lanes: Vec<FrameLane>,
-    crosswalks: Vec<Polyline<CROSSWALK_POINTS>>,
-    road_edges: Vec<Polyline<ROAD_EDGE_POINTS>>,
-    route_derived: bool,
-    /// (distance, index) selection buffer, reused
-    picks: Vec<(f64, usize)>,
-    statics: Vec<(f64, usize, bool)>,
-}
-
 fn state_at(a: &Agent, t: usize) -> Option<MapState> {
     if !a.is_valid(t) {
         return None;
@@ -151,13 +138,96 @@ fn sort_picks(picks: &mut [(f64, usize)]) {
     picks.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
 }
 
-impl<'a> FrameBuilder<'a> {
-    /// Prepares the scenario's map for fast frames. Fails on a scenario that breaks the format.
-    pub fn new(scenario: &'a Scenario, config: FrameBuilderConfig) -> Result<Self, BuildError> {
+/// The per-scenario part of a [`FrameBuilder`], done once: validation, route, junction flags
+/// and the lane index, lanes resampled to `LANE_POINTS`, road edges cut into chunks, and a grid
+/// over each kind of map element so that a frame looks only at what is near the ego. Owned, so
+/// it is kept across steps and shared (`Arc`) by every builder of the same scenario
+/// ([`FrameBuilder::from_prepared`]); a frame then costs what is near, not what is on the map.
+#[derive(Debug)]
+pub struct PreparedMap {
+    config: FrameBuilderConfig,
+    /// What the scenario it was made from looks like, to refuse another one.
+    fingerprint: Fingerprint,
+    lane_index: Arc<LaneIndex>,
+    /// Per scenario lane, in scenario order, ready to copy.
+    lanes: Vec<FrameLane>,
+    lane_grid: BoxGrid,
+    crosswalks: Vec<Polyline<CROSSWALK_POINTS>>,
+    crosswalk_grid: BoxGrid,
+    road_edges: Vec<Polyline<ROAD_EDGE_POINTS>>,
+    road_edge_grid: BoxGrid,
+    route_derived: bool,
+}
+
+#[derive(Debug, Clone, PartialEq, Eq)]
+struct Fingerprint {
+    id: String,
+    num_steps: usize,
+    agents: usize,
+    lanes: usize,
+    crosswalks: usize,
+    road_edges: usize,
+}
+
+impl Fingerprint {
+    fn of(s: &Scenario) -> Self {
+        Fingerprint {
+            id: s.id.clone(),
+            num_steps: s.num_steps,
+            agents: s.agents.len(),
+            lanes: s.lanes.len(),
+            crosswalks: s.crosswalks.len(),
+            road_edges: s.road_edges.len(),
+        }
+    }
+}
+
+fn grid_of<'p, const N: usize>(lines: impl Iterator<Item = &'p Polyline<N>>) -> BoxGrid {
+    let boxes = lines
+        .map(|l| {
+            let n = (l.count as usize).min(N);
+            aabb_of(
+                l.points[..n]
+                    .iter()
+                    .map(|p| [f64::from(p[0]), f64::from(p[1])]),
+            )
+        })
+        .collect();
+    BoxGrid::new(boxes, MAP_CELL_M)
+}
+
+impl PreparedMap {
+    /// Prepares `scenario`'s map for fast frames. Fails on a scenario that breaks the format.
+    pub fn new(scenario: &Scenario, config: FrameBuilderConfig) -> Result<Self, BuildError> {
         scenario.validate()?;
         let graph = LaneGraph::new(scenario);
+        Self::build(scenario, config, &graph)
+    }
+
+    /// [`PreparedMap::new`] with the lane index of `scenario` made elsewhere (the simulator's),
+    /// so its junction flags are derived once. `None` when the index is of other lanes.
+    pub fn with_lane_index(
+        scenario: &Scenario,
+        config: FrameBuilderConfig,
+        lane_index: Arc<LaneIndex>,
+    ) -> Result<Self, BuildError> {
+        scenario.validate()?;
+        let Some(graph) = LaneGraph::with_index(&scenario.lanes, lane_index) else {
+            return Err(BuildError::OtherScenario {
+                prepared: "a lane index of another map".into(),
+                given: scenario.id.clone(),
+            });
+        };
+        Self::build(scenario, config, &graph)
+    }
+
+    fn build(
+        scenario: &Scenario,
+        config: FrameBuilderConfig,
+        graph: &LaneGraph<'_>,
+    ) -> Result<Self, BuildError> {
         let route_derived = scenario.route.as_ref().is_none_or(|r| r.is_empty());
-        let route: HashSet<String> = scenario.route_or_derived().into_iter().collect();
+        let route: HashSet<String> = scenario.route_or_derived_with(graph).into_iter().collect();
         let mut lanes = Vec::with_capacity(scenario.lanes.len());
         for (i, l) in scenario.lanes.iter().enumerate() {
             let mut fl = FrameLane {
@@ -201,7 +271,7 @@ impl<'a> FrameBuilder<'a> {
             }
             lanes.push(fl);
         }
-        let crosswalks = scenario
+        let crosswalks: Vec<Polyline<CROSSWALK_POINTS>> = scenario
             .crosswalks
             .iter()
             .map(|c| {
@@ -215,16 +285,83 @@ impl<'a> FrameBuilder<'a> {
             chunks(e, &mut road_edges);
         }
         Ok(Self {
-            scenario,
-            graph,
             config,
-            picks: Vec::with_capacity(lanes.len().max(scenario.agents.len())),
-            statics: Vec::with_capacity(scenario.agents.len()),
+            fingerprint: Fingerprint::of(scenario),
+            lane_index: Arc::clone(graph.index()),
+            lane_grid: grid_of(lanes.iter().map(|l| &l.centerline)),
             lanes,
+            crosswalk_grid: grid_of(crosswalks.iter()),
             crosswalks,
+            road_edge_grid: grid_of(road_edges.iter()),
             road_edges,
             route_derived,
         })
+    }
+
+    /// Whether this was prepared from `scenario` (same id, steps, agents and map sizes).
+    pub fn is_of(&self, scenario: &Scenario) -> bool {
+        self.fingerprint == Fingerprint::of(scenario)
+    }
+
+    pub fn config(&self) -> &FrameBuilderConfig {
+        &self.config
+    }
+
+    /// The lane index (junction flags, nearest lanes), to share.
+    pub fn lane_index(&self) -> &Arc<LaneIndex> {
+        &self.lane_index
+    }
+}
+
+/// Builds PerceptionFrames from one scenario over its [`PreparedMap`]; a frame costs distance
+/// checks on the map elements near the ego and copies.
+pub struct FrameBuilder<'a> {
+    scenario: &'a Scenario,
+    map: Arc<PreparedMap>,
+    /// Scan every map element instead of the grids' candidates: the definition, for the tests
+    /// and benchmarks that hold the grids to it.
+    scan_all: bool,
+    /// (distance, index) selection buffer, reused
+    picks: Vec<(f64, usize)>,
+    statics: Vec<(f64, usize, bool)>,
+    /// grid candidates, reused
+    near: Vec<usize>,
+}
+
+impl<'a> FrameBuilder<'a> {
+    /// Prepares the scenario's map for fast frames. Fails on a scenario that breaks the format.
+    pub fn new(scenario: &'a Scenario, config: FrameBuilderConfig) -> Result<Self, BuildError> {
+        Self::from_prepared(scenario, Arc::new(PreparedMap::new(scenario, config)?))
+    }
+
+    /// A builder over a map prepared earlier from the same scenario (no per-map work). Fails
+    /// when `map` was prepared from another scenario.
+    pub fn from_prepared(
+        scenario: &'a Scenario,
+        map: Arc<PreparedMap>,
+    ) -> Result<Self, BuildError> {
+        if !map.is_of(scenario) {
+            return Err(BuildError::OtherScenario {
+                prepared: map.fingerprint.id.clone(),
+                given: scenario.id.clone(),
+            });
+        }
+        Ok(Self {
+            scenario,
+            map,
+            scan_all: false,
+            picks: Vec::new(),
+            statics: Vec::with_capacity(scenario.agents.len()),
+            near: Vec::new(),
+        })
+    }
+
+    /// With `true`, every frame scans all lanes, crosswalks and road edges (and the parked-car
+    /// check all lanes) as the definition says, instead of the grids' candidates: the frames
+    /// must not differ. For tests and benchmarks.
+    pub fn scan_every_map_element(mut self, yes: bool) -> Self {
+        self.scan_all = yes;
+        self
     }
 
     pub fn scenario(&self) -> &'a Scenario {
@@ -232,12 +369,17 @@ impl<'a> FrameBuilder<'a> {
     }
 
     pub fn config(&self) -> &FrameBuilderConfig {
-        &self.config
+        &self.map.config
+    }
+
+    /// The per-map preparation, to keep for later builders of the same scenario.
+    pub fn prepared(&self) -> &Arc<PreparedMap> {
+        &self.map
     }
 
     /// Whether the route was derived from the ego's logged path (the file had none).
     pub fn route_derived(&self) -> bool {
-        self.route_derived
+        self.map.route_derived
     }
 
     /// The frame at step `t` with the ego as logged (replay). `frame_id` goes into the header.
@@ -323,7 +465,8 @@ impl<'a> FrameBuilder<'a> {
         let e = &mut out.ego;
         let now = e.history[T_H - 1];
         let dt = self.scenario.dt_s;
-        let k_max = self.config.diff_steps.clamp(1, T_H - 1);
+        let config = &self.map.config;
+        let k_max = config.diff_steps.clamp(1, T_H - 1);
         let past = (1..=k_max)
             .rev()
             .find(|&k| e.history_valid[T_H - 1 - k] == 1)
@@ -349,10 +492,10 @@ impl<'a> FrameBuilder<'a> {
         let (s, c) = now.heading.sin_cos();
         e.yaw_rate_radps = yaw_rate;
         let v = now.vx * c + now.vy * s;
-        e.steering_rad = if v.abs() >= self.config.steering_min_speed_mps {
-            (self.config.wheelbase_m * yaw_rate / v)
+        e.steering_rad = if v.abs() >= config.steering_min_speed_mps {
+            (config.wheelbase_m * yaw_rate / v)
                 .atan()
-                .clamp(-self.config.max_steering_rad, self.config.max_steering_rad)
+                .clamp(-config.max_steering_rad, config.max_steering_rad)
         } else {
             0.0
         };
@@ -361,24 +504,36 @@ impl<'a> FrameBuilder<'a> {
     /// Whether a vehicle observed at `t` is parked: still over its history window and off the
     /// centre of every vehicle lane (a car waiting in its lane is traffic, not parked).
     fn is_parked(&self, a: &Agent, t: usize, pos: [f64; 2]) -> bool {
-        if !self.config.detect_parked_vehicles || a.agent_type != AgentType::Vehicle {
+        let config = &self.map.config;
+        if !config.detect_parked_vehicles || a.agent_type != AgentType::Vehicle {
             return false;
         }
         let still = (t.saturating_sub(T_H - 1)..=t)
             .filter_map(|k| state_at(a, k))
-            .all(|s| s.vx.hypot(s.vy) < self.config.parked_max_speed_mps);
+            .all(|s| s.vx.hypot(s.vy) < config.parked_max_speed_mps);
         if !still {
             return false;
         }
-        self.graph
-            .nearest_lane(
-                pos,
-                None,
-                core::f64::consts::PI,
-                self.config.parked_min_lane_offset_m,
-                &[LaneKind::Vehicle, LaneKind::Bus],
-            )
-            .is_none()
+        let lanes = &self.scenario.lanes;
+        let kinds = [LaneKind::Vehicle, LaneKind::Bus];
+        let (pi, offset) = (core::f64::consts::PI, config.parked_min_lane_offset_m);
+        let index = &self.map.lane_index;
+        if self.scan_all {
+            index.nearest_lane_brute_force(lanes, pos, None, pi, offset, &kinds)
+        } else {
+            index.nearest_lane(lanes, pos, None, pi, offset, &kinds)
+        }
+        .is_none()
+    }
+
+    /// The map elements of `grid` to test against the ego at `p` within `radius_m`, ascending.
+    fn near(scan_all: bool, grid: &BoxGrid, p: [f64; 2], radius_m: f64, out: &mut Vec<usize>) {
+        if scan_all {
+            out.clear();
+            out.extend(0..grid.len());
+        } else {
+            grid.query_near(p, radius_m, out);
+        }
     }
 
     /// Agents, statics, map and header around the ego already written to `out.ego`.
@@ -390,6 +545,7 @@ impl<'a> FrameBuilder<'a> {
     ) -> Result<FrameStats, BuildError> {
         let mut stats = FrameStats::default();
         let sc = self.scenario;
+        let map = Arc::clone(&self.map);
         let ego_agent = sc.ego();
         out.ego.length_m = ego_agent.length_m;
         out.ego.width_m = ego_agent.width_m;
@@ -468,9 +624,12 @@ impl<'a> FrameBuilder<'a> {
 
         // lanes
         self.picks.clear();
-        for (i, l) in self.lanes.iter().enumerate() {
+        let r = map.config.lane_radius_m;
+        Self::near(self.scan_all, &map.lane_grid, ego_p, r, &mut self.near);
+        for &i in &self.near {
+            let l = &map.lanes[i];
             let d = distance_to(ego_p, &l.centerline, false);
-            if d <= self.config.lane_radius_m && l.centerline.count >= 2 {
+            if d <= r && l.centerline.count >= 2 {
                 self.picks.push((d, i));
             }
         }
@@ -478,15 +637,17 @@ impl<'a> FrameBuilder<'a> {
         stats.lanes_in_range = self.picks.len() as u32;
         stats.truncated |= self.picks.len() > FRAME_LANES;
         for (slot, &(_, i)) in self.picks.iter().take(FRAME_LANES).enumerate() {
-            out.lanes[slot] = self.lanes[i];
+            out.lanes[slot] = map.lanes[i];
             stats.lanes_sent += 1;
         }
         out.lane_count = stats.lanes_sent;
 
         // crosswalks and road edges
-        let r = self.config.map_object_radius_m;
+        let r = map.config.map_object_radius_m;
         self.picks.clear();
-        for (i, c) in self.crosswalks.iter().enumerate() {
+        Self::near(self.scan_all, &map.crosswalk_grid, ego_p, r, &mut self.near);
+        for &i in &self.near {
+            let c = &map.crosswalks[i];
             let d = distance_to(ego_p, c, true);
             if d <= r && c.count >= 1 {
                 self.picks.push((d, i));
@@ -495,13 +656,15 @@ impl<'a> FrameBuilder<'a> {
         sort_picks(&mut self.picks);
         stats.truncated |= self.picks.len() > FRAME_CROSSWALKS;
         for (slot, &(_, i)) in self.picks.iter().take(FRAME_CROSSWALKS).enumerate() {
-            out.crosswalks[slot] = self.crosswalks[i];
+            out.crosswalks[slot] = map.crosswalks[i];
             stats.crosswalks_sent += 1;
         }
         out.crosswalk_count = stats.crosswalks_sent;
 
         self.picks.clear();
-        for (i, e) in self.road_edges.iter().enumerate() {
+        Self::near(self.scan_all, &map.road_edge_grid, ego_p, r, &mut self.near);
+        for &i in &self.near {
+            let e = &map.road_edges[i];
             let d = distance_to(ego_p, e, false);
             if d <= r {
                 self.picks.push((d, i));
@@ -510,7 +673,7 @@ impl<'a> FrameBuilder<'a> {
         sort_picks(&mut self.picks);
         stats.truncated |= self.picks.len() > FRAME_ROAD_EDGES;
         for (slot, &(_, i)) in self.picks.iter().take(FRAME_ROAD_EDGES).enumerate() {
-            out.road_edges[slot] = self.road_edges[i];
+            out.road_edges[slot] = map.road_edges[i];
             stats.road_edges_sent += 1;
         }
         out.road_edge_count = stats.road_edges_sent;
@@ -521,7 +684,7 @@ impl<'a> FrameBuilder<'a> {
         h.scenario_time_us = (t as f64 * sc.dt_s * 1e6).round() as i64;
         h.contract_hash = contract_hash();
         h.flags = 0;
-        if self.route_derived {
+        if map.route_derived {
             h.flags |= flags::ROUTE_DERIVED;
         }
         if stats.truncated {

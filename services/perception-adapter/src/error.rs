@@ -6,6 +6,12 @@ pub enum BuildError {
     /// The scenario breaks a rule of the format.
     #[error("scenario is invalid: {0}")]
     InvalidScenario(#[from] scenario::ValidationError),
+    /// A prepared map was handed a scenario other than the one it was made from.
+    #[error(
+        "the prepared map is of scenario {prepared}, not of {given}: prepare one from this \
+         scenario (PreparedMap::new)"
+    )]
+    OtherScenario { prepared: String, given: String },
     /// The step is past the scenario's end.
     #[error("step {step} is outside the scenario's {num_steps} steps")]
     StepOutOfRange { step: usize, num_steps: usize },

@@ -21,7 +21,8 @@ mod replay;
 mod resample;
 
 pub use builder::{
-    EgoDynamics, EgoInput, FrameBuilder, FrameStats, agent_index_of, lane_id_of, track_id_of,
+    EgoDynamics, EgoInput, FrameBuilder, FrameStats, PreparedMap, agent_index_of, lane_id_of,
+    track_id_of,
 };
 pub use config::FrameBuilderConfig;
 pub use error::BuildError;

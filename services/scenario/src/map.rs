@@ -75,6 +75,27 @@ impl LaneIndex {
             kinds,
         )
     }
+
+    /// [`LaneIndex::nearest_lane`] by scanning every lane: the reference the index is held to.
+    pub fn nearest_lane_brute_force(
+        &self,
+        lanes: &[Lane],
+        p: Point2,
+        heading_rad: Option<f64>,
+        max_heading_error_rad: f64,
+        max_distance_m: f64,
+        kinds: &[LaneKind],
+    ) -> Option<LaneMatch> {
+        nearest_among(
+            lanes,
+            0..lanes.len(),
+            p,
+            heading_rad,
+            max_heading_error_rad,
+            max_distance_m,
+            kinds,
+        )
+    }
 }
 
 /// A scenario's lanes with lookups by id and the [`LaneIndex`]. Building it derives the
@@ -286,9 +307,8 @@ impl<'a> LaneGraph<'a> {
         max_distance_m: f64,
         kinds: &[LaneKind],
     ) -> Option<LaneMatch> {
-        nearest_among(
+        self.index.nearest_lane_brute_force(
             self.lanes,
-            0..self.lanes.len(),
             p,
             heading_rad,
             max_heading_error_rad,
