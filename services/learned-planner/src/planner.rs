@@ -6,10 +6,11 @@ use ipc_types::{
     FeatureTensors, K_A, MapState, PerceptionFrame, PlanCandidates, SafeTrajectory, T_H, Zeroable,
     plan_status,
 };
-use perception_adapter::{EgoInput, FrameBuilder, FrameBuilderConfig};
+use perception_adapter::{EgoInput, FrameBuilder, FrameBuilderConfig, PreparedMap};
 use safety::{SafetyConfig, SafetyError, Supervisor};
 use sim::{Plan, PlanError, Planner, PlannerInput, Trajectory, World};
 use std::path::PathBuf;
+use std::sync::Arc;
 use tensorizer::{Tensorizer, TensorizerConfig};
 
 /// The trained default model, installed there from `models/release/` by `scripts/setup.sh`
@@ -96,6 +97,13 @@ pub struct EmoeCounters {
     pub ort_us: u64,
 }
 
+/// The frame builder's preparation of `world`'s map, over the simulator's lane index (the
+/// junction flags derived once per world).
+fn prepare(world: &World, config: FrameBuilderConfig) -> Result<PreparedMap, PlanError> {
+    PreparedMap::with_lane_index(&world.scenario, config, Arc::clone(&world.lane_index))
+        .map_err(|e| PlanError::Failed(format!("frame builder: {e}")))
+}
+
 /// The safety config's post-processor, with "top1" from this crate.
 fn new_supervisor(config: &SafetyConfig) -> Result<Supervisor, SafetyError> {
     if config.post_processor == "top1" {
@@ -158,6 +166,9 @@ pub struct EmoePlanner {
     candidates: Box<PlanCandidates>,
     safe: Box<SafeTrajectory>,
     ego_history: Vec<MapState>,
+    /// The frame builder's per-scenario preparation, made at `reset` (or at the first step of
+    /// a scenario it was not made for) and kept for every step of the scenario.
+    map: Option<Arc<PreparedMap>>,
     /// Monotonic over the planner's life (the supervisor and the validators want ids that grow).
     frame_id: u64,
     counters: EmoeCounters,
@@ -213,6 +224,7 @@ impl EmoePlanner {
             candidates: PlanCandidates::boxed_zeroed(),
             safe: SafeTrajectory::boxed_zeroed(),
             ego_history: Vec::with_capacity(T_H),
+            map: None,
             frame_id: 0,
             counters: EmoeCounters::default(),
         })
@@ -243,10 +255,17 @@ impl EmoePlanner {
                 .map(|e| logged_point_state(e, params)),
         );
         self.frame_id += 1;
-        // The builder's per-scenario preparation borrows the scenario, which the trait's
-        // `reset` cannot hand over for the planner's lifetime; it is rebuilt per step (a lane
-        // resampling pass, small next to the network).
-        let mut builder = FrameBuilder::new(&world.scenario, self.config.frame)
+        // The builder borrows the scenario for one step; its per-scenario preparation is owned
+        // and kept, so a step costs what is near the ego, not what is on the map.
+        let map = match &self.map {
+            Some(m) if m.is_of(&world.scenario) => Arc::clone(m),
+            _ => {
+                let m = Arc::new(prepare(world, self.config.frame)?);
+                self.map = Some(Arc::clone(&m));
+                m
+            }
+        };
+        let mut builder = FrameBuilder::from_prepared(&world.scenario, map)
             .map_err(|e| PlanError::Failed(format!("frame builder: {e}")))?;
         builder
             .build(
@@ -308,7 +327,10 @@ impl Planner for EmoePlanner {
         &self.config.name
     }
 
-    fn reset(&mut self, _world: &World) {
+    fn reset(&mut self, world: &World) {
+        // the map's preparation for this scenario's steps; a failure is reported by the first
+        // step, which tries again
+        self.map = prepare(world, self.config.frame).ok().map(Arc::new);
         // A new scenario: the last safe plan of the previous one must not be shifted into it.
         match new_supervisor(&self.safety) {
             Ok(s) => self.supervisor = s,

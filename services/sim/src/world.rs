@@ -2,7 +2,8 @@
 //! queries the metrics and planners make (lanes at a point, drivable area, route line).
 
 use crate::geometry::{IndexedPolygon, OrientedBox, Polyline, Pose2, distance_to_polygon_border};
-use scenario::{AgentType, LaneGraph, LaneKind, Scenario};
+use scenario::{AgentType, BoxGrid, LaneGraph, LaneIndex, LaneKind, Scenario};
+use std::sync::Arc;
 use std::collections::HashMap;
 
 /// Half width given to a lane side whose boundary the source does not have.
@@ -176,8 +177,13 @@ fn junction_hulls(lanes: &[MapLane]) -> Vec<IndexedPolygon> {
         }
         i
     }
+    // Pairs of overlapping boxes from a grid (not every pair), merged in the order of the
+    // pairs scan (a ascending, then b), so the clusters and their roots are the same.
+    let grid = BoxGrid::new(ids.iter().map(|&i| lanes[i].aabb).collect(), 25.0);
+    let mut near = Vec::new();
     for a in 0..ids.len() {
-        for b in a + 1..ids.len() {
+        grid.query(lanes[ids[a]].aabb, &mut near);
+        for &b in near.iter().filter(|&&b| b > a) {
             let (p, q) = (&lanes[ids[a]].aabb, &lanes[ids[b]].aabb);
             if p[0] <= q[2] && q[0] <= p[2] && p[1] <= q[3] && q[1] <= p[3] {
                 let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
@@ -257,7 +263,11 @@ fn offset_polyline(points: &[[f64; 2]], left_m: f64) -> Vec<[f64; 2]> {
 
 impl MapIndex {
     pub fn new(scenario: &Scenario) -> Self {
-        let graph = LaneGraph::new(scenario);
+        Self::with_graph(scenario, &LaneGraph::new(scenario))
+    }
+
+    /// The index over a lane graph of `scenario` built already (its junction flags).
+    pub fn with_graph(scenario: &Scenario, graph: &LaneGraph<'_>) -> Self {
         let ids: HashMap<&str, usize> = scenario
             .lanes
             .iter()
@@ -563,6 +573,9 @@ pub struct World {
     /// All tracks except the ego.
     pub agents: Vec<AgentTrack>,
     pub map: MapIndex,
+    /// The scenario crate's lane index (junction flags, nearest lanes), built once here and
+    /// shared with the planners that prepare their own view of the map (the frame builder).
+    pub lane_index: Arc<LaneIndex>,
     /// Indices of the route's lanes (the scenario's route, else derived from the ego's log).
     pub route_lanes: Vec<usize>,
     /// The route's centrelines joined into one line: the reference for progress and the
@@ -653,7 +666,10 @@ impl World {
             .filter(|(i, _)| *i != scenario.ego_index)
             .map(|(_, a)| track_of(a, n))
             .collect();
-        let map = MapIndex::new(&scenario);
+        // one lane graph (one derivation of the junction flags) for the map, the route and the
+        // scene label
+        let graph = LaneGraph::new(&scenario);
+        let map = MapIndex::with_graph(&scenario, &graph);
         let index_of: HashMap<&str, usize> = map
             .lanes
             .iter()
@@ -661,7 +677,7 @@ impl World {
             .map(|(i, l)| (l.id.as_str(), i))
             .collect();
         let route_lanes: Vec<usize> = scenario
-            .route_or_derived()
+            .route_or_derived_with(&graph)
             .iter()
             .filter_map(|id| index_of.get(id.as_str()).copied())
             .collect();
@@ -674,11 +690,13 @@ impl World {
             // No usable route: the logged ego path stands in for it.
             route_line = ego_log.path();
         }
-        let scene_type = scenario::SceneLabeller::new(&scenario, scenario::LabelConfig::default())
-            .label_scenario()
-            .scene
-            .name()
-            .to_string();
+        let lane_index = Arc::clone(graph.index());
+        let scene_type =
+            scenario::SceneLabeller::with_graph(&scenario, graph, scenario::LabelConfig::default())
+                .label_scenario()
+                .scene
+                .name()
+                .to_string();
         Ok(Self {
             scenario,
             dt_s: 0.1,
@@ -687,6 +705,7 @@ impl World {
             ego_log,
             agents,
             map,
+            lane_index,
             route_lanes,
             route_line,
             scene_type,
