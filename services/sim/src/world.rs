@@ -3,8 +3,8 @@
 
 use crate::geometry::{IndexedPolygon, OrientedBox, Polyline, Pose2, distance_to_polygon_border};
 use scenario::{AgentType, BoxGrid, LaneGraph, LaneIndex, LaneKind, Scenario};
-use std::sync::Arc;
 use std::collections::HashMap;
+use std::sync::Arc;
 
 /// Half width given to a lane side whose boundary the source does not have.
 const DEFAULT_HALF_LANE_WIDTH_M: f64 = 1.8;
@@ -734,6 +734,76 @@ impl World {
 mod tests {
     use super::*;
     use crate::testutil::two_lane_road;
+
+    /// The junction clusters by testing every pair of intersection lanes (the definition).
+    fn junction_hulls_all_pairs(lanes: &[MapLane]) -> Vec<Vec<[f64; 2]>> {
+        let ids: Vec<usize> = (0..lanes.len())
+            .filter(|&i| {
+                lanes[i].is_intersection
+                    && lanes[i].polygon.len() >= 3
+                    && lanes[i].aabb.iter().all(|v| v.is_finite())
+            })
+            .collect();
+        let mut parent: Vec<usize> = (0..ids.len()).collect();
+        fn find(parent: &mut [usize], mut i: usize) -> usize {
+            while parent[i] != i {
+                i = parent[i];
+            }
+            i
+        }
+        for a in 0..ids.len() {
+            for b in a + 1..ids.len() {
+                let (p, q) = (&lanes[ids[a]].aabb, &lanes[ids[b]].aabb);
+                if p[0] <= q[2] && q[0] <= p[2] && p[1] <= q[3] && q[1] <= p[3] {
+                    let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
+                    parent[ra] = rb;
+                }
+            }
+        }
+        let mut groups: std::collections::BTreeMap<usize, Vec<[f64; 2]>> = Default::default();
+        for k in 0..ids.len() {
+            let root = find(&mut parent, k);
+            groups
+                .entry(root)
+                .or_default()
+                .extend(lanes[ids[k]].polygon.iter().copied());
+        }
+        groups
+            .into_values()
+            .map(convex_hull)
+            .filter(|h| h.len() >= 3)
+            .collect()
+    }
+
+    #[test]
+    fn junction_clusters_from_grid_pairs_are_the_all_pairs_clusters() {
+        let real =
+            std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/real");
+        let mut scenarios = vec![scenario::GridCity::with_lanes(1000).build("grid")];
+        for f in scenario::scenario_files(&[real]).expect("the real recordings") {
+            let mut s = Scenario::load(&f).expect("a real recording");
+            scenarios.push(s.clone());
+            // derived flags: more, and larger, clusters
+            for l in &mut s.lanes {
+                l.is_intersection = None;
+            }
+            scenarios.push(s);
+        }
+        assert_eq!(
+            scenarios.len(),
+            11,
+            "the grid city and the five real recordings twice"
+        );
+        for s in &scenarios {
+            let map = MapIndex::new(s);
+            let expected = junction_hulls_all_pairs(&map.lanes);
+            let got: Vec<Vec<[f64; 2]>> = map.junctions.iter().map(|j| j.points.clone()).collect();
+            assert_eq!(got, expected, "{}", s.id);
+            if s.id == "grid" {
+                assert!(got.len() > 40, "one cluster per junction: {}", got.len());
+            }
+        }
+    }
 
     #[test]
     fn map_queries_on_a_two_lane_road() {
