@@ -8,7 +8,7 @@ use ipc_types::prelude::*;
 use perception_adapter::{
     BuildError, EgoInput, FrameBuilder, FrameBuilderConfig, FrameStats, PreparedMap,
 };
-use scenario::{GridCity, Scenario};
+use scenario::{GridCity, LaneIndex, Scenario};
 use std::path::PathBuf;
 use std::sync::Arc;
 
@@ -124,4 +124,23 @@ fn a_prepared_map_serves_its_scenario_only() {
         .filter(|l| l.is_intersection == tristate::YES)
         .count();
     assert!(flagged > 0, "derived junction flags reach the frame");
+    // over a lane index made elsewhere (the simulator's): the same frame; another map's index
+    // is refused
+    let shared = PreparedMap::with_lane_index(
+        &a,
+        FrameBuilderConfig::default(),
+        Arc::new(LaneIndex::new(&a.lanes)),
+    )
+    .expect("the index of these lanes");
+    let mut over_shared = FrameBuilder::from_prepared(&a, Arc::new(shared)).expect("same");
+    over_shared.build_logged(30, 7, &mut y).expect("frame");
+    assert!(*x == *y);
+    assert!(matches!(
+        PreparedMap::with_lane_index(
+            &a,
+            FrameBuilderConfig::default(),
+            Arc::new(LaneIndex::new(&b.lanes))
+        ),
+        Err(BuildError::OtherScenario { .. })
+    ));
 }
