@@ -32,7 +32,7 @@ impl Default for MapScalingOptions {
         MapScalingOptions {
             startup_reps: 3,
             frames: 50,
-            steps: 10,
+            steps: 40,
             closed_loop_max_lanes: None,
         }
     }
@@ -301,6 +301,21 @@ pub fn run_markdown(run: &MapScalingRun) -> String {
             growth(&synthetic, |r| Some(r.tensorize_ms)),
             growth(&synthetic, |r| r.step_ms),
             growth(&synthetic, |r| r.step_outside_ort_ms),
+        );
+        let (first, last) = (synthetic[0], synthetic[synthetic.len() - 1]);
+        let per_frame = |r: &MapScalingRow| r.frame_ms + r.tensorize_ms;
+        let frame_growth = per_frame(last) / per_frame(first);
+        let verdict = |ok: bool| if ok { "met" } else { "not met" };
+        let _ = writeln!(
+            s,
+            "Targets: per-frame cost (frame + tensorize) grows {frame_growth:.2}x from {} to {} \
+             lanes (at most 2x: {}); start-up at {} lanes {:.0} ms (under 1 s: {}).",
+            first.lanes,
+            last.lanes,
+            verdict(frame_growth <= 2.0),
+            last.lanes,
+            last.startup_ms,
+            verdict(last.startup_ms < 1000.0),
         );
     }
     s

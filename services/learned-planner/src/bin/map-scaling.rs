@@ -38,7 +38,7 @@ struct Cli {
     startup_reps: usize,
     #[arg(long, default_value_t = 50)]
     frames: usize,
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = 40)]
     steps: usize,
     /// What this run is (the table's heading).
     #[arg(long, default_value = "after")]
@@ -147,7 +147,11 @@ fn main() -> Result<()> {
          intersection flags or lane connectivity (nuScenes-style centrelines), with crosswalks \
          and kerbs; then the five real recordings. Targets (issue 14): per-frame cost from 100 \
          to 10,000 lanes grows at most 2x; start-up under 1 s at 10,000 lanes. Regenerate with \
-         `bash scripts/map-scaling.sh`.\n\n",
+         `bash scripts/map-scaling.sh`. The machine is shared (see the load average): single \
+         figures move by tens of per cent between runs; the ratios are what to read. A `-` in \
+         a closed-loop column: not run (`--closed-loop-max-lanes`); the code before the \
+         indexes rebuilt the frame builder (its `builder` column) at every closed-loop \
+         step.\n\n",
     );
     md.push_str(&run_markdown(&run));
     if let Some(before) = &cli.before {
