@@ -154,7 +154,7 @@ impl BoxGrid {
             let a = ((lo - origin) / self.cell_m).floor();
             let b = ((hi - origin) / self.cell_m).floor();
             let last = (n - 1) as f64;
-            if !(a <= b) || b < 0.0 || a > last {
+            if a.is_nan() || b.is_nan() || a > b || b < 0.0 || a > last {
                 return None;
             }
             Some((a.max(0.0) as usize, b.min(last) as usize))
