@@ -2,8 +2,9 @@
 //! queries the metrics and planners make (lanes at a point, drivable area, route line).
 
 use crate::geometry::{IndexedPolygon, OrientedBox, Polyline, Pose2, distance_to_polygon_border};
-use scenario::{AgentType, LaneGraph, LaneKind, Scenario};
+use scenario::{AgentType, BoxGrid, LaneGraph, LaneIndex, LaneKind, Scenario};
 use std::collections::HashMap;
+use std::sync::Arc;
 
 /// Half width given to a lane side whose boundary the source does not have.
 const DEFAULT_HALF_LANE_WIDTH_M: f64 = 1.8;
@@ -176,8 +177,13 @@ fn junction_hulls(lanes: &[MapLane]) -> Vec<IndexedPolygon> {
         }
         i
     }
+    // Pairs of overlapping boxes from a grid (not every pair), merged in the order of the
+    // pairs scan (a ascending, then b), so the clusters and their roots are the same.
+    let grid = BoxGrid::new(ids.iter().map(|&i| lanes[i].aabb).collect(), 25.0);
+    let mut near = Vec::new();
     for a in 0..ids.len() {
-        for b in a + 1..ids.len() {
+        grid.query(lanes[ids[a]].aabb, &mut near);
+        for &b in near.iter().filter(|&&b| b > a) {
             let (p, q) = (&lanes[ids[a]].aabb, &lanes[ids[b]].aabb);
             if p[0] <= q[2] && q[0] <= p[2] && p[1] <= q[3] && q[1] <= p[3] {
                 let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
@@ -257,7 +263,11 @@ fn offset_polyline(points: &[[f64; 2]], left_m: f64) -> Vec<[f64; 2]> {
 
 impl MapIndex {
     pub fn new(scenario: &Scenario) -> Self {
-        let graph = LaneGraph::new(scenario);
+        Self::with_graph(scenario, &LaneGraph::new(scenario))
+    }
+
+    /// The index over a lane graph of `scenario` built already (its junction flags).
+    pub fn with_graph(scenario: &Scenario, graph: &LaneGraph<'_>) -> Self {
         let ids: HashMap<&str, usize> = scenario
             .lanes
             .iter()
@@ -563,6 +573,9 @@ pub struct World {
     /// All tracks except the ego.
     pub agents: Vec<AgentTrack>,
     pub map: MapIndex,
+    /// The scenario crate's lane index (junction flags, nearest lanes), built once here and
+    /// shared with the planners that prepare their own view of the map (the frame builder).
+    pub lane_index: Arc<LaneIndex>,
     /// Indices of the route's lanes (the scenario's route, else derived from the ego's log).
     pub route_lanes: Vec<usize>,
     /// The route's centrelines joined into one line: the reference for progress and the
@@ -653,7 +666,10 @@ impl World {
             .filter(|(i, _)| *i != scenario.ego_index)
             .map(|(_, a)| track_of(a, n))
             .collect();
-        let map = MapIndex::new(&scenario);
+        // one lane graph (one derivation of the junction flags) for the map, the route and the
+        // scene label
+        let graph = LaneGraph::new(&scenario);
+        let map = MapIndex::with_graph(&scenario, &graph);
         let index_of: HashMap<&str, usize> = map
             .lanes
             .iter()
@@ -661,7 +677,7 @@ impl World {
             .map(|(i, l)| (l.id.as_str(), i))
             .collect();
         let route_lanes: Vec<usize> = scenario
-            .route_or_derived()
+            .route_or_derived_with(&graph)
             .iter()
             .filter_map(|id| index_of.get(id.as_str()).copied())
             .collect();
@@ -674,11 +690,13 @@ impl World {
             // No usable route: the logged ego path stands in for it.
             route_line = ego_log.path();
         }
-        let scene_type = scenario::SceneLabeller::new(&scenario, scenario::LabelConfig::default())
-            .label_scenario()
-            .scene
-            .name()
-            .to_string();
+        let lane_index = Arc::clone(graph.index());
+        let scene_type =
+            scenario::SceneLabeller::with_graph(&scenario, graph, scenario::LabelConfig::default())
+                .label_scenario()
+                .scene
+                .name()
+                .to_string();
         Ok(Self {
             scenario,
             dt_s: 0.1,
@@ -687,6 +705,7 @@ impl World {
             ego_log,
             agents,
             map,
+            lane_index,
             route_lanes,
             route_line,
             scene_type,
@@ -715,6 +734,76 @@ impl World {
 mod tests {
     use super::*;
     use crate::testutil::two_lane_road;
+
+    /// The junction clusters by testing every pair of intersection lanes (the definition).
+    fn junction_hulls_all_pairs(lanes: &[MapLane]) -> Vec<Vec<[f64; 2]>> {
+        let ids: Vec<usize> = (0..lanes.len())
+            .filter(|&i| {
+                lanes[i].is_intersection
+                    && lanes[i].polygon.len() >= 3
+                    && lanes[i].aabb.iter().all(|v| v.is_finite())
+            })
+            .collect();
+        let mut parent: Vec<usize> = (0..ids.len()).collect();
+        fn find(parent: &mut [usize], mut i: usize) -> usize {
+            while parent[i] != i {
+                i = parent[i];
+            }
+            i
+        }
+        for a in 0..ids.len() {
+            for b in a + 1..ids.len() {
+                let (p, q) = (&lanes[ids[a]].aabb, &lanes[ids[b]].aabb);
+                if p[0] <= q[2] && q[0] <= p[2] && p[1] <= q[3] && q[1] <= p[3] {
+                    let (ra, rb) = (find(&mut parent, a), find(&mut parent, b));
+                    parent[ra] = rb;
+                }
+            }
+        }
+        let mut groups: std::collections::BTreeMap<usize, Vec<[f64; 2]>> = Default::default();
+        for k in 0..ids.len() {
+            let root = find(&mut parent, k);
+            groups
+                .entry(root)
+                .or_default()
+                .extend(lanes[ids[k]].polygon.iter().copied());
+        }
+        groups
+            .into_values()
+            .map(convex_hull)
+            .filter(|h| h.len() >= 3)
+            .collect()
+    }
+
+    #[test]
+    fn junction_clusters_from_grid_pairs_are_the_all_pairs_clusters() {
+        let real =
+            std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/real");
+        let mut scenarios = vec![scenario::GridCity::with_lanes(1000).build("grid")];
+        for f in scenario::scenario_files(&[real]).expect("the real recordings") {
+            let mut s = Scenario::load(&f).expect("a real recording");
+            scenarios.push(s.clone());
+            // derived flags: more, and larger, clusters
+            for l in &mut s.lanes {
+                l.is_intersection = None;
+            }
+            scenarios.push(s);
+        }
+        assert_eq!(
+            scenarios.len(),
+            11,
+            "the grid city and the five real recordings twice"
+        );
+        for s in &scenarios {
+            let map = MapIndex::new(s);
+            let expected = junction_hulls_all_pairs(&map.lanes);
+            let got: Vec<Vec<[f64; 2]>> = map.junctions.iter().map(|j| j.points.clone()).collect();
+            assert_eq!(got, expected, "{}", s.id);
+            if s.id == "grid" {
+                assert!(got.len() > 40, "one cluster per junction: {}", got.len());
+            }
+        }
+    }
 
     #[test]
     fn map_queries_on_a_two_lane_road() {
