@@ -40,10 +40,10 @@ def _epochs(run: Path) -> list[dict[str, Any]]:
 def _stage(run: Path) -> str:
     """What the run a warm start came from took: steps and minutes, from its metrics."""
     try:
-        last = _epochs(run)[-1]
+        epochs = _epochs(run)
     except ConfigError:
         return ""
-    return f" (that run: {last['step']} steps in {last['elapsed_s'] / 60:.1f} min)"
+    return f" (that run: {epochs[-1]['step']} steps in {training_seconds(epochs) / 60:.1f} min)"
 
 
 def _overall(result: dict[str, Any]) -> dict[str, dict[str, Any]]:
