@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -167,7 +168,8 @@ def test_bad_dataset_is_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFixt
 
 
 REPO = Path(__file__).resolve().parents[2]
-BUILDER = REPO / "target" / "release" / "build-dataset"
+# cargo's build folder: CARGO_TARGET_DIR where it is set (a shared build cache), else the repo's
+BUILDER = Path(os.environ.get("CARGO_TARGET_DIR") or REPO / "target") / "release" / "build-dataset"
 REAL = REPO.parent / "shared" / "data" / "real"
 
 
