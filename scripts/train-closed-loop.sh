@@ -2,12 +2,14 @@
 # The closed-loop recipe (issue 12) on the 2-core CPU: world-v2 training scenarios, the
 # augmented dataset (PlanTF start perturbation + other vehicles as the ego), a warm start from
 # the previous release, one DAgger round (states the stage-1 model reaches, labelled by the
-# expert), and a last epoch on both.
+# expert), and a last epoch on both (stage 1: runs/cl1); then a second DAgger round with the
+# stage-1 model and a fine-tune with the drivable-area loss (stage 2: runs/cl2, the release).
 #
 #   bash scripts/train-closed-loop.sh [DATA_ROOT] [RUNS_ROOT]
 #
 # DATA_ROOT (default /work/data) gets gen-train/ (2,450 scenarios, seed 7001), ds-cl/ (~20 GB),
-# visited-r1.jsonl and ds-visited/; RUNS_ROOT (default /work/runs) gets cl1/. Every step is
+# visited-r1.jsonl, ds-visited/, visited-r2.jsonl and ds-visited-r2/; RUNS_ROOT (default
+# /work/runs) gets cl1/ and cl2/. Every step is
 # skipped when its output is there; the training resumes from its last epoch. Time on the
 # 2-core machine: generation 1 min, dataset 5 min, each epoch 25-40 min (14-8 samples/s,
 # slower while the DAgger round shares the cores).
