@@ -449,7 +449,8 @@ const _: () = {
         size_of::<ControlResponse>() == 8 * 6 + 4 * 4 + MODEL_VERSION_LEN + 8 + CONTROL_MESSAGE_CAP
     );
     assert!(align_of::<ControlResponse>() == 8);
-    assert!(CONTROL_PATH_CAP <= u32::MAX as usize && CONTROL_MESSAGE_CAP <= u32::MAX as usize);
+    assert!(CONTROL_PATH_CAP <= u32::MAX as usize);
+    assert!(CONTROL_MESSAGE_CAP <= u32::MAX as usize);
 };
 
 #[cfg(test)]
