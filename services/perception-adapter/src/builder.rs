@@ -503,7 +503,7 @@ impl<'a> FrameBuilder<'a> {
 
     /// Whether a vehicle observed at `t` is parked: still over its history window and off the
     /// centre of every vehicle lane (a car waiting in its lane is traffic, not parked).
-    fn is_parked(&self, a: &Agent, t: usize, pos: [f64; 2]) -> bool {
+    fn is_parked(&mut self, a: &Agent, t: usize, pos: [f64; 2]) -> bool {
         let config = &self.map.config;
         if !config.detect_parked_vehicles || a.agent_type != AgentType::Vehicle {
             return false;
@@ -521,7 +521,7 @@ impl<'a> FrameBuilder<'a> {
         if self.scan_all {
             index.nearest_lane_brute_force(lanes, pos, None, pi, offset, &kinds)
         } else {
-            index.nearest_lane(lanes, pos, None, pi, offset, &kinds)
+            index.nearest_lane_with(lanes, pos, None, pi, offset, &kinds, &mut self.near)
         }
         .is_none()
     }

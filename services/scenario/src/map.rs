@@ -62,12 +62,36 @@ impl LaneIndex {
         max_distance_m: f64,
         kinds: &[LaneKind],
     ) -> Option<LaneMatch> {
-        debug_assert_eq!(lanes.len(), self.len(), "the index of other lanes");
         let mut candidates = Vec::new();
-        self.grid.query_near(p, max_distance_m, &mut candidates);
+        self.nearest_lane_with(
+            lanes,
+            p,
+            heading_rad,
+            max_heading_error_rad,
+            max_distance_m,
+            kinds,
+            &mut candidates,
+        )
+    }
+
+    /// [`LaneIndex::nearest_lane`] with the caller's buffer for the grid's candidates, so a
+    /// per-frame caller allocates nothing once the buffer has grown.
+    #[allow(clippy::too_many_arguments)]
+    pub fn nearest_lane_with(
+        &self,
+        lanes: &[Lane],
+        p: Point2,
+        heading_rad: Option<f64>,
+        max_heading_error_rad: f64,
+        max_distance_m: f64,
+        kinds: &[LaneKind],
+        candidates: &mut Vec<usize>,
+    ) -> Option<LaneMatch> {
+        debug_assert_eq!(lanes.len(), self.len(), "the index of other lanes");
+        self.grid.query_near(p, max_distance_m, candidates);
         nearest_among(
             lanes,
-            candidates.into_iter(),
+            candidates.iter().copied(),
             p,
             heading_rad,
             max_heading_error_rad,
