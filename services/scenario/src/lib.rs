@@ -31,7 +31,9 @@ pub use interaction::{
 };
 pub use io::scenario_files;
 pub use labels::{LabelConfig, SCENARIO_LABEL_STEP, SceneLabel, SceneLabeller, SceneType};
-pub use map::{LaneGraph, LaneIndex, LaneMatch};
+pub use map::{
+    DEFAULT_HALF_LANE_WIDTH_M, LaneGraph, LaneIndex, LaneMatch, SHARED_BOUNDARY_MAX_SPACING_M,
+};
 pub use spatial::{Aabb, BoxGrid, aabb_of, aabb_overlap};
 pub use synthetic::GridCity;
 pub use types::{Agent, AgentType, FORMAT_NAME, FORMAT_VERSION, Lane, LaneKind, Point2, Scenario};

@@ -15,6 +15,17 @@ use std::sync::Arc;
 /// or two.
 const LANE_CELL_M: f64 = 25.0;
 
+/// Half the width of a lane whose map draws no boundary on a side and has no neighbour there
+/// (a 3.6 m lane: inside the 3.2-3.9 m inter-quartile range of the lane widths on the five
+/// real Argoverse 2 maps, median 3.4 m); see [`LaneGraph::boundaries`].
+pub const DEFAULT_HALF_LANE_WIDTH_M: f64 = 1.8;
+/// Farthest centreline spacing at which two lanes are taken as side by side, sharing a
+/// boundary (two 3.25 m lanes); wider gaps (medians, verges) are left out.
+pub const SHARED_BOUNDARY_MAX_SPACING_M: f64 = 6.5;
+/// Closest spacing that counts: nearer centrelines belong to merging or overlapping lanes.
+const SHARED_BOUNDARY_MIN_SPACING_M: f64 = 2.0;
+const SHARED_BOUNDARY_MAX_ANGLE_RAD: f64 = 30.0 * std::f64::consts::PI / 180.0;
+
 /// The per-map work on a scenario's lanes, done once and owned (no borrow of the lanes), so
 /// it can be kept and shared (`Arc`) by everything that queries the same map: a grid over the
 /// centrelines' boxes and the intersection flags. Every query takes the lanes it was built
@@ -293,6 +304,74 @@ impl<'a> LaneGraph<'a> {
             && !self.is_successor(j, i)
             && !self.is_neighbor(i, j)
             && polylines_cross(&lane.centerline, &other.centerline)
+    }
+
+    /// Lane `i`'s left and right boundaries: the map's own where it draws them (two points or
+    /// more); else derived from the centreline, point by point, as a map-maker would draw
+    /// them. Side by side lanes share a boundary, so a side's offset is half the distance to
+    /// the nearest centreline of another lane of the same kind on that side, when one runs
+    /// within [`SHARED_BOUNDARY_MAX_SPACING_M`] at that point, parallel or antiparallel
+    /// (within 30 degrees) and not past its ends; elsewhere, and never narrower than it, the
+    /// documented default [`DEFAULT_HALF_LANE_WIDTH_M`]. Centreline-only maps (nuScenes- or
+    /// Lyft-style) thereby get lanes that meet their neighbours, with no strip between them
+    /// left out of the drivable area, and kerb-side edges at the default.
+    pub fn boundaries(&self, i: usize) -> (Vec<Point2>, Vec<Point2>) {
+        let lane = &self.lanes[i];
+        let given = |b: &Option<Vec<Point2>>| b.as_ref().filter(|b| b.len() >= 2).cloned();
+        let (left, right) = (given(&lane.left_boundary), given(&lane.right_boundary));
+        if let (Some(l), Some(r)) = (&left, &right) {
+            return (l.clone(), r.clone());
+        }
+        let points = &lane.centerline;
+        let n = points.len();
+        let mut near = Vec::new();
+        let mut derived_left = Vec::with_capacity(n);
+        let mut derived_right = Vec::with_capacity(n);
+        for k in 0..n {
+            let p = points[k];
+            let (a, b) = (points[k.saturating_sub(1)], points[(k + 1).min(n - 1)]);
+            let h = (b[1] - a[1]).atan2(b[0] - a[0]);
+            let (mut to_left, mut to_right) = (f64::INFINITY, f64::INFINITY);
+            self.index
+                .grid
+                .query_near(p, SHARED_BOUNDARY_MAX_SPACING_M, &mut near);
+            for &j in near.iter().filter(|&&j| j != i) {
+                if self.lanes[j].kind != lane.kind {
+                    continue;
+                }
+                let Some(q) = project_onto_polyline(&self.lanes[j].centerline, p) else {
+                    continue;
+                };
+                let dh = wrap_angle(q.heading_rad - h).abs();
+                let parallel = dh < SHARED_BOUNDARY_MAX_ANGLE_RAD;
+                if q.overshoot_m != 0.0
+                    || !(parallel || dh > std::f64::consts::PI - SHARED_BOUNDARY_MAX_ANGLE_RAD)
+                    || q.distance_m < SHARED_BOUNDARY_MIN_SPACING_M
+                {
+                    continue;
+                }
+                // Lane j lies to lane i's left when p lies to j's right (same direction) or
+                // to j's left (opposite direction).
+                let j_on_left = (q.lateral_offset_m < 0.0) == parallel;
+                let d = if j_on_left { &mut to_left } else { &mut to_right };
+                *d = d.min(q.distance_m);
+            }
+            let half = |d: f64| {
+                if d <= SHARED_BOUNDARY_MAX_SPACING_M {
+                    (0.5 * d).max(DEFAULT_HALF_LANE_WIDTH_M)
+                } else {
+                    DEFAULT_HALF_LANE_WIDTH_M
+                }
+            };
+            let (s, c) = h.sin_cos();
+            let (hl, hr) = (half(to_left), half(to_right));
+            derived_left.push([p[0] - s * hl, p[1] + c * hl]);
+            derived_right.push([p[0] + s * hr, p[1] - c * hr]);
+        }
+        (
+            left.unwrap_or(derived_left),
+            right.unwrap_or(derived_right),
+        )
     }
 
     /// Projection of `p` onto lane `i`'s centreline.

@@ -19,7 +19,10 @@ fn main() -> Result<()> {
     let mut worst_lat: f64 = 0.0;
     let mut worst_out: f64 = 0.0;
     let mut worst_log_out: f64 = 0.0;
-    for (i, e) in result.history.ego.iter().enumerate() {
+    let start = result.history.start_step;
+    for (k, e) in result.history.ego.iter().enumerate() {
+        // the log step (the run starts at the first step with a valid ego)
+        let i = start + k;
         let c0 = e.center(&cfg.params);
         let lat = log_path
             .project(c0)
@@ -56,13 +59,14 @@ fn main() -> Result<()> {
             .map(|p| world.map.distance_outside_drivable_m(*p))
             .fold(0.0, f64::max);
         worst_out = worst_out.max(out);
-        if out > 0.0 || i % 10 == 0 {
+        if out > 0.0 || i % 10 == 0 || k < 20 {
             println!(
-                "step {i:3} lat {lat:5.2} log_out {log_out:5.2} x {:8.2} y {:8.2} h {:6.3} v {:5.2} steer {:6.3} dev_from_log {dev:5.2} outside {out:5.2} lanes {:?}",
+                "step {i:3} lat {lat:5.2} log_out {log_out:5.2} x {:8.2} y {:8.2} h {:6.3} v {:5.2} a {:5.2} steer {:6.3} dev_from_log {dev:5.2} outside {out:5.2} lanes {:?}",
                 e.pose.x_m,
                 e.pose.y_m,
                 e.pose.heading_rad,
                 e.speed_mps,
+                e.accel_mps2,
                 e.steering_angle_rad,
                 world.map.car_lanes_at(c)
             );

@@ -7,7 +7,6 @@ use std::collections::HashMap;
 use std::sync::Arc;
 
 /// Half width given to a lane side whose boundary the source does not have.
-const DEFAULT_HALF_LANE_WIDTH_M: f64 = 1.8;
 /// Cell size of the map's spatial hash.
 const GRID_CELL_M: f64 = 10.0;
 
@@ -245,22 +244,6 @@ fn cell_of(p: [f64; 2]) -> (i64, i64) {
     )
 }
 
-/// Offsets a polyline sideways by `left_m` (per-vertex normals from the adjacent segments).
-fn offset_polyline(points: &[[f64; 2]], left_m: f64) -> Vec<[f64; 2]> {
-    let n = points.len();
-    (0..n)
-        .map(|i| {
-            let a = points[i.saturating_sub(1)];
-            let b = points[(i + 1).min(n - 1)];
-            let h = (b[1] - a[1]).atan2(b[0] - a[0]);
-            [
-                points[i][0] - h.sin() * left_m,
-                points[i][1] + h.cos() * left_m,
-            ]
-        })
-        .collect()
-}
-
 impl MapIndex {
     pub fn new(scenario: &Scenario) -> Self {
         Self::with_graph(scenario, &LaneGraph::new(scenario))
@@ -277,14 +260,7 @@ impl MapIndex {
         let mut lanes = Vec::with_capacity(scenario.lanes.len());
         for (i, lane) in scenario.lanes.iter().enumerate() {
             let centerline = Polyline::new(lane.centerline.iter().copied());
-            let left = match &lane.left_boundary {
-                Some(b) if b.len() >= 2 => b.clone(),
-                _ => offset_polyline(&centerline.points, DEFAULT_HALF_LANE_WIDTH_M),
-            };
-            let right = match &lane.right_boundary {
-                Some(b) if b.len() >= 2 => b.clone(),
-                _ => offset_polyline(&centerline.points, -DEFAULT_HALF_LANE_WIDTH_M),
-            };
+            let (left, right) = graph.boundaries(i);
             let mut polygon: Vec<[f64; 2]> = left
                 .iter()
                 .copied()
@@ -802,6 +778,49 @@ mod tests {
             if s.id == "grid" {
                 assert!(got.len() > 40, "one cluster per junction: {}", got.len());
             }
+        }
+    }
+
+    /// The five real recordings as centreline-only maps deliver them (no boundaries, no
+    /// connectivity, no flags, no road edges: `scripts/real_variants.py`): log replay stays
+    /// inside the area derived from the centrelines. With a fixed 3.6 m lane the strip between
+    /// an exit lane and its opposite neighbour (4.1-5.5 m apart) was left out, and the logged
+    /// human failed DAC by 0.6 m on one of them.
+    #[test]
+    fn log_replay_passes_drivable_area_on_centreline_only_real_maps() {
+        let real =
+            std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/real");
+        let files = scenario::scenario_files(&[real]).expect("the real recordings");
+        assert_eq!(files.len(), 5, "the five real recordings: {files:?}");
+        for f in files {
+            let mut s = Scenario::load(&f).expect("a real recording");
+            for l in &mut s.lanes {
+                l.left_boundary = None;
+                l.right_boundary = None;
+                l.successors.clear();
+                l.predecessors.clear();
+                l.left_neighbors.clear();
+                l.right_neighbors.clear();
+                l.is_intersection = None;
+            }
+            s.road_edges.clear();
+            let world = World::new(s).expect("world");
+            let mut planner = crate::planners::baseline("log_replay").expect("log replay");
+            let cfg = crate::SimConfig::default();
+            let result = crate::simulate(&world, planner.as_mut(), &cfg).expect("simulated");
+            let report = crate::metrics::evaluate(
+                &world,
+                &result.history,
+                &cfg.params,
+                &crate::MetricConfig::default(),
+            );
+            assert_eq!(
+                report.drivable_area_compliance,
+                1.0,
+                "{}: a corner {:.2} m outside",
+                f.display(),
+                report.max_drivable_violation_m
+            );
         }
     }
 
