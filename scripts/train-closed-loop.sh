@@ -3,13 +3,14 @@
 # augmented dataset (PlanTF start perturbation + other vehicles as the ego), a warm start from
 # the previous release, one DAgger round (states the stage-1 model reaches, labelled by the
 # expert), and a last epoch on both (stage 1: runs/cl1); then a second DAgger round with the
-# stage-1 model and a fine-tune with the drivable-area loss (stage 2: runs/cl2, the release).
+# stage-1 model and a fine-tune with the drivable-area loss (stage 2: runs/cl2); then a third
+# round with the stage-2 model and a fine-tune on all three rounds (stage 3: runs/cl3).
 #
 #   bash scripts/train-closed-loop.sh [DATA_ROOT] [RUNS_ROOT]
 #
 # DATA_ROOT (default /work/data) gets gen-train/ (2,450 scenarios, seed 7001), ds-cl/ (~20 GB),
-# visited-r1.jsonl, ds-visited/, visited-r2.jsonl and ds-visited-r2/; RUNS_ROOT (default
-# /work/runs) gets cl1/ and cl2/. Every step is
+# visited-r1.jsonl, ds-visited/, visited-r2.jsonl, ds-visited-r2/, visited-r3.jsonl and
+# ds-visited-r3/; RUNS_ROOT (default /work/runs) gets cl1/, cl2/ and cl3/. Every step is
 # skipped when its output is there; the training resumes from its last epoch. Time on the
 # 2-core machine: generation 1 min, dataset 5 min, each epoch 25-40 min (14-8 samples/s,
 # slower while the DAgger round shares the cores).
@@ -62,3 +63,19 @@ fi
 v1="$data/ds-visited"; v2="$data/ds-visited-r2"
 (cd models && python -m emoe.train --out "$runs/cl2" --config configs/cpu-closed-loop-da.json \
   --init-from "$runs/cl1/last.pt" --init-partial --resume --data "$data/ds-cl" $v1 $v1 $v1 $v1 $v2 $v2 $v2 $v2)
+[ -f "$runs/cl2-final.onnx" ] || (cd models && python -m emoe.export --checkpoint "$runs/cl2/last.pt" --out "$runs/cl2-final.onnx")
+
+# Stage 3 (session 6): DAgger round 3 with the stage-2 model on gen-train files 388-537 (one
+# collector), then a fine-tune from cl2 (models/configs/cpu-closed-loop-r3.json: 2 x 500 steps
+# at a 1.5e-4 peak, the drivable-area loss kept) on ds-cl plus the three rounds, the newest
+# weighted most (r1 x3, r2 x4, r3 x6: about 21 % of the draws).
+if [ ! -f "$data/visited-r3.jsonl" ]; then
+  files=("$data"/gen-train/*.bin)
+  target/release/dagger-collect --scenarios "${files[@]:387:150}" --model "$runs/cl2-final.onnx" --every 5 --out "$data/visited-r3.jsonl"
+fi
+[ -f "$data/ds-visited-r3/manifest.json" ] || target/release/build-dataset --out "$data/ds-visited-r3" \
+  --config models/configs/dataset-dagger.json --visited "$data/visited-r3.jsonl" "$data/gen-train"
+v3="$data/ds-visited-r3"
+(cd models && python -m emoe.train --out "$runs/cl3" --config configs/cpu-closed-loop-r3.json \
+  --init-from "$runs/cl2/last.pt" --resume --data "$data/ds-cl" $v1 $v1 $v1 $v2 $v2 $v2 $v2 $v3 $v3 $v3 $v3 $v3 $v3)
+[ -f "$runs/cl3-final.onnx" ] || (cd models && python -m emoe.export --checkpoint "$runs/cl3/last.pt" --out "$runs/cl3-final.onnx")
