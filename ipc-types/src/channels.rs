@@ -284,7 +284,13 @@ pub struct ServiceSpec {
 /// Default name of the inference stage's control service (`[services].inference_control`).
 pub const INFERENCE_CONTROL_SERVICE: &str = "emoe/inference_control";
 
-/// The pipeline's services, in chain order, then the control service.
+/// Default name of the live feed's ego state service (`[services].ego_status`).
+pub const EGO_STATUS_SERVICE: &str = "emoe/ego_status";
+/// Default name of the live feed's tracked objects service (`[services].object_list`).
+pub const OBJECT_LIST_SERVICE: &str = "emoe/object_list";
+
+/// The pipeline's services, in chain order, then the control service, then the live feed's
+/// inputs (published by the vehicle, or the replay publisher, into the adapter's live mode).
 ///
 /// | key | default name | pattern | messages | provider |
 /// |-----|--------------|---------|----------|----------|
@@ -293,7 +299,9 @@ pub const INFERENCE_CONTROL_SERVICE: &str = "emoe/inference_control";
 /// | plan_candidates | emoe/plan_candidates | publish-subscribe | PlanCandidates | inference |
 /// | safe_trajectory | emoe/safe_trajectory | publish-subscribe | SafeTrajectory | safety |
 /// | inference_control | emoe/inference_control | request-response | ControlRequest -> ControlResponse | inference (server) |
-pub const SERVICES: [ServiceSpec; 5] = [
+/// | ego_status | emoe/ego_status | publish-subscribe | EgoStatus | vehicle (localisation) |
+/// | object_list | emoe/object_list | publish-subscribe | ObjectList | vehicle (perception) |
+pub const SERVICES: [ServiceSpec; 7] = [
     ServiceSpec {
         key: "perception_frame",
         default_name: "emoe/perception_frame",
@@ -333,5 +341,21 @@ pub const SERVICES: [ServiceSpec; 5] = [
         request: "emoe::ControlRequest",
         response: "emoe::ControlResponse",
         provider: "inference",
+    },
+    ServiceSpec {
+        key: "ego_status",
+        default_name: EGO_STATUS_SERVICE,
+        pattern: "publish_subscribe",
+        request: "emoe::EgoStatus",
+        response: "",
+        provider: "vehicle",
+    },
+    ServiceSpec {
+        key: "object_list",
+        default_name: OBJECT_LIST_SERVICE,
+        pattern: "publish_subscribe",
+        request: "emoe::ObjectList",
+        response: "",
+        provider: "vehicle",
     },
 ];

@@ -4,6 +4,7 @@
 use crate::capacity::*;
 use crate::channels::*;
 use crate::control::*;
+use crate::inputs::*;
 use crate::messages::*;
 use core::mem::size_of;
 use serde_json::{Value, json};
@@ -103,7 +104,7 @@ fn description_without_hash() -> Value {
             "FRAME_AGENTS": FRAME_AGENTS, "FRAME_STATICS": FRAME_STATICS, "FRAME_LANES": FRAME_LANES,
             "LANE_POINTS": LANE_POINTS, "FRAME_CROSSWALKS": FRAME_CROSSWALKS,
             "CROSSWALK_POINTS": CROSSWALK_POINTS, "FRAME_ROAD_EDGES": FRAME_ROAD_EDGES,
-            "ROAD_EDGE_POINTS": ROAD_EDGE_POINTS,
+            "ROAD_EDGE_POINTS": ROAD_EDGE_POINTS, "OBJECT_LIST_CAP": OBJECT_LIST_CAP,
         },
         "channels": {
             "ego": EGO_CHANNELS, "agent": AGENT_CHANNELS, "static": STATIC_CHANNELS,
@@ -124,6 +125,13 @@ fn description_without_hash() -> Value {
             "SafeTrajectory": size_of::<SafeTrajectory>(),
             "ControlRequest": size_of::<ControlRequest>(),
             "ControlResponse": size_of::<ControlResponse>(),
+            "EgoStatus": size_of::<EgoStatus>(),
+            "ObjectList": size_of::<ObjectList>(),
+        },
+        "object_types": {
+            "VEHICLE": object_type::VEHICLE, "PEDESTRIAN": object_type::PEDESTRIAN,
+            "CYCLIST": object_type::CYCLIST, "OTHER": object_type::OTHER,
+            "STATIC": object_type::STATIC,
         },
         "services": SERVICES,
         "control": {
@@ -137,7 +145,7 @@ fn description_without_hash() -> Value {
             "TRUNCATED": flags::TRUNCATED, "PROVIDER_CPU": flags::PROVIDER_CPU,
             "PROVIDER_CUDA": flags::PROVIDER_CUDA, "FALLBACK": flags::FALLBACK,
             "DEADLINE_MISSED": flags::DEADLINE_MISSED, "ROUTE_DERIVED": flags::ROUTE_DERIVED,
-            "INFERENCE_SKIPPED": flags::INFERENCE_SKIPPED,
+            "INFERENCE_SKIPPED": flags::INFERENCE_SKIPPED, "STALE_INPUT": flags::STALE_INPUT,
         },
     })
 }

@@ -5,6 +5,7 @@
 use crate::capacity::*;
 use crate::channels::*;
 use crate::control::*;
+use crate::inputs::*;
 use crate::messages::*;
 use core::mem::{align_of, offset_of, size_of};
 
@@ -140,19 +141,38 @@ pub fn layouts() -> Vec<StructLayout> {
             model_version: "u8", [MODEL_VERSION_LEN]; message_len: "u32", []; _pad: "u32", [];
             message: "u8", [CONTROL_MESSAGE_CAP];
         }),
+        layout!(EgoStatus, "EgoStatus", {
+            contract_hash: "u64", []; sequence: "u64", []; timestamp_us: "i64", [];
+            x_m: "f64", []; y_m: "f64", []; heading_rad: "f64", []; vx_mps: "f64", [];
+            vy_mps: "f64", []; ax_mps2: "f64", []; ay_mps2: "f64", [];
+            yaw_rate_radps: "f64", []; steering_rad: "f64", []; length_m: "f64", [];
+            width_m: "f64", [];
+        }),
+        layout!(TrackedObject, "TrackedObject", {
+            track_id: "u64", []; x_m: "f64", []; y_m: "f64", []; heading_rad: "f64", [];
+            vx_mps: "f64", []; vy_mps: "f64", []; length_m: "f32", []; width_m: "f32", [];
+            object_type: "u8", []; size_is_default: "u8", []; _pad: "u8", [6];
+        }),
+        layout!(ObjectList, "ObjectList", {
+            contract_hash: "u64", []; sequence: "u64", []; timestamp_us: "i64", [];
+            count: "u32", []; over_capacity: "u8", []; _pad: "u8", [3];
+            objects: "TrackedObject", [OBJECT_LIST_CAP];
+        }),
     ]);
     v
 }
 
 /// The iceoryx2 type name of each message (the `#[type_name]` of its struct), which a
 /// subscriber in another language must declare to connect.
-pub const MESSAGE_TYPE_NAMES: [(&str, &str); 6] = [
+pub const MESSAGE_TYPE_NAMES: [(&str, &str); 8] = [
     ("PerceptionFrame", "emoe::PerceptionFrame"),
     ("FeatureTensors", "emoe::FeatureTensors"),
     ("PlanCandidates", "emoe::PlanCandidates"),
     ("SafeTrajectory", "emoe::SafeTrajectory"),
     ("ControlRequest", "emoe::ControlRequest"),
     ("ControlResponse", "emoe::ControlResponse"),
+    ("EgoStatus", "emoe::EgoStatus"),
+    ("ObjectList", "emoe::ObjectList"),
 ];
 
 #[cfg(test)]
@@ -181,6 +201,8 @@ mod tests {
                 SafeTrajectory::type_name(),
                 ControlRequest::type_name(),
                 ControlResponse::type_name(),
+                EgoStatus::type_name(),
+                ObjectList::type_name(),
             ]
         };
         for ((_, name), d) in MESSAGE_TYPE_NAMES.iter().zip(derived) {

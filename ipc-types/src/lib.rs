@@ -13,6 +13,7 @@ mod capacity;
 mod channels;
 mod contract;
 mod control;
+mod inputs;
 mod layout;
 mod messages;
 mod validate;
@@ -24,6 +25,7 @@ pub use contract::{
     contract_json, model_inputs, model_outputs,
 };
 pub use control::*;
+pub use inputs::*;
 pub use layout::{FieldLayout, MESSAGE_TYPE_NAMES, StructLayout, layouts};
 pub use messages::*;
 pub use validate::*;
@@ -37,6 +39,7 @@ pub mod prelude {
     pub use crate::channels::*;
     pub use crate::contract::{contract_hash, contract_hash_hex};
     pub use crate::control::*;
+    pub use crate::inputs::*;
     pub use crate::messages::*;
     pub use crate::validate::*;
 }

@@ -71,6 +71,11 @@ pub mod flags {
     /// that failed (non-finite output, an ONNX Runtime error) is not a skip: count 0, no flag,
     /// reason `NO_CANDIDATES`.
     pub const INFERENCE_SKIPPED: u32 = 1 << 6;
+    /// Set by the perception adapter in live mode on a frame built without fresh inputs (no
+    /// EgoStatus, or no ObjectList, for more than `[adapter].stale_after_cycles` cycles): the
+    /// frame holds the last known state. The safety stage refuses its candidates with reason
+    /// [`super::reason::STALE_INPUT`] and publishes its fallback.
+    pub const STALE_INPUT: u32 = 1 << 7;
 }
 
 /// Length of the model-version string in [`Header::model_version`].

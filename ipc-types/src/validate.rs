@@ -3,6 +3,7 @@
 //! rejected frame with a reason, never a panic.
 
 use crate::capacity::*;
+use crate::inputs::*;
 use crate::messages::*;
 
 /// Why a message was refused. `Copy`, small, with a `Display`; callers match on it.
@@ -35,6 +36,12 @@ pub enum ValidationError {
     #[error("frame {frame_id}: time {time_us} us does not move forward from {previous_us} us")]
     TimeNotForward {
         frame_id: u64,
+        time_us: i64,
+        previous_us: i64,
+    },
+    #[error("{field}: time {time_us} us does not move forward from {previous_us} us")]
+    InputTimeNotForward {
+        field: &'static str,
         time_us: i64,
         previous_us: i64,
     },
@@ -340,5 +347,108 @@ pub fn validate_safe_trajectory(s: &SafeTrajectory, previous: Option<&Header>) -
         });
     }
     finite_all("probability", &[s.probability])?;
+    Ok(())
+}
+
+fn hash_matches(found: u64) -> Result {
+    let expected = crate::contract_hash();
+    if found != expected {
+        return Err(ValidationError::ContractHash { expected, found });
+    }
+    Ok(())
+}
+
+fn time_forward(field: &'static str, time_us: i64, previous_us: Option<i64>) -> Result {
+    match previous_us {
+        Some(p) if time_us <= p => Err(ValidationError::InputTimeNotForward {
+            field,
+            time_us,
+            previous_us: p,
+        }),
+        _ => Ok(()),
+    }
+}
+
+fn positive(field: &'static str, value: f64) -> Result {
+    // also refuses NaN: no comparison holds for it
+    if value > 0.0 && value.is_finite() {
+        Ok(())
+    } else {
+        Err(ValidationError::OutOfRange {
+            field,
+            value: value as f32,
+            min: 0.0,
+            max: f32::MAX,
+        })
+    }
+}
+
+/// Validates an EgoStatus: this build's contract hash, finite values, a positive box, and a
+/// timestamp later than `previous_us` (the last accepted one), where given.
+pub fn validate_ego_status(e: &EgoStatus, previous_us: Option<i64>) -> Result {
+    hash_matches(e.contract_hash)?;
+    finite_all64(
+        "ego_status",
+        &[
+            e.x_m,
+            e.y_m,
+            e.heading_rad,
+            e.vx_mps,
+            e.vy_mps,
+            e.ax_mps2,
+            e.ay_mps2,
+            e.yaw_rate_radps,
+            e.steering_rad,
+            e.length_m,
+            e.width_m,
+        ],
+    )?;
+    positive("ego_status.length_m", e.length_m)?;
+    positive("ego_status.width_m", e.width_m)?;
+    time_forward("ego_status.timestamp_us", e.timestamp_us, previous_us)
+}
+
+/// Validates an ObjectList: this build's contract hash, a count within [`OBJECT_LIST_CAP`],
+/// the over-capacity flag 0 or 1, and per object a non-zero track id (unique in the list), a
+/// known type, finite values and a positive box; the timestamp later than `previous_us`.
+/// Values beyond the count are not read.
+pub fn validate_object_list(l: &ObjectList, previous_us: Option<i64>) -> Result {
+    hash_matches(l.contract_hash)?;
+    count("object_list.count", l.count, OBJECT_LIST_CAP)?;
+    code("object_list.over_capacity", 0, l.over_capacity, 1)?;
+    time_forward("object_list.timestamp_us", l.timestamp_us, previous_us)?;
+    let objects = l.objects();
+    for (i, o) in objects.iter().enumerate() {
+        if o.track_id == 0 {
+            return Err(ValidationError::BadCode {
+                field: "objects.track_id",
+                index: i as u32,
+                value: 0,
+            });
+        }
+        code("objects.object_type", i, o.object_type, object_type::MAX)?;
+        code("objects.size_is_default", i, o.size_is_default, 1)?;
+        finite_all64(
+            "objects.pose",
+            &[o.x_m, o.y_m, o.heading_rad, o.vx_mps, o.vy_mps],
+        )
+        .map_err(|_| ValidationError::NonFinite {
+            field: "objects.pose",
+            index: i as u32,
+        })?;
+        positive("objects.length_m", f64::from(o.length_m))?;
+        positive("objects.width_m", f64::from(o.width_m))?;
+    }
+    // duplicate ids would make two tracks of one: O(n^2) over at most OBJECT_LIST_CAP objects,
+    // no allocation
+    for (i, o) in objects.iter().enumerate() {
+        if objects[..i].iter().any(|p| p.track_id == o.track_id) {
+            return Err(ValidationError::BadCode {
+                field: "objects.track_id (duplicate)",
+                index: i as u32,
+                value: o.track_id as u32,
+            });
+        }
+    }
     Ok(())
 }

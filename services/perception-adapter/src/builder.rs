@@ -5,11 +5,13 @@ use crate::error::BuildError;
 use crate::resample::{chunks, fill_polyline};
 use ipc_types::{
     CROSSWALK_POINTS, FRAME_AGENTS, FRAME_CROSSWALKS, FRAME_LANES, FRAME_ROAD_EDGES, FRAME_STATICS,
-    FrameAgent, FrameLane, FrameStatic, MapState, PerceptionFrame, Polyline, ROAD_EDGE_POINTS, T_H,
+    FrameAgent, FrameEgo, FrameLane, FrameStatic, MapState, PerceptionFrame, Polyline, ROAD_EDGE_POINTS, T_H,
     agent_type, contract_hash, flags, lane_kind, static_kind, traffic_light, tristate,
     validate_perception_frame,
 };
-use scenario::{Agent, AgentType, BoxGrid, LaneGraph, LaneIndex, LaneKind, Scenario, aabb_of};
+use scenario::{
+    Agent, AgentType, BoxGrid, Lane, LaneGraph, LaneIndex, LaneKind, Scenario, aabb_of,
+};
 use std::collections::HashSet;
 use std::sync::Arc;
 
@@ -100,6 +102,67 @@ fn state_at(a: &Agent, t: usize) -> Option<MapState> {
         .iter()
         .all(|v| v.is_finite())
         .then_some(s)
+}
+
+/// The agents and static objects of one frame at its current step: the scenario's log
+/// (replay, [`LogTracks`]) or the live feed's tracks (`crate::live`). Both go through the same
+/// [`BuilderCore::finish`], so a live frame is built exactly as a replayed one. Entries are in
+/// ascending track-id order, which breaks distance ties.
+pub(crate) trait TrackSource {
+    fn len(&self) -> usize;
+    /// The ego's own entry, skipped (the log has the ego among its agents).
+    fn is_ego(&self, i: usize) -> bool;
+    fn track_id(&self, i: usize) -> u64;
+    fn agent_type(&self, i: usize) -> AgentType;
+    /// Box length and width, m.
+    fn size(&self, i: usize) -> (f32, f32);
+    fn size_is_default(&self, i: usize) -> bool;
+    /// The state `back` steps before the frame's current step (0: now), `None` where not
+    /// observed. Headings wrapped.
+    fn state(&self, i: usize, back: usize) -> Option<MapState>;
+}
+
+/// The scenario's agents at step `t`: replay and the simulator.
+struct LogTracks<'s> {
+    scenario: &'s Scenario,
+    t: usize,
+}
+
+impl TrackSource for LogTracks<'_> {
+    fn len(&self) -> usize {
+        self.scenario.agents.len()
+    }
+    fn is_ego(&self, i: usize) -> bool {
+        i == self.scenario.ego_index
+    }
+    fn track_id(&self, i: usize) -> u64 {
+        track_id_of(i)
+    }
+    fn agent_type(&self, i: usize) -> AgentType {
+        self.scenario.agents[i].agent_type
+    }
+    fn size(&self, i: usize) -> (f32, f32) {
+        let a = &self.scenario.agents[i];
+        (a.length_m as f32, a.width_m as f32)
+    }
+    fn size_is_default(&self, i: usize) -> bool {
+        self.scenario.agents[i].size_is_default
+    }
+    fn state(&self, i: usize, back: usize) -> Option<MapState> {
+        let k = self.t.checked_sub(back)?;
+        state_at(&self.scenario.agents[i], k)
+    }
+}
+
+/// What the header of a frame gets, and the ego's box.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct FrameMeta {
+    pub frame_id: u64,
+    pub time_us: i64,
+    pub ego_length_m: f64,
+    pub ego_width_m: f64,
+    /// Header flags the source adds (live: `STALE_INPUT`, `TRUNCATED` from the inputs).
+    pub flags: u32,
 }
 
 fn dist2(a: [f64; 2], b: [f64; 2]) -> f64 {
@@ -317,7 +380,14 @@ impl PreparedMap {
 /// checks on the map elements near the ego and copies.
 pub struct FrameBuilder<'a> {
     scenario: &'a Scenario,
-    map: Arc<PreparedMap>,
+    core: BuilderCore,
+}
+
+/// The part of a frame builder that does not depend on where the agents come from: the
+/// prepared map and the reused selection buffers. Replay ([`FrameBuilder`]) and the live feed
+/// both end in [`BuilderCore::finish`].
+pub(crate) struct BuilderCore {
+    pub(crate) map: Arc<PreparedMap>,
     /// Scan every map element instead of the grids' candidates: the definition, for the tests
     /// and benchmarks that hold the grids to it.
     scan_all: bool,
@@ -348,11 +418,7 @@ impl<'a> FrameBuilder<'a> {
         }
         Ok(Self {
             scenario,
-            map,
-            scan_all: false,
-            picks: Vec::new(),
-            statics: Vec::with_capacity(scenario.agents.len()),
-            near: Vec::new(),
+            core: BuilderCore::new(map, scenario.agents.len()),
         })
     }
 
@@ -360,7 +426,7 @@ impl<'a> FrameBuilder<'a> {
     /// check all lanes) as the definition says, instead of the grids' candidates: the frames
     /// must not differ. For tests and benchmarks.
     pub fn scan_every_map_element(mut self, yes: bool) -> Self {
-        self.scan_all = yes;
+        self.core.scan_all = yes;
         self
     }
 
@@ -369,17 +435,48 @@ impl<'a> FrameBuilder<'a> {
     }
 
     pub fn config(&self) -> &FrameBuilderConfig {
-        &self.map.config
+        &self.core.map.config
     }
 
     /// The per-map preparation, to keep for later builders of the same scenario.
     pub fn prepared(&self) -> &Arc<PreparedMap> {
-        &self.map
+        &self.core.map
     }
 
     /// Whether the route was derived from the ego's logged path (the file had none).
     pub fn route_derived(&self) -> bool {
-        self.map.route_derived
+        self.core.map.route_derived
+    }
+
+    /// The ego's acceleration, yaw rate and steering at step `t` as replay derives them from
+    /// the logged history (what [`FrameBuilder::build_logged`] puts in the frame): what a
+    /// replay publisher sends as the vehicle's measured dynamics, so a frame built live
+    /// equals the replayed one.
+    pub fn logged_ego_dynamics(&self, t: usize) -> Result<EgoDynamics, BuildError> {
+        self.check_step(t)?;
+        let ego = self.scenario.ego();
+        if state_at(ego, t).is_none() {
+            return Err(BuildError::NoEgoState { step: t });
+        }
+        let mut e = FrameEgo {
+            history: [MapState::default(); T_H],
+            history_valid: [0; T_H],
+            _pad: [0; 4],
+            ax_mps2: 0.0,
+            ay_mps2: 0.0,
+            yaw_rate_radps: 0.0,
+            steering_rad: 0.0,
+            length_m: 0.0,
+            width_m: 0.0,
+        };
+        fill_logged_history(ego, t, &mut e);
+        derive_dynamics(&mut e, self.scenario.dt_s, &self.core.map.config);
+        Ok(EgoDynamics {
+            ax_mps2: e.ax_mps2,
+            ay_mps2: e.ay_mps2,
+            yaw_rate_radps: e.yaw_rate_radps,
+            steering_rad: e.steering_rad,
+        })
     }
 
     /// The frame at step `t` with the ego as logged (replay). `frame_id` goes into the header.
@@ -395,14 +492,8 @@ impl<'a> FrameBuilder<'a> {
             return Err(BuildError::NoEgoState { step: t });
         }
         clear(out);
-        for slot in 0..T_H {
-            let back = T_H - 1 - slot;
-            if let Some(s) = t.checked_sub(back).and_then(|k| state_at(ego, k)) {
-                out.ego.history[slot] = s;
-                out.ego.history_valid[slot] = 1;
-            }
-        }
-        self.derive_dynamics(out);
+        fill_logged_history(ego, t, &mut out.ego);
+        derive_dynamics(&mut out.ego, self.scenario.dt_s, &self.core.map.config);
         self.finish(t, frame_id, out)
     }
 
@@ -443,7 +534,7 @@ impl<'a> FrameBuilder<'a> {
                 out.ego.yaw_rate_radps = d.yaw_rate_radps;
                 out.ego.steering_rad = d.steering_rad;
             }
-            None => self.derive_dynamics(out),
+            None => derive_dynamics(&mut out.ego, self.scenario.dt_s, &self.core.map.config),
         }
         self.finish(t, frame_id, out)
     }
@@ -458,63 +549,57 @@ impl<'a> FrameBuilder<'a> {
         Ok(())
     }
 
-    /// Acceleration, yaw rate (backward differences over `diff_steps`, fewer where the history
-    /// is short) and steering from yaw rate and speed: a bicycle with wheelbase L turning at
-    /// yaw rate w at speed v has tan(steering) = L w / v.
-    fn derive_dynamics(&self, out: &mut PerceptionFrame) {
-        let e = &mut out.ego;
-        let now = e.history[T_H - 1];
-        let dt = self.scenario.dt_s;
-        let config = &self.map.config;
-        let k_max = config.diff_steps.clamp(1, T_H - 1);
-        let past = (1..=k_max)
-            .rev()
-            .find(|&k| e.history_valid[T_H - 1 - k] == 1)
-            .map(|k| (k, e.history[T_H - 1 - k]));
-        let (ax_map, ay_map, turn) = match past {
-            Some((k, p)) if dt > 0.0 => {
-                let span = k as f64 * dt;
-                (
-                    (now.vx - p.vx) / span,
-                    (now.vy - p.vy) / span,
-                    Some((scenario::wrap_angle(now.heading - p.heading), span)),
-                )
-            }
-            _ => (0.0, 0.0, None),
+    /// Agents, statics, map and header around the ego already written to `out.ego`.
+    fn finish(
+        &mut self,
+        t: usize,
+        frame_id: u64,
+        out: &mut PerceptionFrame,
+    ) -> Result<FrameStats, BuildError> {
+        let sc = self.scenario;
+        let ego = sc.ego();
+        let meta = FrameMeta {
+            frame_id,
+            time_us: (t as f64 * sc.dt_s * 1e6).round() as i64,
+            ego_length_m: ego.length_m,
+            ego_width_m: ego.width_m,
+            flags: 0,
         };
-        let yaw_rate = turn.map_or(0.0, |(dh, span)| dh / span);
-        // the difference quotient is the acceleration half a span back: resolve it against the
-        // heading of that moment, so a steady turn reads as purely lateral
-        let mid_heading = now.heading - turn.map_or(0.0, |(dh, _)| dh / 2.0);
-        let (s, c) = mid_heading.sin_cos();
-        e.ax_mps2 = c * ax_map + s * ay_map;
-        e.ay_mps2 = -s * ax_map + c * ay_map;
-        let (s, c) = now.heading.sin_cos();
-        e.yaw_rate_radps = yaw_rate;
-        let v = now.vx * c + now.vy * s;
-        e.steering_rad = if v.abs() >= config.steering_min_speed_mps {
-            (config.wheelbase_m * yaw_rate / v)
-                .atan()
-                .clamp(-config.max_steering_rad, config.max_steering_rad)
-        } else {
-            0.0
-        };
+        let tracks = LogTracks { scenario: sc, t };
+        self.core.finish(&sc.lanes, &tracks, meta, out)
+    }
+}
+
+impl BuilderCore {
+    pub(crate) fn new(map: Arc<PreparedMap>, agents_hint: usize) -> Self {
+        Self {
+            map,
+            scan_all: false,
+            picks: Vec::with_capacity(agents_hint.max(FRAME_LANES)),
+            statics: Vec::with_capacity(agents_hint),
+            near: Vec::new(),
+        }
     }
 
     /// Whether a vehicle observed at `t` is parked: still over its history window and off the
     /// centre of every vehicle lane (a car waiting in its lane is traffic, not parked).
-    fn is_parked(&mut self, a: &Agent, t: usize, pos: [f64; 2]) -> bool {
+    fn is_parked<S: TrackSource>(
+        &mut self,
+        lanes: &[Lane],
+        tracks: &S,
+        i: usize,
+        pos: [f64; 2],
+    ) -> bool {
         let config = &self.map.config;
-        if !config.detect_parked_vehicles || a.agent_type != AgentType::Vehicle {
+        if !config.detect_parked_vehicles || tracks.agent_type(i) != AgentType::Vehicle {
             return false;
         }
-        let still = (t.saturating_sub(T_H - 1)..=t)
-            .filter_map(|k| state_at(a, k))
+        let still = (0..T_H)
+            .filter_map(|back| tracks.state(i, back))
             .all(|s| s.vx.hypot(s.vy) < config.parked_max_speed_mps);
         if !still {
             return false;
         }
-        let lanes = &self.scenario.lanes;
         let kinds = [LaneKind::Vehicle, LaneKind::Bus];
         let (pi, offset) = (core::f64::consts::PI, config.parked_min_lane_offset_m);
         let index = &self.map.lane_index;
@@ -536,35 +621,37 @@ impl<'a> FrameBuilder<'a> {
         }
     }
 
-    /// Agents, statics, map and header around the ego already written to `out.ego`.
-    fn finish(
+    /// Agents, statics, map and header around the ego already written to `out.ego` (history
+    /// and dynamics): the one path of every frame, replayed or live.
+    pub(crate) fn finish<S: TrackSource>(
         &mut self,
-        t: usize,
-        frame_id: u64,
+        lanes: &[Lane],
+        tracks: &S,
+        meta: FrameMeta,
         out: &mut PerceptionFrame,
     ) -> Result<FrameStats, BuildError> {
         let mut stats = FrameStats::default();
-        let sc = self.scenario;
         let map = Arc::clone(&self.map);
-        let ego_agent = sc.ego();
-        out.ego.length_m = ego_agent.length_m;
-        out.ego.width_m = ego_agent.width_m;
+        out.ego.length_m = meta.ego_length_m;
+        out.ego.width_m = meta.ego_width_m;
         let now = out.ego.history[T_H - 1];
         let ego_p = [now.x, now.y];
 
         // agents and statics
         self.picks.clear();
         self.statics.clear();
-        for (i, a) in sc.agents.iter().enumerate() {
-            if i == sc.ego_index {
+        for i in 0..tracks.len() {
+            if tracks.is_ego(i) {
                 continue;
             }
-            let Some(s) = state_at(a, t) else { continue };
+            let Some(s) = tracks.state(i, 0) else {
+                continue;
+            };
             let p = [s.x, s.y];
             let d = dist2(p, ego_p).sqrt();
-            if a.agent_type == AgentType::Static {
+            if tracks.agent_type(i) == AgentType::Static {
                 self.statics.push((d, i, false));
-            } else if self.is_parked(a, t, p) {
+            } else if self.is_parked(lanes, tracks, i, p) {
                 self.statics.push((d, i, true));
             } else {
                 stats.agents_observed += 1;
@@ -574,25 +661,22 @@ impl<'a> FrameBuilder<'a> {
         sort_picks(&mut self.picks);
         stats.truncated |= self.picks.len() > FRAME_AGENTS;
         for (slot, &(_, i)) in self.picks.iter().take(FRAME_AGENTS).enumerate() {
-            let a = &sc.agents[i];
             let fa: &mut FrameAgent = &mut out.agents[slot];
-            fa.track_id = track_id_of(i);
+            fa.track_id = tracks.track_id(i);
             for h in 0..T_H {
-                let back = T_H - 1 - h;
-                if let Some(s) = t.checked_sub(back).and_then(|k| state_at(a, k)) {
+                if let Some(s) = tracks.state(i, T_H - 1 - h) {
                     fa.history[h] = s;
                     fa.history_valid[h] = 1;
                 }
             }
-            fa.agent_type = match a.agent_type {
+            fa.agent_type = match tracks.agent_type(i) {
                 AgentType::Pedestrian => agent_type::PEDESTRIAN,
                 AgentType::Cyclist => agent_type::CYCLIST,
                 AgentType::Vehicle => agent_type::VEHICLE,
                 _ => agent_type::OTHER,
             };
-            fa.size_is_default = u8::from(a.size_is_default);
-            fa.length_m = a.length_m as f32;
-            fa.width_m = a.width_m as f32;
+            fa.size_is_default = u8::from(tracks.size_is_default(i));
+            (fa.length_m, fa.width_m) = tracks.size(i);
             stats.agents_sent += 1;
         }
         out.agent_count = stats.agents_sent;
@@ -601,15 +685,17 @@ impl<'a> FrameBuilder<'a> {
             .sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         stats.truncated |= self.statics.len() > FRAME_STATICS;
         for (slot, &(_, i, parked)) in self.statics.iter().take(FRAME_STATICS).enumerate() {
-            let a = &sc.agents[i];
-            let Some(s) = state_at(a, t) else { continue };
+            let Some(s) = tracks.state(i, 0) else {
+                continue;
+            };
+            let (length_m, width_m) = tracks.size(i);
             out.statics[slot] = FrameStatic {
-                track_id: track_id_of(i),
+                track_id: tracks.track_id(i),
                 x: s.x,
                 y: s.y,
                 heading: s.heading,
-                length_m: a.length_m as f32,
-                width_m: a.width_m as f32,
+                length_m,
+                width_m,
                 kind: if parked {
                     static_kind::PARKED_VEHICLE
                 } else {
@@ -680,19 +766,75 @@ impl<'a> FrameBuilder<'a> {
 
         // header
         let h = &mut out.header;
-        h.frame_id = frame_id;
-        h.scenario_time_us = (t as f64 * sc.dt_s * 1e6).round() as i64;
+        h.frame_id = meta.frame_id;
+        h.scenario_time_us = meta.time_us;
         h.contract_hash = contract_hash();
-        h.flags = 0;
+        h.flags = meta.flags;
         if map.route_derived {
             h.flags |= flags::ROUTE_DERIVED;
         }
         if stats.truncated {
             h.flags |= flags::TRUNCATED;
-            tracing::debug!(frame_id, step = t, ?stats, "perception frame truncated");
+            tracing::debug!(
+                frame_id = meta.frame_id,
+                time_us = meta.time_us,
+                ?stats,
+                "perception frame truncated"
+            );
         }
         validate_perception_frame(out, None)?;
         Ok(stats)
+    }
+}
+
+/// Acceleration, yaw rate (backward differences over `diff_steps`, fewer where the history
+/// is short) and steering from yaw rate and speed: a bicycle with wheelbase L turning at
+/// yaw rate w at speed v has tan(steering) = L w / v.
+fn derive_dynamics(e: &mut FrameEgo, dt: f64, config: &FrameBuilderConfig) {
+    let now = e.history[T_H - 1];
+    let k_max = config.diff_steps.clamp(1, T_H - 1);
+    let past = (1..=k_max)
+        .rev()
+        .find(|&k| e.history_valid[T_H - 1 - k] == 1)
+        .map(|k| (k, e.history[T_H - 1 - k]));
+    let (ax_map, ay_map, turn) = match past {
+        Some((k, p)) if dt > 0.0 => {
+            let span = k as f64 * dt;
+            (
+                (now.vx - p.vx) / span,
+                (now.vy - p.vy) / span,
+                Some((scenario::wrap_angle(now.heading - p.heading), span)),
+            )
+        }
+        _ => (0.0, 0.0, None),
+    };
+    let yaw_rate = turn.map_or(0.0, |(dh, span)| dh / span);
+    // the difference quotient is the acceleration half a span back: resolve it against the
+    // heading of that moment, so a steady turn reads as purely lateral
+    let mid_heading = now.heading - turn.map_or(0.0, |(dh, _)| dh / 2.0);
+    let (s, c) = mid_heading.sin_cos();
+    e.ax_mps2 = c * ax_map + s * ay_map;
+    e.ay_mps2 = -s * ax_map + c * ay_map;
+    let (s, c) = now.heading.sin_cos();
+    e.yaw_rate_radps = yaw_rate;
+    let v = now.vx * c + now.vy * s;
+    e.steering_rad = if v.abs() >= config.steering_min_speed_mps {
+        (config.wheelbase_m * yaw_rate / v)
+            .atan()
+            .clamp(-config.max_steering_rad, config.max_steering_rad)
+    } else {
+        0.0
+    };
+}
+
+/// The ego's logged history up to step `t` into `e` (slots before the log's start invalid).
+fn fill_logged_history(ego: &Agent, t: usize, e: &mut FrameEgo) {
+    for slot in 0..T_H {
+        let back = T_H - 1 - slot;
+        if let Some(s) = t.checked_sub(back).and_then(|k| state_at(ego, k)) {
+            e.history[slot] = s;
+            e.history_valid[slot] = 1;
+        }
     }
 }
 
