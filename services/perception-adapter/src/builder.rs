@@ -847,7 +847,7 @@ fn empty_polyline<const N: usize>() -> Polyline<N> {
 }
 
 /// Zeroes every byte of the frame (counts, masks, padding) before it is filled.
-fn clear(out: &mut PerceptionFrame) {
+pub(crate) fn clear(out: &mut PerceptionFrame) {
     // SAFETY: PerceptionFrame is repr(C) plain data for which all-zero bytes are a valid value
     // (ipc_types::Zeroable); byte writes also clear implicit padding.
     unsafe { core::ptr::write_bytes(out as *mut PerceptionFrame, 0, 1) };

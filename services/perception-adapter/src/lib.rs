@@ -17,6 +17,7 @@
 mod builder;
 mod config;
 mod error;
+mod live;
 mod replay;
 mod resample;
 
@@ -26,4 +27,9 @@ pub use builder::{
 };
 pub use config::FrameBuilderConfig;
 pub use error::BuildError;
+pub use live::{
+    CycleOutcome, InputRefusal, LiveConfig, LiveCounters, LiveFeed, LiveMap, LiveMapError,
+    LiveTrigger, LiveTriggerParseError, MAX_TRACKS, MapWatcher, ReplayInputs, StepMerge,
+    copy_object_list,
+};
 pub use replay::{ReplayDecision, ReplayMode, ReplayModeParseError, ReplaySchedule};
