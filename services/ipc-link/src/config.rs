@@ -129,10 +129,25 @@ pub struct ServiceNames {
     /// Request-response: load a model, ask for the status. Optional in the file.
     #[serde(default = "default_inference_control")]
     pub inference_control: String,
+    /// The live feed's ego state (the vehicle publishes, the adapter in live mode subscribes).
+    /// Optional in the file.
+    #[serde(default = "default_ego_status")]
+    pub ego_status: String,
+    /// The live feed's tracked objects. Optional in the file.
+    #[serde(default = "default_object_list")]
+    pub object_list: String,
 }
 
 fn default_inference_control() -> String {
     ipc_types::INFERENCE_CONTROL_SERVICE.to_string()
+}
+
+fn default_ego_status() -> String {
+    ipc_types::EGO_STATUS_SERVICE.to_string()
+}
+
+fn default_object_list() -> String {
+    ipc_types::OBJECT_LIST_SERVICE.to_string()
 }
 
 /// Settings of the whole chain.
@@ -161,6 +176,39 @@ pub struct AdapterConfig {
     pub answer_timeout_ms: u64,
     /// How long to wait at start for every stage to connect.
     pub startup_timeout_ms: u64,
+    /// Live mode (`--live`): what makes a cycle. `timer` (a frame every `live_period_ms` from
+    /// the latest inputs; the vehicle's) or `ego_status` (a frame per EgoStatus, after every
+    /// ObjectList sent before it: step-synchronous, the replay publisher's and the simulator's).
+    /// Parsed by `perception_adapter::LiveTrigger`.
+    #[serde(default = "default_live_trigger")]
+    pub live_trigger: String,
+    /// Live mode: the timer's period, and what a held frame's time advances by, ms.
+    #[serde(default = "default_live_period_ms")]
+    pub live_period_ms: u64,
+    /// Live mode: a frame is flagged STALE_INPUT after more than this many cycles in a row
+    /// without a fresh EgoStatus (or ObjectList).
+    #[serde(default = "default_stale_after_cycles")]
+    pub stale_after_cycles: u32,
+    /// Live mode: how often the map (and route) file is looked at for a new version, ms
+    /// (0 = never).
+    #[serde(default = "default_map_poll_ms")]
+    pub map_poll_ms: u64,
+}
+
+fn default_live_trigger() -> String {
+    "timer".into()
+}
+
+fn default_live_period_ms() -> u64 {
+    (ipc_types::DT_S * 1000.0).round() as u64
+}
+
+fn default_stale_after_cycles() -> u32 {
+    2
+}
+
+fn default_map_poll_ms() -> u64 {
+    1000
 }
 
 fn default_start_step() -> usize {
@@ -327,6 +375,18 @@ impl PlannerConfig {
         if self.adapter.answer_timeout_ms == 0 {
             return Err(("adapter.answer_timeout_ms", "must be at least 1".into()));
         }
+        if self.adapter.live_period_ms == 0 {
+            return Err(("adapter.live_period_ms", "must be at least 1".into()));
+        }
+        if !matches!(self.adapter.live_trigger.as_str(), "timer" | "ego_status") {
+            return Err((
+                "adapter.live_trigger",
+                format!(
+                    "{:?} is neither \"timer\" nor \"ego_status\"",
+                    self.adapter.live_trigger
+                ),
+            ));
+        }
         if !matches!(self.inference.provider.as_str(), "cpu" | "cuda") {
             return Err((
                 "inference.provider",
@@ -345,6 +405,8 @@ impl PlannerConfig {
                 "services.inference_control",
                 &self.services.inference_control,
             ),
+            ("services.ego_status", &self.services.ego_status),
+            ("services.object_list", &self.services.object_list),
         ] {
             if name.is_empty() {
                 return Err((key, "must not be empty".into()));

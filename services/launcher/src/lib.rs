@@ -1,6 +1,7 @@
 //! Starts, supervises and stops the pipeline from `config/planner.toml`; reads run stamps into
 //! latency reports; runs the same frames through the libraries in one process (the reference
-//! the process tests and the benchmark compare against).
+//! the process tests and the benchmark compare against); plays a scenario into the live feed
+//! as a vehicle would ([`run_replay_feed`], the `replay-publisher` binary).
 //!
 //! ```no_run
 //! use launcher::{Feed, LaunchOptions, StageBinaries, launch};
@@ -15,12 +16,14 @@
 
 mod bins;
 mod inproc;
+mod replay_feed;
 mod report;
 mod restart;
 mod supervise;
 
 pub use bins::{STAGE_BINARIES, StageBinaries};
 pub use inproc::{InProcessChain, InProcessTimes};
+pub use replay_feed::{ReplayFeedOptions, ReplayFeedReport, run_replay_feed};
 pub use report::{
     LatencyRow, LatencyStats, Run, format_plan_summary, format_report, latency_rows, read_run,
 };

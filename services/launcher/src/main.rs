@@ -20,16 +20,32 @@ struct Cli {
 // parsed once per process; boxing the arguments would only obscure the clap derive
 #[allow(clippy::large_enum_variant)]
 enum Command {
-    /// Start the four stages, replay a scenario (or wait for an external feed), stop, report.
+    /// Start the four stages, replay a scenario (or run the live feed, or wait for an external
+    /// feed), stop, report.
     Run {
         #[arg(long, default_value = "config/planner.toml")]
         config: PathBuf,
         /// Scenario to replay through the perception adapter.
-        #[arg(long, conflicts_with = "external_feed")]
+        #[arg(long, conflicts_with_all = ["external_feed", "live"])]
         scenario: Option<PathBuf>,
         /// No adapter: another process publishes PerceptionFrames; stop with Ctrl-C.
-        #[arg(long)]
+        #[arg(long, conflicts_with = "live")]
         external_feed: bool,
+        /// Live feed: the adapter builds frames from the EgoStatus and ObjectList services
+        /// (docs/vehicle.md) over the map of --map; stop with Ctrl-C.
+        #[arg(long, requires = "map")]
+        live: bool,
+        /// Live feed: the map, a scenario-format file; reloaded when the file changes.
+        #[arg(long, requires = "live")]
+        map: Option<PathBuf>,
+        /// Live feed: the route (a JSON array of lane ids, or a scenario-format file), in place
+        /// of the map file's.
+        #[arg(long, requires = "live")]
+        route: Option<PathBuf>,
+        /// Live feed: what makes a cycle, overriding [adapter].live_trigger: timer (every
+        /// [adapter].live_period_ms, default 100 ms) | ego_status (one per EgoStatus).
+        #[arg(long, requires = "live")]
+        live_trigger: Option<String>,
         /// Replay mode: realtime | <N>x | afap (back-pressure).
         #[arg(long)]
         mode: Option<String>,
@@ -81,6 +97,10 @@ fn main() -> anyhow::Result<()> {
             config,
             scenario,
             external_feed,
+            live,
+            map,
+            route,
+            live_trigger,
             mode,
             prefix,
             run_file,
@@ -92,10 +112,17 @@ fn main() -> anyhow::Result<()> {
             safety_cmd,
             stop_timeout_s,
         } => {
-            let feed = match (scenario, external_feed) {
-                (Some(s), _) => Feed::Replay(s),
-                (None, true) => Feed::External,
-                (None, false) => anyhow::bail!("give --scenario FILE, or --external-feed"),
+            let feed = match (scenario, external_feed, live, map) {
+                (Some(s), _, _, _) => Feed::Replay(s),
+                (None, true, _, _) => Feed::External,
+                (None, false, true, Some(map)) => Feed::Live {
+                    map,
+                    route,
+                    trigger: live_trigger,
+                },
+                _ => anyhow::bail!(
+                    "give --scenario FILE, --live --map FILE [--route FILE], or --external-feed"
+                ),
             };
             let bins = StageBinaries::find(bin_dir.as_deref())?;
             let mut options = LaunchOptions::new(config);

@@ -33,6 +33,15 @@ pub enum Feed {
     /// Another process publishes PerceptionFrames (a simulator, a test); the run ends on
     /// SIGINT/SIGTERM.
     External,
+    /// The perception adapter in live mode: the map (and route) from these files, the ego and
+    /// the objects from the EgoStatus and ObjectList services (a vehicle, the replay
+    /// publisher); the run ends on SIGINT/SIGTERM.
+    Live {
+        map: PathBuf,
+        route: Option<PathBuf>,
+        /// `timer` | `ego_status`, overriding `[adapter].live_trigger`.
+        trigger: Option<String>,
+    },
 }
 
 /// What `launcher run` was asked to do.
@@ -152,6 +161,13 @@ pub fn launch(bins: &StageBinaries, options: &LaunchOptions) -> anyhow::Result<L
     {
         bail!("scenario {} does not exist", s.display());
     }
+    if let Feed::Live { map, route, .. } = &options.feed {
+        for f in std::iter::once(map).chain(route) {
+            if !f.is_file() {
+                bail!("live feed: {} does not exist", f.display());
+            }
+        }
+    }
     // The run's file starts empty; the safety stage appends to it (a restarted one goes on).
     if let Some(dir) = run_file.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("run directory {}", dir.display()))?;
@@ -201,6 +217,26 @@ pub fn launch(bins: &StageBinaries, options: &LaunchOptions) -> anyhow::Result<L
         }
         if let Some(n) = options.max_frames {
             adapter.arg("--max-frames").arg(n.to_string());
+        }
+        if let Some(ms) = options.deadline_ms {
+            adapter.arg("--deadline-ms").arg(ms.to_string());
+        }
+        plan.push((FEED, adapter));
+    }
+    if let Feed::Live {
+        map,
+        route,
+        trigger,
+    } = &options.feed
+    {
+        let mut adapter = Command::new(bins.path("perception-adapter"));
+        common(&mut adapter);
+        adapter.arg("--live").arg("--map").arg(map);
+        if let Some(r) = route {
+            adapter.arg("--route").arg(r);
+        }
+        if let Some(t) = trigger {
+            adapter.arg("--trigger").arg(t);
         }
         if let Some(ms) = options.deadline_ms {
             adapter.arg("--deadline-ms").arg(ms.to_string());
@@ -412,6 +448,12 @@ fn default_run_file(config: &PlannerConfig, feed: &Feed) -> PathBuf {
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_else(|| "replay".into()),
         Feed::External => "external".into(),
+        Feed::Live { map, .. } => format!(
+            "live-{}",
+            map.file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "map".into())
+        ),
     };
     let secs = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)

@@ -188,6 +188,11 @@ impl Supervisor {
         if header.flags & flags::INFERENCE_SKIPPED != 0 {
             reasons |= reason::INFERENCE_SKIPPED;
         }
+        // the live feed built the frame without fresh inputs (it held the last ones): no plan
+        // from it, the flagged fallback instead
+        if header.flags & flags::STALE_INPUT != 0 {
+            reasons |= reason::STALE_INPUT;
+        }
         if !already_answered {
             self.answered_frame_id = Some(header.frame_id);
         }
@@ -580,6 +585,22 @@ mod tests {
             o.reasons & (reason::STALE_INPUT | reason::DEADLINE_MISSED),
             reason::STALE_INPUT | reason::DEADLINE_MISSED
         );
+        assert!(!o.already_answered);
+    }
+
+    #[test]
+    fn a_frame_the_live_feed_flagged_stale_gets_the_flagged_fallback() {
+        let mut s = supervisor();
+        answer(&mut s, &candidates(1, T0_US), Some(&frame(1, T0_US)));
+        let mut c = candidates(2, T0_US + 100_000);
+        c.header.flags |= flags::STALE_INPUT;
+        let mut f = frame(2, T0_US + 100_000);
+        f.header.flags |= flags::STALE_INPUT;
+        let (o, out) = answer(&mut s, &c, Some(&f));
+        assert_ne!(o.status, plan_status::CANDIDATE);
+        assert_eq!(o.candidate_index, -1);
+        assert_ne!(o.reasons & reason::STALE_INPUT, 0);
+        assert_ne!(out.header.flags & flags::FALLBACK, 0);
         assert!(!o.already_answered);
     }
 

@@ -1,0 +1,220 @@
+//! The replay publisher: plays a scenario file into the live feed the way a vehicle's
+//! perception would, one EgoStatus and one ObjectList per scenario step (the ObjectList first,
+//! so a step-synchronous adapter builds each frame from its own step's objects), and takes the
+//! SafeTrajectories back. From step 0: the adapter's first `[adapter].start_step` cycles only
+//! fill its histories, as replay's first steps do, so with `live_trigger = "ego_status"` the
+//! frames (and plans) are the replayed ones bit for bit.
+
+use std::cell::Cell;
+
+use anyhow::{Context, bail};
+use ipc_link::{Ipc, IpcSettings, LoopControl, LoopExit, PlannerConfig, run_event_loop};
+use ipc_types::{
+    EgoStatus, FeatureTensors, ObjectList, PerceptionFrame, PlanCandidates, SafeTrajectory,
+    monotonic_ns,
+};
+use perception_adapter::{
+    FrameBuilderConfig, ReplayDecision, ReplayInputs, ReplayMode, ReplaySchedule,
+};
+use scenario::Scenario;
+
+/// How to play the scenario.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReplayFeedOptions {
+    /// `AsFastAsPossible`: the next step goes out once the plan of the last frame is back;
+    /// `RealTime` / `Speedup`: at the scenario's steps in wall time.
+    pub mode: ReplayMode,
+    /// Observers (a test) to wait for on PerceptionFrame and SafeTrajectory before the first
+    /// message goes out.
+    pub extra_subscribers: usize,
+    /// Play at most this many steps (from step 0).
+    pub max_steps: Option<usize>,
+}
+
+impl Default for ReplayFeedOptions {
+    fn default() -> Self {
+        Self {
+            mode: ReplayMode::AsFastAsPossible,
+            extra_subscribers: 0,
+            max_steps: None,
+        }
+    }
+}
+
+/// What a replay feed sent and got back.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ReplayFeedReport {
+    /// Steps published (one EgoStatus and one ObjectList each).
+    pub steps: u64,
+    /// Frames the adapter was to build (steps past its warm-up).
+    pub frames_expected: u64,
+    pub plans: u64,
+}
+
+/// Plays `scenario` into the live feed of the pipeline on `ipc` and hands every SafeTrajectory
+/// to `on_plan` in the order it arrives. Waits at start until the adapter (live mode) and the
+/// chain have attached; fails when a plan is missing, duplicated or out of order, or does not
+/// come within `[adapter].answer_timeout_ms`.
+pub fn run_replay_feed(
+    config: &PlannerConfig,
+    ipc_settings: &IpcSettings,
+    scenario: &Scenario,
+    options: ReplayFeedOptions,
+    mut on_plan: impl FnMut(&SafeTrajectory),
+) -> anyhow::Result<ReplayFeedReport> {
+    let mut inputs = ReplayInputs::new(scenario, FrameBuilderConfig::default())
+        .with_context(|| format!("scenario {}", scenario.id))?;
+    let ego = scenario.ego();
+    // a vehicle without localisation sends nothing: steps without the ego are skipped
+    let mut steps: Vec<usize> = (0..scenario.num_steps).filter(|&t| ego.is_valid(t)).collect();
+    if let Some(m) = options.max_steps {
+        steps.truncate(m);
+    }
+    let total = steps.len() as u64;
+    let warmup = config.adapter.start_step as u64;
+    let frames_expected = total.saturating_sub(warmup);
+
+    let ipc = Ipc::open(ipc_settings, "replay-publisher")?;
+    let names = &config.services;
+    let egos = ipc.publisher::<EgoStatus>(&names.ego_status)?;
+    let objects = ipc.publisher::<ObjectList>(&names.object_list)?;
+    let answers = ipc.subscriber::<SafeTrajectory>(&names.safe_trajectory)?;
+    answers.connect()?;
+    let extra = options.extra_subscribers;
+
+    let startup_deadline_ns =
+        monotonic_ns() + config.adapter.startup_timeout_ms.saturating_mul(1_000_000);
+    let ready = || {
+        egos.subscriber_count() >= 1
+            && objects.subscriber_count() >= 1
+            && ipc.subscriber_count::<PerceptionFrame>(&names.perception_frame) >= 2 + extra
+            && ipc.subscriber_count::<FeatureTensors>(&names.feature_tensors) >= 1
+            && ipc.subscriber_count::<PlanCandidates>(&names.plan_candidates) >= 1
+            && answers.subscriber_count() > extra
+    };
+    let mut is_ready = ready();
+    if !is_ready {
+        // start-up only: checked on a 20 ms WaitSet tick
+        let exit = run_event_loop(
+            &[&answers],
+            || Some((monotonic_ns() + 20_000_000).min(startup_deadline_ns)),
+            |_| {
+                answers.drain(|_| Ok(()))?;
+                is_ready = ready();
+                Ok(if is_ready || monotonic_ns() >= startup_deadline_ns {
+                    LoopControl::Stop
+                } else {
+                    LoopControl::Continue
+                })
+            },
+        )?;
+        if exit != LoopExit::Stopped {
+            bail!("stopped during start-up ({exit:?})");
+        }
+        if !is_ready {
+            bail!(
+                "the live pipeline did not come up within adapter.startup_timeout_ms = {} \
+                 (is `launcher run --live` running with this prefix, {}?)",
+                config.adapter.startup_timeout_ms,
+                ipc_settings.prefix
+            );
+        }
+    }
+    tracing::info!(scenario = %scenario.id, steps = total, frames_expected, "replay feed ready");
+    // attach to the adapter's ports now, so the first sends wait for a full buffer instead of
+    // dropping (a publisher only blocks on receivers it has attached)
+    egos.refresh_connections()?;
+    objects.refresh_connections()?;
+
+    let max_in_flight = match options.mode {
+        ReplayMode::AsFastAsPossible => 1,
+        _ => (ipc_settings.subscriber_buffer as u64).saturating_sub(1).max(1),
+    };
+    let mut schedule = ReplaySchedule::new(options.mode, scenario.dt_s, total, Some(max_in_flight));
+    let answer_timeout_ns = config.adapter.answer_timeout_ms.saturating_mul(1_000_000);
+    let mut published: u64 = 0;
+    let mut plans: u64 = 0;
+    let mut last_progress_ns = monotonic_ns();
+    let mut problem: Option<String> = None;
+    let next_wake_ns = Cell::new(Some(monotonic_ns()));
+    let mut ego_status = EgoStatus::default();
+
+    let exit = run_event_loop(
+        &[&answers],
+        || next_wake_ns.get(),
+        |_wake| {
+            answers.drain(|plan| {
+                let expected = plans + 1;
+                if plan.header.frame_id != expected && problem.is_none() {
+                    problem = Some(format!(
+                        "SafeTrajectory for frame {} arrived when frame {expected} was next",
+                        plan.header.frame_id
+                    ));
+                }
+                plans += 1;
+                last_progress_ns = monotonic_ns();
+                on_plan(plan);
+                Ok(())
+            })?;
+            if problem.is_some() {
+                return Ok(LoopControl::Stop);
+            }
+            loop {
+                let now = monotonic_ns();
+                // warm-up steps are done when sent: they make no frame to wait for
+                let completed = published.min(warmup) + plans;
+                match schedule.decide(now, published, completed) {
+                    ReplayDecision::Publish => {
+                        let t = steps[published as usize];
+                        let mut list = objects.loan_zeroed()?;
+                        if let Err(e) = inputs.fill(t, &mut ego_status, &mut list) {
+                            problem = Some(format!("step {t}: {e}"));
+                            return Ok(LoopControl::Stop);
+                        }
+                        list.send()?;
+                        let mut e = egos.loan_zeroed()?;
+                        *e = ego_status;
+                        e.send()?;
+                        schedule.mark_published(monotonic_ns());
+                        published += 1;
+                        last_progress_ns = monotonic_ns();
+                    }
+                    ReplayDecision::WaitUntil { deadline_ns } => {
+                        next_wake_ns.set(Some(deadline_ns));
+                        return Ok(LoopControl::Continue);
+                    }
+                    ReplayDecision::WaitForChain | ReplayDecision::Done => {
+                        if published >= total && plans >= frames_expected {
+                            return Ok(LoopControl::Stop);
+                        }
+                        let give_up_ns = last_progress_ns + answer_timeout_ns;
+                        if now >= give_up_ns {
+                            problem = Some(format!(
+                                "no SafeTrajectory for frame {} within adapter.answer_timeout_ms \
+                                 = {} (is the adapter in live mode with live_trigger = \
+                                 \"ego_status\"?)",
+                                plans + 1,
+                                config.adapter.answer_timeout_ms
+                            ));
+                            return Ok(LoopControl::Stop);
+                        }
+                        next_wake_ns.set(Some(give_up_ns));
+                        return Ok(LoopControl::Continue);
+                    }
+                }
+            }
+        },
+    )?;
+    tracing::info!(?exit, "sent {published} of {total} steps, {plans} plans back");
+    if let Some(p) = problem {
+        bail!("{p}");
+    }
+    if exit != LoopExit::Stopped {
+        bail!("stopped by a signal after {published} steps and {plans} plans");
+    }
+    Ok(ReplayFeedReport {
+        steps: published,
+        frames_expected,
+        plans,
+    })
+}

@@ -1,0 +1,99 @@
+//! Replay through the live feed: every real scenario played by the replay publisher as the
+//! vehicle's EgoStatus and ObjectList into `launcher run --live` (the adapter step-synchronous,
+//! `--live-trigger ego_status`), four real processes, real iceoryx2, real ONNX Runtime. Every
+//! frame is answered once and in order, and each SafeTrajectory is byte-identical (stamps
+//! aside) to replaying the scenario: the replay frame builder's frames run through the library
+//! path, which `loopback.rs` holds equal to replay mode through the processes.
+
+use std::path::Path;
+use std::time::Duration;
+
+use ipc_link::PlannerConfig;
+use ipc_types::{PerceptionFrame, SafeTrajectory, Zeroable};
+use launcher::{InProcessChain, ReplayFeedOptions, run_replay_feed};
+use perception_adapter::{FrameBuilder, FrameBuilderConfig};
+use process_tests::{
+    LauncherProcess, TestConfig, assert_domain_clean, bin_dir, comparable_bytes, real_scenarios,
+    replayed_steps, require_model_and_ort, unique_prefix,
+};
+
+fn live_equals_replay(scenario_path: &Path) {
+    let prefix = unique_prefix("live");
+    // a deadline this machine always meets: the comparison is about content
+    let config = TestConfig::new(&prefix, 60_000.0, "afap");
+    let planner = PlannerConfig::load(&config.path).expect("config");
+    let scenario = scenario::Scenario::load(scenario_path).expect("scenario loads");
+    let steps = replayed_steps(&scenario, planner.adapter.start_step);
+    assert!(!steps.is_empty());
+
+    let map_arg = scenario_path.display().to_string();
+    let launcher_process = LauncherProcess::start(
+        &config,
+        &["--live", "--map", &map_arg, "--live-trigger", "ego_status"],
+    );
+    let mut live_ids = Vec::new();
+    let mut live_bytes = Vec::new();
+    let report = run_replay_feed(
+        &planner,
+        &config.settings,
+        &scenario,
+        ReplayFeedOptions::default(),
+        |plan| {
+            live_ids.push(plan.header.frame_id);
+            live_bytes.push(comparable_bytes(plan));
+        },
+    )
+    .unwrap_or_else(|e| panic!("{}: replay feed: {e:#}", scenario_path.display()));
+    launcher_process.signal(libc::SIGINT);
+    let (status, output) = launcher_process.wait(Duration::from_secs(120));
+    assert!(status.success(), "launcher failed:\n{output}");
+    assert_domain_clean(&config.settings);
+    assert_eq!(report.frames_expected, steps.len() as u64);
+
+    // replay: the replay frame builder's frames through the library path
+    let mut reference = InProcessChain::new(&planner).expect("in-process chain");
+    let mut builder =
+        FrameBuilder::new(&scenario, FrameBuilderConfig::default()).expect("valid scenario");
+    let mut frame = PerceptionFrame::boxed_zeroed();
+    let mut plan = SafeTrajectory::boxed_zeroed();
+    let mut replay_bytes = Vec::new();
+    for (k, &t) in steps.iter().enumerate() {
+        builder
+            .build_logged(t, k as u64 + 1, &mut frame)
+            .expect("replay frame");
+        reference
+            .run(&frame, &mut plan)
+            .unwrap_or_else(|e| panic!("in-process path, step {t}: {e:#}"));
+        replay_bytes.push(comparable_bytes(&plan));
+    }
+
+    let expected: Vec<u64> = (1..=steps.len() as u64).collect();
+    assert_eq!(live_ids, expected, "SafeTrajectories: each once, in order");
+    let differing: Vec<u64> = live_bytes
+        .iter()
+        .zip(&replay_bytes)
+        .zip(&expected)
+        .filter(|((a, b), _)| a != b)
+        .map(|(_, id)| *id)
+        .collect();
+    assert!(
+        differing.is_empty(),
+        "{}: SafeTrajectory through the live feed differs from replay for frames {differing:?}",
+        scenario_path.display()
+    );
+    println!(
+        "{}: {} steps sent, {} plans identical to replay",
+        scenario_path.display(),
+        report.steps,
+        live_bytes.len()
+    );
+}
+
+#[test]
+fn every_real_scenario_through_the_live_feed_plans_as_replay() {
+    require_model_and_ort();
+    let _ = bin_dir();
+    for s in real_scenarios() {
+        live_equals_replay(&s);
+    }
+}
