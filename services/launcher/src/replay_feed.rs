@@ -66,7 +66,9 @@ pub fn run_replay_feed(
         .with_context(|| format!("scenario {}", scenario.id))?;
     let ego = scenario.ego();
     // a vehicle without localisation sends nothing: steps without the ego are skipped
-    let mut steps: Vec<usize> = (0..scenario.num_steps).filter(|&t| ego.is_valid(t)).collect();
+    let mut steps: Vec<usize> = (0..scenario.num_steps)
+        .filter(|&t| ego.is_valid(t))
+        .collect();
     if let Some(m) = options.max_steps {
         steps.truncate(m);
     }
@@ -128,7 +130,9 @@ pub fn run_replay_feed(
 
     let max_in_flight = match options.mode {
         ReplayMode::AsFastAsPossible => 1,
-        _ => (ipc_settings.subscriber_buffer as u64).saturating_sub(1).max(1),
+        _ => (ipc_settings.subscriber_buffer as u64)
+            .saturating_sub(1)
+            .max(1),
     };
     let mut schedule = ReplaySchedule::new(options.mode, scenario.dt_s, total, Some(max_in_flight));
     let answer_timeout_ns = config.adapter.answer_timeout_ms.saturating_mul(1_000_000);
@@ -205,7 +209,10 @@ pub fn run_replay_feed(
             }
         },
     )?;
-    tracing::info!(?exit, "sent {published} of {total} steps, {plans} plans back");
+    tracing::info!(
+        ?exit,
+        "sent {published} of {total} steps, {plans} plans back"
+    );
     if let Some(p) = problem {
         bail!("{p}");
     }

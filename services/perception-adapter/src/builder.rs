@@ -5,9 +5,9 @@ use crate::error::BuildError;
 use crate::resample::{chunks, fill_polyline};
 use ipc_types::{
     CROSSWALK_POINTS, FRAME_AGENTS, FRAME_CROSSWALKS, FRAME_LANES, FRAME_ROAD_EDGES, FRAME_STATICS,
-    FrameAgent, FrameEgo, FrameLane, FrameStatic, MapState, PerceptionFrame, Polyline, ROAD_EDGE_POINTS, T_H,
-    agent_type, contract_hash, flags, lane_kind, static_kind, traffic_light, tristate,
-    validate_perception_frame,
+    FrameAgent, FrameEgo, FrameLane, FrameStatic, MapState, PerceptionFrame, Polyline,
+    ROAD_EDGE_POINTS, T_H, agent_type, contract_hash, flags, lane_kind, static_kind, traffic_light,
+    tristate, validate_perception_frame,
 };
 use scenario::{
     Agent, AgentType, BoxGrid, Lane, LaneGraph, LaneIndex, LaneKind, Scenario, aabb_of,

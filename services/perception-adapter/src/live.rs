@@ -138,7 +138,10 @@ impl LiveMap {
     }
 
     /// A map from a scenario already in memory (tests, the simulator).
-    pub fn from_scenario(scenario: Scenario, config: FrameBuilderConfig) -> Result<Self, BuildError> {
+    pub fn from_scenario(
+        scenario: Scenario,
+        config: FrameBuilderConfig,
+    ) -> Result<Self, BuildError> {
         let prepared = PreparedMap::new(&scenario, config)?;
         Ok(Self {
             scenario,
@@ -175,7 +178,11 @@ fn read_route(path: &Path) -> Result<Vec<String>, LiveMapError> {
             Some(serde_json::Value::Array(a)) => a,
             _ => return Err(err("an object without a `route` array".into())),
         },
-        _ => return Err(err("neither an array of lane ids nor an object with `route`".into())),
+        _ => {
+            return Err(err(
+                "neither an array of lane ids nor an object with `route`".into(),
+            ));
+        }
     };
     list.iter()
         .enumerate()
@@ -256,7 +263,12 @@ struct TrackTable {
     cycle: u64,
 }
 
-fn ring_get(states: &[MapState; T_H], cycle_of: &[u64; T_H], now: u64, back: usize) -> Option<MapState> {
+fn ring_get(
+    states: &[MapState; T_H],
+    cycle_of: &[u64; T_H],
+    now: u64,
+    back: usize,
+) -> Option<MapState> {
     let k = now.checked_sub(back as u64).filter(|&k| k >= 1)?;
     let slot = (k % T_H as u64) as usize;
     (back < T_H && cycle_of[slot] == k).then(|| states[slot])
@@ -458,13 +470,8 @@ impl LiveFeed {
         let c = self.cycle;
         let slot = (c % T_H as u64) as usize;
         if self.ego_fresh {
-            self.ego_states[slot] = map_state(
-                ego.x_m,
-                ego.y_m,
-                ego.heading_rad,
-                ego.vx_mps,
-                ego.vy_mps,
-            );
+            self.ego_states[slot] =
+                map_state(ego.x_m, ego.y_m, ego.heading_rad, ego.vx_mps, ego.vy_mps);
             self.ego_cycle_of[slot] = c;
             self.cycles_without_ego = 0;
         } else {
@@ -771,8 +778,14 @@ impl<'a> ReplayInputs<'a> {
     }
 }
 
-/// The identity of a file: device, inode, size, mtime (what a rename or a rewrite changes).
-fn file_identity(path: &Path) -> Option<(u64, u64, u64, i64, i64)> {
+/// The identity of a file: device, inode, size, mtime s and ns (what a rename or a rewrite
+/// changes).
+type FileIdentity = (u64, u64, u64, i64, i64);
+
+/// The map file's identity and the route file's, `None` where a file is missing.
+type FilesIdentity = [Option<FileIdentity>; 2];
+
+fn file_identity(path: &Path) -> Option<FileIdentity> {
     let m = std::fs::metadata(path).ok()?;
     Some((m.dev(), m.ino(), m.size(), m.mtime(), m.mtime_nsec()))
 }
@@ -785,8 +798,8 @@ pub struct MapWatcher {
     map: PathBuf,
     route: Option<PathBuf>,
     config: FrameBuilderConfig,
-    serving: Option<[Option<(u64, u64, u64, i64, i64)>; 2]>,
-    candidate: Option<[Option<(u64, u64, u64, i64, i64)>; 2]>,
+    serving: Option<FilesIdentity>,
+    candidate: Option<FilesIdentity>,
     loading: Option<Receiver<Result<LiveMap, LiveMapError>>>,
 }
 
@@ -805,7 +818,7 @@ impl MapWatcher {
         w
     }
 
-    fn identity(&self) -> [Option<(u64, u64, u64, i64, i64)>; 2] {
+    fn identity(&self) -> FilesIdentity {
         [
             file_identity(&self.map),
             self.route.as_deref().and_then(file_identity),

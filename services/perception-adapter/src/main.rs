@@ -445,7 +445,11 @@ fn publish_cycle(
         Ok(CycleOutcome::NoEgoYet | CycleOutcome::WarmingUp { .. }) => {}
         Err(e) => {
             *build_errors += 1;
-            tracing::error!(stage = STAGE, build_errors = *build_errors, "frame not built: {e}");
+            tracing::error!(
+                stage = STAGE,
+                build_errors = *build_errors,
+                "frame not built: {e}"
+            );
         }
     }
     Ok(())

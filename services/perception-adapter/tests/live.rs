@@ -126,7 +126,7 @@ fn frame_of(outcome: CycleOutcome) -> (u64, bool) {
     }
 }
 
-fn agent<'f>(frame: &'f PerceptionFrame, id: u64) -> Option<&'f FrameAgent> {
+fn agent(frame: &PerceptionFrame, id: u64) -> Option<&FrameAgent> {
     frame.agents[..frame.agent_count as usize]
         .iter()
         .find(|a| a.track_id == id)
@@ -167,7 +167,8 @@ fn a_track_that_disappears_and_reappears_keeps_its_history_with_the_gap() {
 
     // gone for T_H cycles: the track is dropped and comes back with no past
     for k in 11..=(10 + T_H as u64) {
-        f.on_object_list(&objects_at(k, &[car(9, 30.0)])).expect("valid");
+        f.on_object_list(&objects_at(k, &[car(9, 30.0)]))
+            .expect("valid");
         f.on_ego_status(&ego_at(k)).expect("valid");
         f.cycle(&mut frame).expect("frame");
     }
@@ -191,20 +192,28 @@ fn no_ego_status_for_more_than_two_cycles_flags_the_frame_stale() {
     );
     let mut k = 1u64;
     let mut step = |f: &mut LiveFeed, with_ego: bool, frame: &mut PerceptionFrame| {
-        f.on_object_list(&objects_at(k, &[car(9, 30.0)])).expect("valid");
+        f.on_object_list(&objects_at(k, &[car(9, 30.0)]))
+            .expect("valid");
         if with_ego {
             f.on_ego_status(&ego_at(k)).expect("valid");
         }
         k += 1;
         let out = f.cycle(frame).expect("a frame, fresh or held");
-        (frame_of(out).1, frame.header.flags & flags::STALE_INPUT != 0)
+        (
+            frame_of(out).1,
+            frame.header.flags & flags::STALE_INPUT != 0,
+        )
     };
     assert_eq!(step(&mut f, true, &mut frame), (false, false));
     let fresh_time = frame.header.scenario_time_us;
     // one and two cycles without an EgoStatus: the last state is held, not yet stale
     assert_eq!(step(&mut f, false, &mut frame), (false, false));
     assert_eq!(step(&mut f, false, &mut frame), (false, false));
-    assert_eq!(frame.ego.history[T_H - 1].x, 1.0, "the last known state held");
+    assert_eq!(
+        frame.ego.history[T_H - 1].x,
+        1.0,
+        "the last known state held"
+    );
     // the third: stale, flagged, still published with the held state and a later time
     assert_eq!(step(&mut f, false, &mut frame), (true, true));
     assert_eq!(frame.ego.history_valid[T_H - 1], 1);
@@ -237,7 +246,8 @@ fn an_object_list_over_capacity_is_truncated_and_flagged() {
     assert_eq!(list.over_capacity, 1);
     let mut f = feed(LiveTrigger::EgoStatus, 0);
     let mut frame = PerceptionFrame::boxed_zeroed();
-    f.on_object_list(&list).expect("a full list with the flag is valid");
+    f.on_object_list(&list)
+        .expect("a full list with the flag is valid");
     f.on_ego_status(&ego_at(1)).expect("valid");
     f.cycle(&mut frame).expect("frame");
     assert_ne!(frame.header.flags & flags::TRUNCATED, 0);
@@ -261,7 +271,8 @@ fn an_object_list_over_capacity_is_truncated_and_flagged() {
 fn malformed_inputs_are_refused_with_a_reason_and_counted() {
     let mut f = feed(LiveTrigger::EgoStatus, 0);
     let mut frame = PerceptionFrame::boxed_zeroed();
-    f.on_object_list(&objects_at(1, &[car(3, 20.0)])).expect("valid");
+    f.on_object_list(&objects_at(1, &[car(3, 20.0)]))
+        .expect("valid");
     f.on_ego_status(&ego_at(1)).expect("valid");
     f.cycle(&mut frame).expect("frame");
 
@@ -279,7 +290,11 @@ fn malformed_inputs_are_refused_with_a_reason_and_counted() {
     assert!(reasons[0].contains("NaN"), "{}", reasons[0]);
     assert!(reasons[1].contains("width"), "{}", reasons[1]);
     assert!(reasons[2].contains("contract hash"), "{}", reasons[2]);
-    assert!(reasons[3].contains("does not move forward"), "{}", reasons[3]);
+    assert!(
+        reasons[3].contains("does not move forward"),
+        "{}",
+        reasons[3]
+    );
     assert_eq!(f.counters().ego_refused, 4);
 
     let mut bad_type = objects_at(2, &[car(3, 20.0)]);
@@ -306,7 +321,8 @@ fn malformed_inputs_are_refused_with_a_reason_and_counted() {
     assert_eq!(f.counters().objects_accepted, 1);
 
     // nothing refused reached the feed: the next good inputs build a clean frame
-    f.on_object_list(&objects_at(2, &[car(3, 21.0)])).expect("valid");
+    f.on_object_list(&objects_at(2, &[car(3, 21.0)]))
+        .expect("valid");
     f.on_ego_status(&ego_at(2)).expect("valid");
     let (id, stale) = frame_of(f.cycle(&mut frame).expect("frame"));
     assert_eq!((id, stale), (2, false));
