@@ -571,13 +571,21 @@ impl<'a> FrameBuilder<'a> {
 }
 
 impl BuilderCore {
+    /// Buffers sized for `agents_hint` agents and every element of the map, so that frames do
+    /// not grow them (a grid query may hold an element once per cell before it dedups: room
+    /// for a few per element).
     pub(crate) fn new(map: Arc<PreparedMap>, agents_hint: usize) -> Self {
+        let most = map
+            .lanes
+            .len()
+            .max(map.crosswalks.len())
+            .max(map.road_edges.len());
         Self {
+            picks: Vec::with_capacity(agents_hint.max(most).max(FRAME_LANES)),
+            statics: Vec::with_capacity(agents_hint),
+            near: Vec::with_capacity(4 * most + 64),
             map,
             scan_all: false,
-            picks: Vec::with_capacity(agents_hint.max(FRAME_LANES)),
-            statics: Vec::with_capacity(agents_hint),
-            near: Vec::new(),
         }
     }
 
