@@ -97,3 +97,98 @@ fn every_real_scenario_through_the_live_feed_plans_as_replay() {
         live_equals_replay(&s);
     }
 }
+
+/// The vehicle's ego feed goes silent: the adapter (timer trigger) keeps publishing, holding
+/// the last state, and after more than `stale_after_cycles` cycles flags the frames
+/// STALE_INPUT; the flag crosses the tensorizer and inference, and the safety stage answers
+/// with its flagged fallback. No timing is asserted: the test waits (bounded) for the flag.
+#[test]
+fn a_silent_ego_feed_gets_flagged_fallbacks_through_the_processes() {
+    require_model_and_ort();
+    let _ = bin_dir();
+    let prefix = unique_prefix("stale");
+    let config = TestConfig::new(&prefix, 60_000.0, "afap");
+    // no warm-up: the first cycle after the first EgoStatus makes a frame
+    let text = std::fs::read_to_string(&config.path).expect("test config");
+    std::fs::write(
+        &config.path,
+        text.replace("start_step = 19", "start_step = 0"),
+    )
+    .expect("test config");
+    let planner = PlannerConfig::load(&config.path).expect("config");
+    assert_eq!(planner.adapter.start_step, 0);
+    let scenario_path = process_tests::real_scenario("3bffdcff");
+    let scenario = scenario::Scenario::load(&scenario_path).expect("scenario loads");
+    let map_arg = scenario_path.display().to_string();
+    let launcher_process = LauncherProcess::start(
+        &config,
+        &["--live", "--map", &map_arg, "--live-trigger", "timer"],
+    );
+    // one step of inputs, then silence
+    let mut first_flags = Vec::new();
+    run_replay_feed(
+        &planner,
+        &config.settings,
+        &scenario,
+        ReplayFeedOptions {
+            max_steps: Some(1),
+            ..ReplayFeedOptions::default()
+        },
+        |plan| first_flags.push(plan.header.flags),
+    )
+    .unwrap_or_else(|e| panic!("replay feed: {e:#}"));
+    assert_eq!(first_flags.len(), 1);
+    assert_eq!(
+        first_flags[0] & ipc_types::flags::STALE_INPUT,
+        0,
+        "the frame of a fresh EgoStatus is not stale"
+    );
+
+    let mut stale: Option<Box<SafeTrajectory>> = None;
+    {
+        let ipc = ipc_link::Ipc::open(&config.settings, "observer").expect("observer node");
+        let plans = ipc
+            .subscriber::<SafeTrajectory>(&planner.services.safe_trajectory)
+            .expect("plans");
+        let give_up_ns = ipc_types::monotonic_ns() + 120_000_000_000;
+        let exit = ipc_link::run_event_loop(
+            &[&plans],
+            || Some(give_up_ns),
+            |wake| {
+                if wake.deadline_passed {
+                    return Ok(ipc_link::LoopControl::Stop);
+                }
+                plans.drain(|plan| {
+                    if stale.is_none() && plan.header.flags & ipc_types::flags::STALE_INPUT != 0 {
+                        let mut copy = SafeTrajectory::boxed_zeroed();
+                        *copy = *plan;
+                        stale = Some(copy);
+                    }
+                    Ok(())
+                })?;
+                Ok(if stale.is_some() {
+                    ipc_link::LoopControl::Stop
+                } else {
+                    ipc_link::LoopControl::Continue
+                })
+            },
+        )
+        .expect("observer loop");
+        assert_eq!(exit, ipc_link::LoopExit::Stopped);
+    }
+    launcher_process.signal(libc::SIGINT);
+    let (status, output) = launcher_process.wait(Duration::from_secs(120));
+    assert!(status.success(), "launcher failed:\n{output}");
+    assert_domain_clean(&config.settings);
+
+    let plan = stale.unwrap_or_else(|| {
+        panic!("no SafeTrajectory flagged STALE_INPUT within 120 s of the ego feed going silent:\n{output}")
+    });
+    assert_ne!(plan.header.flags & ipc_types::flags::FALLBACK, 0);
+    assert_ne!(plan.reasons & ipc_types::reason::STALE_INPUT, 0);
+    assert_eq!(plan.candidate_index, -1);
+    assert!(
+        output.contains("stale_input"),
+        "the run's summary names the reason:\n{output}"
+    );
+}
