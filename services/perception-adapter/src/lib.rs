@@ -1,6 +1,8 @@
 //! Feeds -> PerceptionFrame: the frame builder that turns a scenario at one step into what
 //! perception and localisation would report (the replay feed and the closed-loop simulator
-//! both use it), and the replay schedule (real time, N x, or as fast as the chain takes them).
+//! both use it), the replay schedule (real time, N x, or as fast as the chain takes them), and
+//! the live feed ([`LiveFeed`]): a vehicle's EgoStatus and ObjectList over a map file, with the
+//! histories kept here, into the same frame builder (`docs/vehicle.md`).
 //!
 //! ```no_run
 //! use ipc_types::prelude::*;
