@@ -473,6 +473,24 @@ warmup_runs = 2
         assert_eq!(c.adapter.start_step, 19);
         assert_eq!(c.deadline_ns(), 36_000_000);
         assert!(c.check().is_ok());
+        // the live feed's keys are optional, with the contract's defaults
+        assert_eq!(c.services.ego_status, ipc_types::EGO_STATUS_SERVICE);
+        assert_eq!(c.services.object_list, ipc_types::OBJECT_LIST_SERVICE);
+        assert_eq!(c.adapter.live_trigger, "timer");
+        assert_eq!(c.adapter.live_period_ms, 100);
+        assert_eq!(c.adapter.stale_after_cycles, 2);
+    }
+
+    #[test]
+    fn an_unknown_live_trigger_is_named() {
+        let text = GOOD.replace(
+            "mode = \"afap\"",
+            "mode = \"afap\"\nlive_trigger = \"often\"",
+        );
+        let c = PlannerConfig::parse(&text).expect("parses");
+        let (key, reason) = c.check().expect_err("unknown trigger refused");
+        assert_eq!(key, "adapter.live_trigger");
+        assert!(reason.contains("often"), "{reason}");
     }
 
     #[test]
@@ -502,6 +520,8 @@ warmup_runs = 2
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config");
         let c = PlannerConfig::load(&root.join("planner.toml")).expect("planner.toml loads");
         assert_eq!(c.pipeline.deadline_ms, 36.0);
+        assert_eq!(c.services.ego_status, "emoe/ego_status");
+        assert_eq!(c.adapter.live_trigger, "timer");
         let ice = c.ipc.iceoryx2_config().expect("iceoryx2.toml loads");
         assert_eq!(ice.global.prefix.as_bytes(), b"emoe_");
         assert!(!ice.defaults.publish_subscribe.enable_safe_overflow);
