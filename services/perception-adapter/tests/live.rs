@@ -496,3 +496,70 @@ fn every_real_scenario_played_as_inputs_gives_the_replayed_frames() {
         assert_eq!(f.counters().ego_refused + f.counters().objects_refused, 0);
     }
 }
+
+#[test]
+fn a_route_file_replaces_the_maps_route_and_an_unknown_lane_is_refused() {
+    let dir = std::env::temp_dir().join(format!("emoe-live-route-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let map_path = dir.join("map.json");
+    let mut two_lanes = map_scenario("101");
+    two_lanes.lanes.push(lane("102", 3.5));
+    write_atomically(
+        &map_path,
+        &serde_json::to_string(&two_lanes).expect("serialises"),
+    );
+    let config = FrameBuilderConfig::default();
+    let on_route = |map: LiveMap| {
+        let mut f = LiveFeed::new(
+            map,
+            LiveConfig {
+                trigger: LiveTrigger::EgoStatus,
+                warmup_cycles: 0,
+                ..LiveConfig::default()
+            },
+        );
+        let mut frame = PerceptionFrame::boxed_zeroed();
+        f.on_object_list(&objects_at(1, &[])).expect("valid");
+        f.on_ego_status(&ego_at(1)).expect("valid");
+        f.cycle(&mut frame).expect("frame");
+        let mut ids: Vec<u64> = frame.lanes[..frame.lane_count as usize]
+            .iter()
+            .filter(|l| l.on_route == 1)
+            .map(|l| l.lane_id)
+            .collect();
+        ids.sort_unstable();
+        (ids, frame.header.flags & flags::ROUTE_DERIVED != 0)
+    };
+    // no route anywhere: derived from the file's ego log, flagged
+    let derived = LiveMap::load(&map_path, None, config).expect("loads");
+    assert!(derived.route_derived());
+    assert_eq!(on_route(derived), (vec![101], true));
+    // a JSON array of lane ids
+    let route_path = dir.join("route.json");
+    write_atomically(&route_path, r#"["102"]"#);
+    let map = LiveMap::load(&map_path, Some(&route_path), config).expect("loads");
+    assert_eq!(on_route(map), (vec![102], false));
+    // a scenario-format file: its route
+    let mut other = map_scenario("101");
+    other.route = Some(vec!["101".into(), "102".into()]);
+    write_atomically(
+        &route_path,
+        &serde_json::to_string(&other).expect("serialises"),
+    );
+    let map = LiveMap::load(&map_path, Some(&route_path), config).expect("loads");
+    assert_eq!(on_route(map), (vec![101, 102], false));
+    // a lane the map does not have
+    write_atomically(&route_path, r#"["999"]"#);
+    let error = LiveMap::load(&map_path, Some(&route_path), config).expect_err("refused");
+    assert!(error.to_string().contains("route"), "{error}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn live_triggers_parse() {
+    assert_eq!("timer".parse(), Ok(LiveTrigger::Timer));
+    assert_eq!("ego_status".parse(), Ok(LiveTrigger::EgoStatus));
+    assert_eq!(" Ego-Status ".parse(), Ok(LiveTrigger::EgoStatus));
+    let e = "often".parse::<LiveTrigger>().expect_err("unknown");
+    assert!(e.to_string().contains("often"));
+}
