@@ -43,11 +43,21 @@ fn two_pipelines_with_their_own_prefixes_run_in_parallel() {
         let (config, run_file, status, output) = r.join().expect("pipeline thread");
         assert!(status.success(), "{output}");
         let records = read_run_file(&run_file).expect("run file");
-        let ids: Vec<u64> = records.iter().map(|r| r.frame_id).collect();
+        // answers only: a `late` line is candidates that came after their frame's deadline
+        // answer (kept for the timing figures), not a second answer
+        let ids: Vec<u64> = records
+            .iter()
+            .filter(|r| !r.late)
+            .map(|r| r.frame_id)
+            .collect();
         assert_eq!(
             ids,
             (1..=12).collect::<Vec<_>>(),
-            "its own 12 frames, none of the other's"
+            "its own 12 frames, none of the other's (all lines: {:?})",
+            records
+                .iter()
+                .map(|r| (r.frame_id, r.status.as_str(), r.late))
+                .collect::<Vec<_>>()
         );
         assert_domain_clean(&config.settings);
     }
