@@ -79,3 +79,19 @@ v3="$data/ds-visited-r3"
 (cd models && python -m emoe.train --out "$runs/cl3" --config configs/cpu-closed-loop-r3.json \
   --init-from "$runs/cl2/last.pt" --resume --data "$data/ds-cl" $v1 $v1 $v1 $v2 $v2 $v2 $v2 $v3 $v3 $v3 $v3 $v3 $v3)
 [ -f "$runs/cl3-final.onnx" ] || (cd models && python -m emoe.export --checkpoint "$runs/cl3/last.pt" --out "$runs/cl3-final.onnx")
+
+# Stage 4 (session 6, not released): DAgger round 4 with the stage-3 model on gen-train files
+# 538-687, then a fine-tune from cl2 with the visited states at about 35 % of the draws (r1 x4,
+# r2 x6, r3 x8, r4 x8). Top-1 46.75 on test350 and 43.53 on a fresh seed (cl2: 40.56 / 32.40),
+# worse on the five real scenarios: docs/results/closed-loop-v2/README.md.
+if [ ! -f "$data/visited-r4.jsonl" ]; then
+  files=("$data"/gen-train/*.bin)
+  target/release/dagger-collect --scenarios "${files[@]:537:150}" --model "$runs/cl3-final.onnx" --every 5 --out "$data/visited-r4.jsonl"
+fi
+[ -f "$data/ds-visited-r4/manifest.json" ] || target/release/build-dataset --out "$data/ds-visited-r4" \
+  --config models/configs/dataset-dagger.json --visited "$data/visited-r4.jsonl" "$data/gen-train"
+v4="$data/ds-visited-r4"
+(cd models && python -m emoe.train --out "$runs/cl4" --config configs/cpu-closed-loop-r3.json \
+  --init-from "$runs/cl2/last.pt" --resume --data "$data/ds-cl" $v1 $v1 $v1 $v1 $v2 $v2 $v2 $v2 $v2 $v2 \
+  $v3 $v3 $v3 $v3 $v3 $v3 $v3 $v3 $v4 $v4 $v4 $v4 $v4 $v4 $v4 $v4)
+[ -f "$runs/cl4-final.onnx" ] || (cd models && python -m emoe.export --checkpoint "$runs/cl4/last.pt" --out "$runs/cl4-final.onnx")
