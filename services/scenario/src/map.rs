@@ -318,10 +318,10 @@ impl<'a> LaneGraph<'a> {
     pub fn boundaries(&self, i: usize) -> (Vec<Point2>, Vec<Point2>) {
         let lane = &self.lanes[i];
         let given = |b: &Option<Vec<Point2>>| b.as_ref().filter(|b| b.len() >= 2).cloned();
-        let (left, right) = (given(&lane.left_boundary), given(&lane.right_boundary));
-        if let (Some(l), Some(r)) = (&left, &right) {
-            return (l.clone(), r.clone());
-        }
+        let (left, right) = match (given(&lane.left_boundary), given(&lane.right_boundary)) {
+            (Some(l), Some(r)) => return (l, r),
+            sides => sides,
+        };
         let points = &lane.centerline;
         let n = points.len();
         let mut near = Vec::new();
