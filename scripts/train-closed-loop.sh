@@ -95,3 +95,22 @@ v4="$data/ds-visited-r4"
   --init-from "$runs/cl2/last.pt" --resume --data "$data/ds-cl" $v1 $v1 $v1 $v1 $v2 $v2 $v2 $v2 $v2 $v2 \
   $v3 $v3 $v3 $v3 $v3 $v3 $v3 $v3 $v4 $v4 $v4 $v4 $v4 $v4 $v4 $v4)
 [ -f "$runs/cl4-final.onnx" ] || (cd models && python -m emoe.export --checkpoint "$runs/cl4/last.pt" --out "$runs/cl4-final.onnx")
+
+# Stage 5 (session 7): decoding along the route reference line (`reference_decode`, the
+# contract's `reference_line` input). DAgger round 5 with the stage-4 model on gen-train files
+# 688-987 (two collectors side by side), then a fine-tune from cl4 whose anchors are refitted in
+# the line's frame, with the visited states of all five rounds (r1 x4, r2 x6, r3..r5 x8).
+if [ ! -f "$data/visited-r5.jsonl" ]; then
+  files=("$data"/gen-train/*.bin)
+  target/release/dagger-collect --scenarios "${files[@]:687:150}" --model "$runs/cl4-final.onnx" --every 5 --out "$data/visited-r5a.jsonl" &
+  target/release/dagger-collect --scenarios "${files[@]:837:150}" --model "$runs/cl4-final.onnx" --every 5 --out "$data/visited-r5b.jsonl"
+  wait
+  cat "$data/visited-r5a.jsonl" "$data/visited-r5b.jsonl" > "$data/visited-r5.jsonl"
+fi
+[ -f "$data/ds-visited-r5/manifest.json" ] || target/release/build-dataset --out "$data/ds-visited-r5" \
+  --config models/configs/dataset-dagger.json --visited "$data/visited-r5.jsonl" "$data/gen-train"
+v5="$data/ds-visited-r5"
+(cd models && python -m emoe.train --out "$runs/ref1" --config configs/cpu-closed-loop-ref.json \
+  --init-from "$runs/cl4/last.pt" --init-partial --resume --data "$data/ds-cl" $v1 $v1 $v1 $v1 $v2 $v2 $v2 $v2 $v2 $v2 \
+  $v3 $v3 $v3 $v3 $v3 $v3 $v3 $v3 $v4 $v4 $v4 $v4 $v4 $v4 $v4 $v4 $v5 $v5 $v5 $v5 $v5 $v5 $v5 $v5)
+[ -f "$runs/ref1-final.onnx" ] || (cd models && python -m emoe.export --checkpoint "$runs/ref1/last.pt" --out "$runs/ref1-final.onnx")

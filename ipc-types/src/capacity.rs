@@ -12,6 +12,13 @@ pub const N_S: usize = 16;
 pub const N_M: usize = 96;
 /// Points per polyline, resampled by arc length.
 pub const L_P: usize = 20;
+/// Points of the route reference line in the model's input, `REF_SPACING_M` apart by arc length.
+pub const N_R: usize = 100;
+/// Arc-length spacing of the reference line's points, metres.
+pub const REF_SPACING_M: f64 = 2.0;
+/// Index of the reference line's point at the ego's projection onto it: the line starts
+/// `REF_ORIGIN_INDEX * REF_SPACING_M` metres behind the ego.
+pub const REF_ORIGIN_INDEX: usize = 5;
 /// Anchors / trajectory modes.
 pub const K_A: usize = 24;
 /// Scene types, in the paper's order (see [`crate::channels::SCENE_NAMES`]).

@@ -179,6 +179,34 @@ pub const MAP_POINT_CHANNELS: [Channel; 8] = [
 /// Number of per-point map channels.
 pub const MAP_POINT_CH: usize = MAP_POINT_CHANNELS.len();
 
+/// `FeatureTensors::reference_line[r][c]`: the route reference line, resampled by arc length
+/// (`REF_SPACING_M` apart, the ego's projection at `REF_ORIGIN_INDEX`).
+///
+/// | # | name | meaning | unit | frame |
+/// |---|------|---------|------|-------|
+/// | 0 | x | point x | m | ego |
+/// | 1 | y | point y | m | ego |
+/// | 2 | cos_d | cosine of the line's direction at the point | - | ego |
+/// | 3 | sin_d | sine of the line's direction at the point | - | ego |
+pub const REF_POINT_CHANNELS: [Channel; 4] = [
+    ch("x", "point x", "m", "ego"),
+    ch("y", "point y", "m", "ego"),
+    ch(
+        "cos_d",
+        "cosine of the line's direction at the point",
+        "-",
+        "ego",
+    ),
+    ch(
+        "sin_d",
+        "sine of the line's direction at the point",
+        "-",
+        "ego",
+    ),
+];
+/// Number of reference-line channels.
+pub const REF_CH: usize = REF_POINT_CHANNELS.len();
+
 /// `FeatureTensors::map_attrs[m][c]`: per-polyline attributes.
 ///
 /// | # | name | meaning | unit | frame |

@@ -64,6 +64,13 @@ pub fn model_inputs() -> Vec<TensorSpec> {
             Some("map_attr"),
         ),
         spec("map_mask", "uint8", &[N_M], None),
+        spec(
+            "reference_line",
+            "float32",
+            &[N_R, REF_CH],
+            Some("reference"),
+        ),
+        spec("reference_mask", "uint8", &[N_R], None),
     ]
 }
 
@@ -98,9 +105,14 @@ fn description_without_hash() -> Value {
             "history_order": "t = 0 oldest, t = T_H - 1 current",
         },
         "dt_s": DT_S,
+        "reference_line": {
+            "spacing_m": REF_SPACING_M,
+            "origin_index": REF_ORIGIN_INDEX,
+            "meaning": "the route's centreline by arc length from origin_index * spacing_m behind the ego's projection onto it; continued straight where no lane is (reference_mask 0)",
+        },
         "capacities": {
             "T_H": T_H, "T_F": T_F, "N_A": N_A, "N_S": N_S, "N_M": N_M, "L_P": L_P,
-            "K_A": K_A, "N_SCENE": N_SCENE,
+            "K_A": K_A, "N_SCENE": N_SCENE, "N_R": N_R,
             "FRAME_AGENTS": FRAME_AGENTS, "FRAME_STATICS": FRAME_STATICS, "FRAME_LANES": FRAME_LANES,
             "LANE_POINTS": LANE_POINTS, "FRAME_CROSSWALKS": FRAME_CROSSWALKS,
             "CROSSWALK_POINTS": CROSSWALK_POINTS, "FRAME_ROAD_EDGES": FRAME_ROAD_EDGES,
@@ -108,7 +120,7 @@ fn description_without_hash() -> Value {
         },
         "channels": {
             "ego": EGO_CHANNELS, "agent": AGENT_CHANNELS, "static": STATIC_CHANNELS,
-            "map_point": MAP_POINT_CHANNELS, "map_attr": MAP_ATTR_CHANNELS,
+            "map_point": MAP_POINT_CHANNELS, "map_attr": MAP_ATTR_CHANNELS, "reference": REF_POINT_CHANNELS,
             "traj": TRAJ_CHANNELS, "model_traj": MODEL_TRAJ_CHANNELS, "prediction": PRED_CHANNELS,
         },
         "ego_dropout_channels": EGO_DROPOUT_CHANNELS,
@@ -226,6 +238,8 @@ mod tests {
             ("map_points_mask", size_of_val(&f.map_points_mask)),
             ("map_attrs", size_of_val(&f.map_attrs) / 4),
             ("map_mask", size_of_val(&f.map_mask)),
+            ("reference_line", size_of_val(&f.reference_line) / 4),
+            ("reference_mask", size_of_val(&f.reference_mask)),
         ];
         let inputs = model_inputs();
         assert_eq!(inputs.len(), sizes.len());

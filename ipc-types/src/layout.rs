@@ -117,6 +117,7 @@ pub fn layouts() -> Vec<StructLayout> {
             static_objects: "f32", [N_S, STATIC_CH]; static_mask: "u8", [N_S];
             map_points: "f32", [N_M, L_P, MAP_POINT_CH]; map_points_mask: "u8", [N_M, L_P];
             map_attrs: "f32", [N_M, MAP_ATTR_CH]; map_mask: "u8", [N_M];
+            reference_line: "f32", [N_R, REF_CH]; reference_mask: "u8", [N_R];
         }),
         layout!(PlanCandidates, "PlanCandidates", {
             header: "Header", []; map_from_ego: "f64", [3]; candidate_count: "u32", [];

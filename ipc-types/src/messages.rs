@@ -8,7 +8,9 @@
 //! [`zeroed_in_place`](crate::zeroed_in_place)), never on the stack: they are hundreds of KiB.
 
 use crate::capacity::*;
-use crate::channels::{AGENT_CH, EGO_CH, MAP_ATTR_CH, MAP_POINT_CH, PRED_CH, STATIC_CH, TRAJ_CH};
+use crate::channels::{
+    AGENT_CH, EGO_CH, MAP_ATTR_CH, MAP_POINT_CH, PRED_CH, REF_CH, STATIC_CH, TRAJ_CH,
+};
 use iceoryx2_bb_derive_macros::ZeroCopySend;
 use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 
@@ -329,6 +331,25 @@ pub struct FeatureTensors {
     pub map_points_mask: [[u8; L_P]; N_M],
     pub map_attrs: [[f32; MAP_ATTR_CH]; N_M],
     pub map_mask: [u8; N_M],
+    /// The route's reference line from `REF_ORIGIN_INDEX * REF_SPACING_M` behind the ego's
+    /// projection onto it, channels [`crate::channels::REF_POINT_CHANNELS`]. Every point is
+    /// geometry the model may decode along; where the lanes end it continues straight.
+    pub reference_line: [[f32; REF_CH]; N_R],
+    /// 1 where the reference point lies on a lane of the frame, 0 where the line was continued
+    /// straight (behind the ego, past the last lane, or no lane near the ego at all).
+    pub reference_mask: [u8; N_R],
+}
+
+impl FeatureTensors {
+    /// Writes the reference line of a frame with no lane near the ego: straight ahead along the
+    /// ego's heading (the x axis), `reference_mask` all 0.
+    pub fn set_straight_reference(&mut self) {
+        for (r, point) in self.reference_line.iter_mut().enumerate() {
+            let x = (r as f64 - REF_ORIGIN_INDEX as f64) * REF_SPACING_M;
+            *point = [x as f32, 0.0, 1.0, 0.0];
+        }
+        self.reference_mask = [0; N_R];
+    }
 }
 
 /// The network's output for one frame: all K_A candidates in the ego frame.

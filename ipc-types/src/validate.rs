@@ -257,6 +257,34 @@ pub fn validate_feature_tensors(f: &FeatureTensors, previous: Option<&Header>) -
     mask_all("static_mask", &f.static_mask)?;
     mask_all("map_points_mask", f.map_points_mask.as_flattened())?;
     mask_all("map_mask", &f.map_mask)?;
+    finite_all("reference_line", f.reference_line.as_flattened())?;
+    mask_all("reference_mask", &f.reference_mask)?;
+    // the decoder walks along the line: its direction must be a unit vector and its points no
+    // farther apart than the arc-length spacing (a chord is never longer than its arc; it is
+    // shorter where the line turns), or a plan decoded along it lands somewhere else
+    for r in &f.reference_line {
+        let norm = r[2].hypot(r[3]);
+        if (norm - 1.0).abs() > 1e-3 {
+            return Err(ValidationError::OutOfRange {
+                field: "reference_line direction norm",
+                value: norm,
+                min: 0.999,
+                max: 1.001,
+            });
+        }
+    }
+    let spacing = REF_SPACING_M as f32;
+    for w in f.reference_line.windows(2) {
+        let step = (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]);
+        if !(0.0..=1.01 * spacing).contains(&step) {
+            return Err(ValidationError::OutOfRange {
+                field: "reference_line spacing",
+                value: step,
+                min: 0.0,
+                max: 1.01 * spacing,
+            });
+        }
+    }
     for (i, m) in f.agents_mask.iter().enumerate() {
         let any = m.contains(&1);
         if any != (i < f.agent_count as usize) {

@@ -53,6 +53,11 @@ class ModelConfig:
     # heading, speed at 1, 2, ..., 8 s; no gradient into the trajectory): which mode fits is a
     # question of where and how fast it goes, which the query alone encodes only indirectly
     score_trajectory_features: bool = False
+    # decode every mode along the route reference line (``reference_line`` input, see
+    # ``reference.py``): the head regresses progress along the line, offset beside it and the
+    # heading change, so a mode with zero offset follows the lane through curves and junctions;
+    # needs trajectory_basis_degree > 0. False: the modes are curves in the ego frame
+    reference_decode: bool = False
     # the contract's sizes: None means "take the contract's value"; a value must agree with it
     history_steps: int | None = None  # T_H
     future_steps: int | None = None  # T_F
@@ -114,7 +119,9 @@ class ModelConfig:
             v = getattr(cfg, name)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not 0.0 <= v <= 1.0:
                 raise ConfigError(f"config {name} must be in [0, 1], got {v!r}")
-        for name in ("use_emoe", "use_scene_query", "use_interaction", "score_trajectory_features"):
+        if cfg.reference_decode is True and not cfg.trajectory_basis_degree:
+            raise ConfigError("config reference_decode needs trajectory_basis_degree > 0 (the curve head decodes along the line)")
+        for name in ("use_emoe", "use_scene_query", "use_interaction", "score_trajectory_features", "reference_decode"):
             if not isinstance(getattr(cfg, name), bool):
                 raise ConfigError(f"config {name} must be true or false, got {getattr(cfg, name)!r}")
         kept = set(range(c.num_channels("ego"))) - set(c.ego_dropout_channels)

@@ -239,11 +239,12 @@ def _targets_from_small(small: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     }
 
 
-def kmeans_anchors(ds: ShardDataset, k: int | None = None, iters: int = 50, seed: int = 0) -> np.ndarray:
+def kmeans_anchors(ds: ShardDataset, k: int | None = None, iters: int = 50, seed: int = 0, frenet: bool = False) -> np.ndarray:
     """G [N_SCENE, K_A, 2]: per scene type, k-means of the ground-truth ego endpoints (the last
     valid future step) over the split (paper section III-D). A scene with fewer samples than K_A
     keeps its points plus a deterministic spread around their mean; a scene with none gets a
-    straight-ahead fan so the buffer is always finite."""
+    straight-ahead fan so the buffer is always finite. With ``frenet`` the endpoints are taken
+    as (progress along, offset beside) each sample's reference line (``reference_decode``)."""
     c = ds.contract
     n_scene, k = c.cap("N_SCENE"), k or c.cap("K_A")
     rng = np.random.default_rng(seed)
@@ -252,6 +253,11 @@ def kmeans_anchors(ds: ShardDataset, k: int | None = None, iters: int = 50, seed
     has = mask.any(axis=1)
     last = np.where(has, mask.shape[1] - 1 - np.argmax(mask[:, ::-1], axis=1), 0)
     ends[:] = fut[np.arange(len(ds)), last, :2]
+    if frenet:
+        from .reference import reference_geometry, to_frenet_np
+
+        spacing, origin = reference_geometry(c)
+        ends[:] = to_frenet_np(ds.data["reference_line"], ends, spacing, origin)
     out = np.zeros((n_scene, k, 2), dtype=np.float32)
     fan = np.stack([np.linspace(5, 60, k), np.zeros(k)], axis=1)
     for s in range(n_scene):

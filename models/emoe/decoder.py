@@ -25,7 +25,9 @@ import math
 import torch
 from torch import Tensor, nn
 
+from . import reference as refline
 from .config import ModelConfig
+from .contract import Contract
 from .layers import FourierEmbedding, Mlp, MultiHeadAttention
 
 # turn of each scene's typical path (rad, counter-clockwise) for the placeholder anchors
@@ -201,9 +203,11 @@ class PlanningDecoder(nn.Module):
     of (x, y, cos h, sin h, v) (the contract's ``model_traj`` table) and a score."""
 
     def __init__(self, cfg: ModelConfig, scenes: list[str], traj_channels: int, cos_index: int,
-                 xy_index: int = 0, v_index: int | None = None, dt_s: float = 0.1):
+                 xy_index: int = 0, v_index: int | None = None, dt_s: float = 0.1, contract: Contract | None = None):
         super().__init__()
         self.cfg = cfg
+        self.reference_decode = bool(cfg.reference_decode)
+        self.ref_spacing_m, self.ref_origin = refline.reference_geometry(contract) if self.reference_decode else (2.0, 0)
         d = cfg.d_model
         self.traj_channels = traj_channels
         self.cos_index = cos_index
@@ -240,15 +244,40 @@ class PlanningDecoder(nn.Module):
             q = q + self.anchor_embed(self.anchors.index_select(0, scene))
         return q
 
-    def forward(self, memory: Tensor, memory_mask: Tensor, scene: Tensor, start_velocity: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:
+    def forward(self, memory: Tensor, memory_mask: Tensor, scene: Tensor, start_velocity: Tensor | None = None,
+                reference: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:
         """``start_velocity [B, 2]``: the ego's current (vx, vy) in its frame, m/s; the curve head
-        (``trajectory_basis_degree > 0``) starts every mode with it; the per-step head ignores it."""
+        (``trajectory_basis_degree > 0``) starts every mode with it; the per-step head ignores it.
+        ``reference [B, N_R, 4]``: the route reference line; given (with ``reference_decode``),
+        the curves are regressed in its Frenet frame and mapped back (``reference.py``)."""
         q = self.mode_queries(scene)
         for layer in self.layers:
             q = layer(q, memory, memory_mask, scene)
         q = self.norm(q)
         b, k, _ = q.shape
-        if self.curve is not None:
+        if self.curve is not None and reference is not None:
+            u0, w0, t0 = refline.origin_frame(reference, self.ref_origin)
+            c0, s0 = t0[:, 0], t0[:, 1]
+            v0 = None
+            if start_velocity is not None:
+                # the current velocity in the line's frame at the ego: rotated by minus its direction
+                v_line = refline.rotate(start_velocity, c0, -s0)
+                v0 = v_line.unsqueeze(1).expand(b, k, 2)
+            uwa, vel = self.curve(q, v0)  # [B, K, T, 3] (u, w, heading change), [B, K, T, 2]
+            u = uwa[..., 0] + u0[:, None, None]
+            w = uwa[..., 1] + w0[:, None, None]
+            xy, d = refline.decode(reference, u, w, self.ref_spacing_m, self.ref_origin)
+            # heading = change since now + (line direction there - line direction at the ego)
+            rel = refline.rotate(d, c0[:, None, None], -s0[:, None, None])  # [B, K, T, 2]
+            a = uwa[..., 2]
+            ca, sa = a.cos(), a.sin()
+            cos_h = ca * rel[..., 0] - sa * rel[..., 1]
+            sin_h = sa * rel[..., 0] + ca * rel[..., 1]
+            speed = torch.sqrt((vel * vel).sum(-1, keepdim=True) + 1e-6)
+            ch = {self.xy_index: xy[..., 0:1], self.xy_index + 1: xy[..., 1:2], self.cos_index: cos_h.unsqueeze(-1),
+                  self.cos_index + 1: sin_h.unsqueeze(-1), self.v_index: speed}
+            traj = torch.cat([ch[i] for i in range(self.traj_channels)], dim=-1)
+        elif self.curve is not None:
             v0 = None if start_velocity is None else start_velocity.unsqueeze(1).expand(b, k, 2)
             xya, vel = self.curve(q, v0)  # [B, K, T, 3] (x, y, angle), [B, K, T, 2]
             speed = torch.sqrt((vel * vel).sum(-1, keepdim=True) + 1e-6)

@@ -127,9 +127,29 @@ def _to_onnx(model: EMoEPlanner, contract: Contract) -> onnx.ModelProto:
         dims.add().dim_param = "batch"
         for n in spec.shape:
             dims.add().dim_value = n
+    _declare_unused_inputs(proto, contract)
     for inp in proto.graph.input:
         inp.type.tensor_type.shape.dim[0].dim_param = "batch"
     return proto
+
+
+def _declare_unused_inputs(proto: onnx.ModelProto, contract: Contract) -> None:
+    """The tracer drops inputs no node reads (the reference line of a model that decodes in the
+    ego frame); declare them again, in the contract's order, so every model file takes exactly
+    the contract's inputs and the runtime binds them all."""
+    present = {i.name: i for i in proto.graph.input}
+    if all(s.name in present for s in contract.model_inputs):
+        return
+    elem = {"float32": onnx.TensorProto.FLOAT, "uint8": onnx.TensorProto.UINT8}
+    ordered = []
+    for s in contract.model_inputs:
+        if s.name in present:
+            ordered.append(present[s.name])
+        else:
+            ordered.append(onnx.helper.make_tensor_value_info(s.name, elem[s.dtype], ["batch", *s.shape]))
+    extra = [i for i in proto.graph.input if i.name not in {s.name for s in contract.model_inputs}]
+    del proto.graph.input[:]
+    proto.graph.input.extend(ordered + extra)
 
 
 def _check_interface(proto: onnx.ModelProto, contract: Contract) -> None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
+from . import reference as refline
 from .config import ModelConfig
 from .contract import Contract, load_contract
 from .decoder import PlanningDecoder, PredictionDecoder
@@ -28,6 +29,8 @@ INPUT_NAMES = (
     "map_points_mask",
     "map_attrs",
     "map_mask",
+    "reference_line",
+    "reference_mask",
 )
 OUTPUT_NAMES = ("trajectories", "probabilities", "scene_probabilities", "predictions")
 
@@ -60,7 +63,7 @@ class EMoEPlanner(nn.Module):
         self.router = SceneRouter(cfg)
         self.planner = PlanningDecoder(
             cfg, c.scenes, c.num_channels("model_traj"), c.channel("model_traj", "cos_h"),
-            c.channel("model_traj", "x"), c.channel("model_traj", "v"), c.dt_s,
+            c.channel("model_traj", "x"), c.channel("model_traj", "v"), c.dt_s, c,
         )
         self.predictor = PredictionDecoder(
             cfg, c.num_channels("prediction"), c.channel("prediction", "x"), c.channel("prediction", "cos_h"), c.dt_s
@@ -97,6 +100,8 @@ class EMoEPlanner(nn.Module):
         map_points_mask: Tensor,
         map_attrs: Tensor,
         map_mask: Tensor,
+        reference_line: Tensor | None = None,
+        reference_mask: Tensor | None = None,
         scene_label: Tensor | None = None,
     ) -> dict[str, Tensor]:
         """All tensors batch-first as in the contract. ``scene_label [B]`` (training): route by
@@ -128,7 +133,10 @@ class EMoEPlanner(nn.Module):
         scene = choose_scene(scene_logits, scene_label, self.cfg.router_mix_prob, self.training)
         # the raw current velocity (never state-dropped): the curve head starts every mode with it
         vx = self.contract.channel("ego", "vx")
-        traj, mode_logits, ego_q = self.planner(enc, valid, scene, ego_state[:, vx : vx + 2])
+        if self.cfg.reference_decode and reference_line is None:
+            raise ValueError("this model decodes along the reference line: pass reference_line")
+        ref = reference_line if self.cfg.reference_decode else None
+        traj, mode_logits, ego_q = self.planner(enc, valid, scene, ego_state[:, vx : vx + 2], ref)
         n_a = self.cfg.num_agents
         pred = self.predictor(enc[:, 1 : 1 + n_a], agent_pose, a_valid, ego_q)
         return {
@@ -139,19 +147,33 @@ class EMoEPlanner(nn.Module):
             "mode_logits": mode_logits,
             "scene_logits": scene_logits,
             "scene_index": scene,
-            "mode_anchors": self.planner.anchors.index_select(0, scene),  # [B, K, 2]
+            "mode_anchors": self.mode_anchors(scene, ref),  # [B, K, 2]
         }
+
+    def mode_anchors(self, scene: Tensor, reference: Tensor | None) -> Tensor:
+        """The routed scene's anchors as ego-frame endpoints ``[B, K, 2]``. With
+        ``reference_decode`` G holds (progress along, offset beside) the reference line and each
+        anchor is placed along the sample's own line."""
+        g = self.planner.anchors.index_select(0, scene)
+        if reference is None:
+            return g
+        xy, _ = refline.decode(reference, g[..., 0], g[..., 1], self.planner.ref_spacing_m, self.planner.ref_origin)
+        return xy
 
 
 class ExportWrapper(nn.Module):
-    """The contract's interface for ONNX: nine inputs in order, four outputs in order."""
+    """The contract's interface for ONNX: the eleven inputs in order, four outputs in order. A
+    model that does not decode along the reference line still takes it (and its mask), so every
+    model file has the contract's inputs."""
 
     def __init__(self, model: EMoEPlanner):
         super().__init__()
         self.model = model
 
-    def forward(self, ego_state, agents, agents_mask, static_objects, static_mask, map_points, map_points_mask, map_attrs, map_mask):
-        out = self.model(ego_state, agents, agents_mask, static_objects, static_mask, map_points, map_points_mask, map_attrs, map_mask)
+    def forward(self, ego_state, agents, agents_mask, static_objects, static_mask, map_points, map_points_mask, map_attrs, map_mask,
+                reference_line, reference_mask):
+        out = self.model(ego_state, agents, agents_mask, static_objects, static_mask, map_points, map_points_mask, map_attrs, map_mask,
+                         reference_line, reference_mask)
         return tuple(out[n] for n in OUTPUT_NAMES)
 
 

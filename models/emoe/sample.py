@@ -19,7 +19,9 @@ def random_inputs(batch: int = 1, seed: int = 0, contract: Contract | None = Non
     out: dict[str, np.ndarray] = {}
     for spec in c.model_inputs:
         shape = (batch, *spec.shape)
-        if spec.dtype == "float32":
+        if spec.name == "reference_line":
+            out[spec.name] = np.zeros(shape, dtype=np.float32)  # drawn below on its own stream
+        elif spec.dtype == "float32":
             out[spec.name] = (rng.normal(size=shape) * 3.0).astype(np.float32)
         elif spec.dtype == "uint8":
             out[spec.name] = np.zeros(shape, dtype=np.uint8)
@@ -38,6 +40,27 @@ def random_inputs(batch: int = 1, seed: int = 0, contract: Contract | None = Non
         out["map_mask"][b, :nm] = 1
         for m in range(nm):
             out["map_points_mask"][b, m, : int(rng.integers(2, l_p + 1))] = 1
+    # the reference line: a gentle arc by arc length through a point near the ego
+    if "reference_line" in out:
+        spacing, origin = float(c.raw["reference_line"]["spacing_m"]), int(c.raw["reference_line"]["origin_index"])
+        n_r = c.cap("N_R")
+        rng_ref = np.random.default_rng([seed, 1])  # its own stream: the other inputs stay as they were
+        for b in range(batch):
+            kappa, h0 = rng_ref.uniform(-0.02, 0.02), rng_ref.uniform(-0.2, 0.2)
+            s = (np.arange(n_r) - origin) * spacing
+            h = h0 + kappa * s
+            # integrate the heading exactly per step (chords of the arc), from the foot point
+            x, y = np.zeros(n_r), np.zeros(n_r)
+            off = rng_ref.uniform(-2.0, 2.0)
+            x[origin], y[origin] = -off * np.sin(h0), off * np.cos(h0)
+            for r in range(origin + 1, n_r):
+                hm = 0.5 * (h[r - 1] + h[r])
+                x[r], y[r] = x[r - 1] + spacing * np.cos(hm), y[r - 1] + spacing * np.sin(hm)
+            for r in range(origin - 1, -1, -1):
+                hm = 0.5 * (h[r + 1] + h[r])
+                x[r], y[r] = x[r + 1] - spacing * np.cos(hm), y[r + 1] - spacing * np.sin(hm)
+            out["reference_line"][b] = np.stack([x, y, np.cos(h), np.sin(h)], axis=-1).astype(np.float32)
+            out["reference_mask"][b, origin:] = 1
     # headings as unit vectors where a table has cos/sin pairs
     for name, table, cs in (("agents", "agent", ("cos_h", "sin_h")), ("static_objects", "static", ("cos_h", "sin_h")), ("map_points", "map_point", ("cos_d", "sin_d"))):
         ang = rng.uniform(-np.pi, np.pi, size=out[name].shape[:-1]).astype(np.float32)

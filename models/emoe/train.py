@@ -266,9 +266,13 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
             (out_dir / "init_from.txt").write_text(str(Path(args.init_from).resolve()) + "\n")
             if fresh:
                 (out_dir / "init_fresh.txt").write_text("\n".join(fresh) + "\n")
+            if init.get("config", {}).get("model", {}).get("reference_decode", False) != cfg.model.reference_decode:
+                # the other run's G is in the other frame (ego vs reference line): fit it anew
+                model.set_anchors(torch.from_numpy(kmeans_anchors(train_ds, seed=tc.seed, frenet=cfg.model.reference_decode)))
+                print("anchors refitted: the initial run decodes in another frame", flush=True)
             _write_anchors(out_dir, model.anchors.detach().cpu().numpy(), contract, train_ds)
     else:
-        anchors = kmeans_anchors(train_ds, seed=tc.seed)
+        anchors = kmeans_anchors(train_ds, seed=tc.seed, frenet=cfg.model.reference_decode)
         model.set_anchors(torch.from_numpy(anchors))
         if rank == 0:
             _write_anchors(out_dir, anchors, contract, train_ds)

@@ -21,6 +21,9 @@ pub fn golden_features() -> Box<FeatureTensors> {
     f.map_points_mask[0] = [1; L_P];
     // a vehicle lane on the route, 13.9 m/s limit, not in a junction, no traffic light
     f.map_attrs[0] = [1.0, 0.0, 0.0, 0.0, 1.0, 13.9, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0];
+    // the route's reference line runs along that lane
+    f.set_straight_reference();
+    f.reference_mask = [1; N_R];
     f
 }
 

@@ -528,7 +528,7 @@ impl Model {
 
 /// Tensor views over the input arrays of `features`, in the contract's input order, each with a
 /// batch axis of 1. ONNX Runtime reads the fields in place: no copy.
-fn input_views(features: &FeatureTensors) -> Result<[SessionInputValue<'_>; 9], ort::Error> {
+fn input_views(features: &FeatureTensors) -> Result<[SessionInputValue<'_>; 11], ort::Error> {
     Ok(ort::inputs![
         TensorRef::from_array_view(([1usize, EGO_CH], &features.ego_state[..]))?,
         TensorRef::from_array_view((
@@ -551,6 +551,11 @@ fn input_views(features: &FeatureTensors) -> Result<[SessionInputValue<'_>; 9], 
             features.map_attrs.as_flattened()
         ))?,
         TensorRef::from_array_view(([1usize, N_M], &features.map_mask[..]))?,
+        TensorRef::from_array_view((
+            [1usize, N_R, REF_CH],
+            features.reference_line.as_flattened()
+        ))?,
+        TensorRef::from_array_view(([1usize, N_R], &features.reference_mask[..]))?,
     ])
 }
 
@@ -648,7 +653,7 @@ mod tests {
         crate::init_runtime(Some(Path::new(&lib))).expect("ONNX Runtime loads");
         let f = golden_features();
         let views = input_views(&f).expect("views");
-        let fields: [*const u8; 9] = [
+        let fields: [*const u8; 11] = [
             f.ego_state.as_ptr().cast(),
             f.agents.as_ptr().cast(),
             f.agents_mask.as_ptr().cast(),
@@ -658,6 +663,8 @@ mod tests {
             f.map_points_mask.as_ptr().cast(),
             f.map_attrs.as_ptr().cast(),
             f.map_mask.as_ptr().cast(),
+            f.reference_line.as_ptr().cast(),
+            f.reference_mask.as_ptr().cast(),
         ];
         for (i, (view, field)) in views.iter().zip(fields).enumerate() {
             let data: *const u8 = match view.try_extract_tensor::<f32>() {

@@ -566,6 +566,8 @@ pub fn sample_tensor_specs() -> Vec<(&'static str, Dtype, Vec<usize>)> {
         ("map_points_mask", Dtype::U8, vec![N_M, L_P]),
         ("map_attrs", Dtype::F32, vec![N_M, MAP_ATTR_CH]),
         ("map_mask", Dtype::U8, vec![N_M]),
+        ("reference_line", Dtype::F32, vec![N_R, REF_CH]),
+        ("reference_mask", Dtype::U8, vec![N_R]),
         ("map_from_ego", Dtype::F64, vec![3]),
         ("agent_track_ids", Dtype::U64, vec![N_A]),
         ("header_flags", Dtype::U32, vec![]),
@@ -601,6 +603,8 @@ fn append(name: &str, s: &Sample, scenario_index: i32, buf: &mut Vec<u8>) {
         "map_points_mask" => buf.extend_from_slice(f.map_points_mask.as_flattened()),
         "map_attrs" => put_f32(buf, f.map_attrs.as_flattened()),
         "map_mask" => buf.extend_from_slice(&f.map_mask),
+        "reference_line" => put_f32(buf, f.reference_line.as_flattened()),
+        "reference_mask" => buf.extend_from_slice(&f.reference_mask),
         "map_from_ego" => f
             .map_from_ego
             .iter()

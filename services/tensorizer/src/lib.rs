@@ -26,6 +26,7 @@ mod error;
 mod frames;
 mod future;
 mod polyline;
+pub mod reference;
 mod tensorize;
 
 pub use config::{ConfigError, TensorizerConfig};

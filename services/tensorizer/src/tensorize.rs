@@ -6,6 +6,7 @@ use crate::frames::{map_from_ego_pose, to_ego_frame};
 use crate::polyline::{
     P2, SegmentIndex, cumulative_length, distance_to_origin, resample, window_in_disc,
 };
+use crate::reference::ReferenceBuilder;
 use ipc_types::{
     FRAME_AGENTS, FRAME_CROSSWALKS, FRAME_LANES, FRAME_STATICS, FeatureTensors, L_P, LANE_POINTS,
     N_A, N_M, N_S, PerceptionFrame, T_H, agent_type, flags, lane_kind, static_kind, traffic_light,
@@ -31,6 +32,8 @@ pub struct TensorizeStats {
     pub crosswalks_kept: u32,
     /// Something in range did not fit its capacity (agents, statics or polylines).
     pub truncated: bool,
+    /// Lanes chained into the reference line (0: straight ahead, no lane near the ego).
+    pub reference_lanes: u32,
 }
 
 /// A selection candidate; the derived order is the selection order. Every key ends with the
@@ -94,6 +97,7 @@ impl Scratch {
 pub struct Tensorizer {
     config: TensorizerConfig,
     scratch: Scratch,
+    reference: ReferenceBuilder,
 }
 
 /// Writes `points` (map frame, f32) in the ego frame into `out`; `close` repeats the first point
@@ -128,6 +132,7 @@ impl Tensorizer {
         Self {
             config,
             scratch: Scratch::new(),
+            reference: ReferenceBuilder::new(),
         }
     }
 
@@ -197,6 +202,7 @@ impl Tensorizer {
         self.fill_agents(frame, &ego_from_map, out, &mut stats);
         self.fill_statics(frame, &ego_from_map, out, &mut stats);
         self.fill_map(frame, &ego_from_map, out, &mut stats);
+        stats.reference_lanes = self.reference.build(frame, &ego_from_map, out).lanes;
         stats
     }
 
@@ -489,11 +495,13 @@ fn lane_attrs(lane: &ipc_types::FrameLane) -> [f32; ipc_types::MAP_ATTR_CH] {
     a
 }
 
-/// Zeroes every byte of `out` and copies the frame's header.
+/// Zeroes every byte of `out`, copies the frame's header and writes the straight reference line
+/// (so a refused frame leaves an empty but valid output).
 fn clear(out: &mut FeatureTensors, frame: &PerceptionFrame) {
     // SAFETY: FeatureTensors is repr(C) plain data (integers, floats, arrays of them) for which
     // all-zero bytes are a valid value (ipc_types::Zeroable); writing bytes also clears the
     // implicit padding, which field assignments would leave as it was.
     unsafe { core::ptr::write_bytes(out as *mut FeatureTensors, 0, 1) };
     out.header = frame.header;
+    out.set_straight_reference();
 }

@@ -1,0 +1,93 @@
+"""Decoding along the route reference line (``emoe/reference.py``, ``reference_decode``)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import onnxruntime as ort
+import torch
+
+from emoe import reference as refline
+from emoe.export import export_model
+from emoe.model import OUTPUT_NAMES, build_model
+from emoe.sample import as_torch, random_inputs
+
+
+def _arc(kappa: float, h0: float, off: float, spacing: float, origin: int, n: int) -> torch.Tensor:
+    """A circular arc of curvature ``kappa`` by arc length (exact points), the ego ``off`` metres
+    to its right at the origin point, heading ``h0`` there."""
+    s = (np.arange(n) - origin) * spacing
+    h = h0 + kappa * s
+    if abs(kappa) < 1e-12:
+        x, y = s * math.cos(h0), s * math.sin(h0)
+    else:
+        x = (np.sin(h) - math.sin(h0)) / kappa
+        y = (math.cos(h0) - np.cos(h)) / kappa
+    x, y = x - off * math.sin(h0), y + off * math.cos(h0)
+    return torch.tensor(np.stack([x, y, np.cos(h), np.sin(h)], -1), dtype=torch.float32).unsqueeze(0)
+
+
+def test_zero_offset_follows_the_line_and_the_origin_is_the_ego(contract):
+    spacing, origin = refline.reference_geometry(contract)
+    n = contract.cap("N_R")
+    ref = _arc(0.03, 0.3, 1.5, spacing, origin, n)
+    u0, w0, t0 = refline.origin_frame(ref, origin)
+    # the ego's own position comes back from its Frenet start
+    xy, _ = refline.decode(ref, u0.view(1, 1), w0.view(1, 1), spacing, origin)
+    assert torch.allclose(xy, torch.zeros(1, 1, 2), atol=1e-4), xy
+    assert abs(float(w0) + 1.5) < 1e-4  # the line runs 1.5 m to the ego's left: the ego is at w = -1.5
+    # along the line at w = 0: every point lies on the circle
+    u = torch.linspace(0.0, 150.0, 60).view(1, -1)
+    xy, d = refline.decode(ref, u, torch.zeros_like(u), spacing, origin)
+    centre = ref[0, origin, :2] + torch.tensor([-math.sin(0.3), math.cos(0.3)]) / 0.03
+    r = (xy[0] - centre).norm(dim=-1)
+    assert (r - 1 / 0.03).abs().max() < 0.05, r
+    assert torch.allclose(d.norm(dim=-1), torch.ones(1, 60), atol=1e-5)
+
+
+def test_frenet_round_trip(contract):
+    spacing, origin = refline.reference_geometry(contract)
+    ref = _arc(-0.02, -0.1, 0.0, spacing, origin, contract.cap("N_R"))
+    g = torch.Generator().manual_seed(0)
+    uw = torch.stack([torch.rand(1, 50, generator=g) * 120, (torch.rand(1, 50, generator=g) - 0.5) * 6], -1)
+    xy, _ = refline.decode(ref, uw[..., 0], uw[..., 1], spacing, origin)
+    back = refline.to_frenet(ref, xy, spacing, origin)
+    assert torch.allclose(back, uw, atol=0.05), (back - uw).abs().max()
+
+
+def test_beyond_the_line_it_goes_on_straight(contract):
+    spacing, origin = refline.reference_geometry(contract)
+    n = contract.cap("N_R")
+    ref = _arc(0.0, 0.0, 0.0, spacing, origin, n)
+    end = (n - 1 - origin) * spacing
+    xy, _ = refline.decode(ref, torch.tensor([[end + 30.0, -origin * spacing - 7.0]]), torch.tensor([[1.0, 0.0]]), spacing, origin)
+    assert torch.allclose(xy[0, 0], torch.tensor([end + 30.0, 1.0]), atol=1e-3)
+    assert torch.allclose(xy[0, 1], torch.tensor([-origin * spacing - 7.0, 0.0]), atol=1e-3)
+
+
+def test_reference_model_starts_at_the_ego_and_exports_with_parity(small_cfg, contract, tmp_path):
+    cfg = dataclasses.replace(small_cfg.model, trajectory_basis_degree=9, reference_decode=True)
+    model = build_model(cfg, seed=5, contract=contract).eval()
+    x = random_inputs(batch=2, seed=3)
+    with torch.no_grad():
+        out = model(**as_torch(x))
+    traj = out["trajectories"]
+    # 0.1 s after now every mode is within one step of the ego at its speed
+    v = torch.from_numpy(x["ego_state"][:, :2]).norm(dim=-1)
+    first = traj[:, :, 0, :2].norm(dim=-1)
+    assert (first <= 0.1 * v[:, None] * 1.5 + 0.5).all(), (first, v)
+    # a different line moves the plan: the model reads it
+    y = dict(x)
+    y["reference_line"] = random_inputs(batch=2, seed=99)["reference_line"]
+    with torch.no_grad():
+        moved = model(**as_torch(y))["trajectories"]
+    assert (moved - traj).abs().max() > 0.1
+    full = dataclasses.replace(small_cfg, model=cfg)
+    info = export_model(model, tmp_path / "ref.onnx", full, seed=5)
+    assert info["parity_max_abs"] < 1e-3
+    sess = ort.InferenceSession(str(tmp_path / "ref.onnx"), providers=["CPUExecutionProvider"])
+    assert [i.name for i in sess.get_inputs()] == [s.name for s in contract.model_inputs]
+    got = sess.run(list(OUTPUT_NAMES), x)
+    assert np.abs(got[0] - traj.numpy()).max() < 1e-3
