@@ -315,9 +315,21 @@ impl EmoePlanner {
                 )
             })
             .collect();
+        let [x0, y0, h0] = self.features.map_from_ego;
+        let (s0, c0) = h0.sin_cos();
+        let reference = self
+            .features
+            .reference_line
+            .iter()
+            .map(|p| {
+                let (x, y) = (f64::from(p[0]), f64::from(p[1]));
+                [x0 + c0 * x - s0 * y, y0 + s0 * x + c0 * y]
+            })
+            .collect();
         Plan {
             trajectory,
             candidates,
+            reference,
         }
     }
 }

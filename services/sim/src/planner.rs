@@ -46,6 +46,8 @@ impl<'a> PlannerInput<'a> {
 pub struct Plan {
     pub trajectory: Trajectory,
     pub candidates: Vec<Trajectory>,
+    /// The line the planner followed (map frame), drawn in renders; empty where it has none.
+    pub reference: Vec<[f64; 2]>,
 }
 
 /// Why a planner produced no plan.

@@ -258,6 +258,10 @@ pub fn render_run(
             .map(|p| [p.x_m, p.y_m])
             .collect();
         cv.line(&pts, [220, 30, 30, 255], 2.0, false);
+        // the reference line the planner decoded along (learned planners), violet
+        if plan.reference.len() >= 2 {
+            cv.line(&plan.reference, [140, 60, 200, 200], 1.5, false);
+        }
     }
     cv.pixmap
         .encode_png()

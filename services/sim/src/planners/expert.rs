@@ -274,6 +274,7 @@ impl Planner for ExpertPlanner {
         Ok(Plan {
             trajectory: Trajectory { dt_s: dt, points },
             candidates: Vec::new(),
+            reference: Vec::new(),
         })
     }
 }

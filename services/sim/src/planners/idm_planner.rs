@@ -57,6 +57,7 @@ impl Planner for IdmPlanner {
         Ok(Plan {
             trajectory,
             candidates: Vec::new(),
+            reference: Vec::new(),
         })
     }
 }

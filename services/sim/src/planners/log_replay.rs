@@ -52,6 +52,7 @@ impl Planner for LogReplay {
         Ok(Plan {
             trajectory: Trajectory { dt_s: dt, points },
             candidates: Vec::new(),
+            reference: Vec::new(),
         })
     }
 }

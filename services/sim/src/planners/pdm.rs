@@ -311,6 +311,7 @@ impl Planner for PdmClosed {
         Ok(Plan {
             trajectory,
             candidates: proposals,
+            reference: Vec::new(),
         })
     }
 }
