@@ -21,6 +21,18 @@ pub enum LinkError {
         op: &'static str,
         reason: String,
     },
+    /// A service of this name exists with settings (or a payload type) the link cannot use,
+    /// held by a live process: one line with what differs, who holds it and what to do.
+    #[error(
+        "service {service:?} exists with settings the pipeline cannot use: {found}; it is held \
+         by {holders}: {remedy}"
+    )]
+    Incompatible {
+        service: String,
+        found: String,
+        holders: String,
+        remedy: String,
+    },
     #[error("WaitSet: {op} failed: {reason}")]
     WaitSet { op: &'static str, reason: String },
     #[error("{0}")]

@@ -22,6 +22,7 @@
 //! # }
 //! ```
 
+mod compat;
 mod config;
 mod control;
 mod counters;

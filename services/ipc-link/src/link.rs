@@ -1,6 +1,7 @@
 //! Typed links: one publish-subscribe service plus one event service of the same name, so a
 //! receiver can sleep in a WaitSet until the sender says a sample is there.
 
+use core::cell::Cell;
 use core::fmt::Debug;
 use core::marker::PhantomData;
 use core::ops::{Deref, DerefMut};
@@ -16,6 +17,7 @@ use iceoryx2::sample_mut::SampleMut;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 use ipc_types::{ZeroCopySend, Zeroable};
 
+use crate::compat::{self, PubSubNeeds};
 use crate::config::IpcSettings;
 use crate::error::LinkError;
 
@@ -128,22 +130,10 @@ impl Ipc {
     pub fn remove_dead_nodes(settings: &IpcSettings) -> Result<usize, LinkError> {
         settings.validate()?;
         let config = settings.iceoryx2_config()?;
-        let mut removed = 0;
-        Node::<Srv>::list(&config, |state| {
-            if let NodeState::Dead(dead) = state
-                && dead
-                    .blocking_remove_stale_resources(Duration::from_secs(1))
-                    .is_ok()
-            {
-                removed += 1;
-            }
-            CallbackProgression::Continue
-        })
-        .map_err(|e| LinkError::Node {
+        remove_dead_nodes_of(&config).map_err(|e| LinkError::Node {
             node: format!("domain {}", settings.prefix),
             reason: format!("listing nodes: {e:?}"),
-        })?;
-        Ok(removed)
+        })
     }
 
     pub fn settings(&self) -> &IpcSettings {
@@ -162,25 +152,88 @@ impl Ipc {
         })
     }
 
+    /// What every opener of the publish-subscribe link of payload `T` names (see
+    /// [`crate::compat`]).
+    pub(crate) fn needs_of<T: 'static>(s: &IpcSettings) -> PubSubNeeds {
+        PubSubNeeds {
+            buffer: s.subscriber_buffer,
+            borrowed: s.subscriber_max_borrowed,
+            history: Self::history_of::<T>(s),
+            subscribers: s.max_subscribers,
+            publishers: s.max_publishers,
+            nodes: s.max_nodes,
+        }
+    }
+
+    /// Opens (or creates) the publish-subscribe service `name`. iceoryx2 lets the first opener
+    /// of a name create the service with its settings (see [`crate::compat`]): when the
+    /// service exists with less than this link needs, the nodes of dead processes are removed
+    /// (their service goes with them) and the open is tried once more; a service still held
+    /// by a live process is refused with [`LinkError::Incompatible`], which says what differs,
+    /// who holds it and how to open it instead.
     fn pubsub<T: Debug + ZeroCopySend + 'static>(
         &self,
         name: &str,
     ) -> Result<publish_subscribe::PortFactory<Srv, T, ()>, LinkError> {
-        let s = &self.settings;
-        self.node
-            .service_builder(&Self::service_name(name)?)
+        let needs = Self::needs_of::<T>(&self.settings);
+        let service_name = Self::service_name(name)?;
+        let open = || {
+            self.node
+                .service_builder(&service_name)
+                .publish_subscribe::<T>()
+                // No accepted frame may be lost: a full subscriber buffer makes the sender
+                // wait (RetryUntilDelivered below) instead of overwriting the oldest frame.
+                .enable_safe_overflow(false)
+                .subscriber_max_buffer_size(needs.buffer)
+                .subscriber_max_borrowed_samples(needs.borrowed)
+                .history_size(needs.history)
+                .max_subscribers(needs.subscribers)
+                .max_publishers(needs.publishers)
+                .max_nodes(needs.nodes)
+                .open_or_create()
+        };
+        let first = match open() {
+            Ok(service) => return Ok(service),
+            Err(e) if compat::is_pubsub_mismatch(&e) => e,
+            Err(e) => {
+                return Err(LinkError::service(
+                    name,
+                    "open publish-subscribe service",
+                    e,
+                ));
+            }
+        };
+        let removed = remove_dead_nodes_of(self.node.config()).unwrap_or(0);
+        if removed > 0 {
+            if let Ok(service) = open() {
+                tracing::info!(
+                    service = name,
+                    dead_nodes = removed,
+                    "a stale service with other settings was left by a dead process: removed"
+                );
+                return Ok(service);
+            }
+        }
+        // Still there: a live process holds it. Open it without requirements to say what it is.
+        let existing = self
+            .node
+            .service_builder(&service_name)
             .publish_subscribe::<T>()
-            // No accepted frame may be lost: a full subscriber buffer makes the sender wait
-            // (RetryUntilDelivered below) instead of overwriting the oldest frame.
-            .enable_safe_overflow(false)
-            .subscriber_max_buffer_size(s.subscriber_buffer)
-            .subscriber_max_borrowed_samples(s.subscriber_max_borrowed)
-            .history_size(Self::history_of::<T>(s))
-            .max_subscribers(s.max_subscribers)
-            .max_publishers(s.max_publishers)
-            .max_nodes(s.max_nodes)
-            .open_or_create()
-            .map_err(|e| LinkError::service(name, "open publish-subscribe service", e))
+            .open();
+        let (shortfalls, holders) = match &existing {
+            Ok(service) => (
+                needs.shortfalls(service.static_config()),
+                compat::holders(service, self.node.id()),
+            ),
+            Err(_) => (Vec::new(), "a process that is still running".to_string()),
+        };
+        Err(compat::incompatible_pubsub(
+            name,
+            shortfalls,
+            holders,
+            &needs,
+            format!("{first:?}"),
+        ))
     }
 
     /// The history of a publish-subscribe service of payload `T`: `frame_history` (at most the
@@ -196,14 +249,40 @@ impl Ipc {
 
     fn event(&self, name: &str) -> Result<event::PortFactory<Srv>, LinkError> {
         let s = &self.settings;
-        self.node
-            .service_builder(&Self::service_name(name)?)
-            .event()
-            .max_notifiers(s.max_publishers)
-            .max_listeners(s.max_subscribers)
-            .max_nodes(s.max_nodes)
-            .open_or_create()
-            .map_err(|e| LinkError::service(name, "open event service", e))
+        let service_name = Self::service_name(name)?;
+        let open = || {
+            self.node
+                .service_builder(&service_name)
+                .event()
+                .max_notifiers(s.max_publishers)
+                .max_listeners(s.max_subscribers)
+                .max_nodes(s.max_nodes)
+                .open_or_create()
+        };
+        let first = match open() {
+            Ok(service) => return Ok(service),
+            Err(e) if compat::is_event_mismatch(&e) => e,
+            Err(e) => return Err(LinkError::service(name, "open event service", e)),
+        };
+        if remove_dead_nodes_of(self.node.config()).unwrap_or(0) > 0 {
+            if let Ok(service) = open() {
+                return Ok(service);
+            }
+        }
+        let holders = match self.node.service_builder(&service_name).event().open() {
+            Ok(service) => compat::holders(&service, self.node.id()),
+            Err(_) => "a process that is still running".to_string(),
+        };
+        Err(LinkError::Incompatible {
+            service: format!("{name} (event)"),
+            found: format!("{first:?}"),
+            holders,
+            remedy: format!(
+                "stop them and open the event service with max_notifiers({}), \
+                 max_listeners({}), max_nodes({}) (docs/outside-clients.md)",
+                s.max_publishers, s.max_subscribers, s.max_nodes
+            ),
+        })
     }
 
     /// Subscribers connected to the publish-subscribe service `name` of payload `T` (opened,
@@ -247,6 +326,8 @@ impl Ipc {
             publisher,
             _events: events,
             notifier,
+            short_sends: Cell::new(0),
+            was_short: Cell::new(false),
         })
     }
 
@@ -259,6 +340,9 @@ impl Ipc {
         let subscriber = service
             .subscriber_builder()
             .buffer_size(self.settings.subscriber_buffer)
+            // exactly the link's own history, whatever a service created by another
+            // process keeps (a restarted stage must not be handed old samples of the others)
+            .history_request(Self::history_of::<T>(&self.settings))
             .create()
             .map_err(|e| LinkError::service(name, "create subscriber", e))?;
         let events = self.event(name)?;
@@ -275,6 +359,22 @@ impl Ipc {
             _not_send: PhantomData,
         })
     }
+}
+
+/// Removes the resources of the dead nodes of the domain of `config`; how many were removed.
+fn remove_dead_nodes_of(config: &Config) -> Result<usize, iceoryx2::node::NodeListFailure> {
+    let mut removed = 0;
+    Node::<Srv>::list(config, |state| {
+        if let NodeState::Dead(dead) = state
+            && dead
+                .blocking_remove_stale_resources(Duration::from_secs(1))
+                .is_ok()
+        {
+            removed += 1;
+        }
+        CallbackProgression::Continue
+    })?;
+    Ok(removed)
 }
 
 /// What [`Ipc::clean_domain`] found and removed.
@@ -341,6 +441,9 @@ pub struct LinkPublisher<T: Debug + ZeroCopySend + Zeroable + 'static> {
     publisher: Publisher<Srv, T, ()>,
     _events: event::PortFactory<Srv>,
     notifier: Notifier<Srv>,
+    /// Sends that reached fewer subscribers than the service counted (see [`Loan::send`]).
+    short_sends: Cell<u64>,
+    was_short: Cell<bool>,
 }
 
 impl<T: Debug + ZeroCopySend + Zeroable + 'static> LinkPublisher<T> {
@@ -371,6 +474,39 @@ impl<T: Debug + ZeroCopySend + Zeroable + 'static> LinkPublisher<T> {
     /// Subscribers connected to this link now (all processes).
     pub fn subscriber_count(&self) -> usize {
         self.service.dynamic_config().number_of_subscribers()
+    }
+
+    /// Sends so far that reached fewer subscribers than the service counted: a sample lost for
+    /// some subscriber (see [`Loan::send`]).
+    pub fn short_sends(&self) -> u64 {
+        self.short_sends.get()
+    }
+
+    /// Logs the start and the end of a run of sends that missed a subscriber: iceoryx2 does not
+    /// report a sample it dropped for a receiver, only how many it reached.
+    fn note_delivery(&self, delivered: usize) {
+        let subscribers = self.subscriber_count();
+        let short = delivered < subscribers;
+        if short {
+            self.short_sends.set(self.short_sends.get() + 1);
+            if !self.was_short.get() {
+                tracing::warn!(
+                    link = %self.name,
+                    delivered,
+                    subscribers,
+                    "a sample reached fewer subscribers than the link has: a subscriber that has \
+                     not received since this publisher appeared and whose buffer is full (or one \
+                     that is gone) misses it"
+                );
+            }
+        } else if self.was_short.get() {
+            tracing::info!(
+                link = %self.name,
+                short_sends = self.short_sends.get(),
+                "every subscriber reached again"
+            );
+        }
+        self.was_short.set(short);
     }
 
     /// Loans a sample in shared memory and zeroes it in place: the writer then fills what it
@@ -413,7 +549,11 @@ pub struct Loan<'a, T: Debug + ZeroCopySend + Zeroable + 'static> {
 
 impl<T: Debug + ZeroCopySend + Zeroable + 'static> Loan<'_, T> {
     /// Publishes the sample (no copy: receivers map the same memory) and notifies the
-    /// listeners. Returns how many subscribers received it.
+    /// listeners. Returns how many subscribers received it. That can be fewer than are
+    /// connected without any error: iceoryx2 drops a sample for a subscriber whose buffer is
+    /// full and whose end of the connection is not attached yet (it has not received since this
+    /// publisher appeared; `docs/pipeline.md`, "When a sample can be lost"). Such a send is
+    /// counted ([`LinkPublisher::short_sends`]) and the first of a run is logged.
     pub fn send(self) -> Result<usize, LinkError> {
         let link = self.link;
         let delivered = self
@@ -423,6 +563,7 @@ impl<T: Debug + ZeroCopySend + Zeroable + 'static> Loan<'_, T> {
         link.notifier
             .notify()
             .map_err(|e| LinkError::service(&link.name, "notify", e))?;
+        link.note_delivery(delivered);
         Ok(delivered)
     }
 }
