@@ -14,11 +14,12 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::sample_mut::SampleMut;
+use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 use ipc_types::{ZeroCopySend, Zeroable};
 
 use crate::compat::{self, PubSubNeeds};
-use crate::config::IpcSettings;
+use crate::config::{IpcSettings, ServiceNames};
 use crate::error::LinkError;
 
 type Srv = ipc::Service;
@@ -134,6 +135,96 @@ impl Ipc {
             node: format!("domain {}", settings.prefix),
             reason: format!("listing nodes: {e:?}"),
         })
+    }
+
+    /// Before a pipeline starts in the domain of `settings`: removes the nodes that died
+    /// without cleaning up (a run killed with SIGKILL; their services go with them when no live
+    /// process holds them) and checks that every link service that already exists (opened by
+    /// an outside client, say) offers what the stages will ask for. Returns how many dead nodes
+    /// were removed, or [`LinkError::Incompatible`] for the first service the stages could not
+    /// open: one line that says what differs, who holds it and the settings to use.
+    pub fn prepare_domain(
+        settings: &IpcSettings,
+        names: &ServiceNames,
+    ) -> Result<usize, LinkError> {
+        use ipc_types::{
+            EgoStatus, FeatureTensors, ObjectList, PerceptionFrame, PlanCandidates, SafeTrajectory,
+        };
+        let removed = Self::remove_dead_nodes(settings)?;
+        let ipc = Self::open(settings, "launcher-check")?;
+        ipc.check_existing::<PerceptionFrame>(&names.perception_frame)?;
+        ipc.check_existing::<FeatureTensors>(&names.feature_tensors)?;
+        ipc.check_existing::<PlanCandidates>(&names.plan_candidates)?;
+        ipc.check_existing::<SafeTrajectory>(&names.safe_trajectory)?;
+        ipc.check_existing::<EgoStatus>(&names.ego_status)?;
+        ipc.check_existing::<ObjectList>(&names.object_list)?;
+        Ok(removed)
+    }
+
+    /// [`LinkError::Incompatible`] when the publish-subscribe or event service `name` exists
+    /// with less than the link needs (or another payload type); Ok when it is fine or absent.
+    fn check_existing<T: Debug + ZeroCopySend + 'static>(
+        &self,
+        name: &str,
+    ) -> Result<(), LinkError> {
+        let needs = Self::needs_of::<T>(&self.settings);
+        let service_name = Self::service_name(name)?;
+        let pubsub = self
+            .node
+            .service_builder(&service_name)
+            .publish_subscribe::<T>()
+            .open();
+        match pubsub {
+            Ok(service) => {
+                let shortfalls = needs.shortfalls(service.static_config());
+                if !shortfalls.is_empty() {
+                    return Err(compat::incompatible_pubsub(
+                        name,
+                        shortfalls,
+                        compat::holders(&service, self.node.id()),
+                        &needs,
+                        String::new(),
+                    ));
+                }
+            }
+            Err(PublishSubscribeOpenError::DoesNotExist) => {}
+            Err(e) => {
+                return Err(compat::incompatible_pubsub(
+                    name,
+                    Vec::new(),
+                    "a process that is still running".into(),
+                    &needs,
+                    format!("{e:?} (another payload type: a client built for another contract?)"),
+                ));
+            }
+        }
+        let s = &self.settings;
+        if let Ok(events) = self.node.service_builder(&service_name).event().open() {
+            let c = events.static_config();
+            let mut short = Vec::new();
+            for (key, found, needed) in [
+                ("max_notifiers", c.max_notifiers(), s.max_publishers),
+                ("max_listeners", c.max_listeners(), s.max_subscribers),
+                ("max_nodes", c.max_nodes(), s.max_nodes),
+            ] {
+                if found < needed {
+                    short.push(format!("{key} {found} (needs >= {needed})"));
+                }
+            }
+            if !short.is_empty() {
+                return Err(LinkError::Incompatible {
+                    service: format!("{name} (event)"),
+                    found: short.join(", "),
+                    holders: compat::holders(&events, self.node.id()),
+                    remedy: format!(
+                        "stop them and open the event service with max_notifiers({}), \
+                         max_listeners({}), max_nodes({}) (docs/outside-clients.md)",
+                        s.max_publishers, s.max_subscribers, s.max_nodes
+                    ),
+                });
+            }
+        }
+        Ok(())
     }
 
     pub fn settings(&self) -> &IpcSettings {

@@ -500,7 +500,10 @@ fn a_service_held_by_a_client_with_other_settings_is_refused_with_what_to_do() {
             assert!(err.contains(part), "{part:?} missing from: {err}");
         }
         assert!(!err.contains('\n'), "one line: {err}");
-        assert!(!err.contains("\"safety\""), "names itself as a holder: {err}");
+        assert!(
+            !err.contains("\"safety\""),
+            "names itself as a holder: {err}"
+        );
     }
     // the client has gone (its node dropped): the link creates the service with its settings
     {

@@ -174,6 +174,18 @@ pub fn launch(bins: &StageBinaries, options: &LaunchOptions) -> anyhow::Result<L
     }
     std::fs::File::create(&run_file).with_context(|| format!("run file {}", run_file.display()))?;
 
+    // Whatever an earlier run killed with SIGKILL left in this domain is removed, and a link
+    // service an outside client opened first with settings the stages cannot use is refused
+    // here with one line saying what to do, instead of every stage failing (and restarting).
+    match Ipc::prepare_domain(&ipc, &config.services) {
+        Ok(0) => {}
+        Ok(n) => tracing::info!(
+            prefix = %ipc.prefix,
+            dead_nodes = n,
+            "removed what processes that died left in this iceoryx2 domain"
+        ),
+        Err(e) => bail!("{e}"),
+    }
     // Registered before the first child starts, so no exit or Ctrl-C can slip through.
     let mut signals = Signals::new([SIGCHLD, SIGINT, SIGTERM, SIGUSR1])?;
     let common = |cmd: &mut Command| {
