@@ -295,15 +295,15 @@ impl Ipc {
             }
         };
         let removed = remove_dead_nodes_of(self.node.config()).unwrap_or(0);
-        if removed > 0 {
-            if let Ok(service) = open() {
-                tracing::info!(
-                    service = name,
-                    dead_nodes = removed,
-                    "a stale service with other settings was left by a dead process: removed"
-                );
-                return Ok(service);
-            }
+        if removed > 0
+            && let Ok(service) = open()
+        {
+            tracing::info!(
+                service = name,
+                dead_nodes = removed,
+                "a stale service with other settings was left by a dead process: removed"
+            );
+            return Ok(service);
         }
         // Still there: a live process holds it. Open it without requirements to say what it is.
         let existing = self
@@ -355,10 +355,10 @@ impl Ipc {
             Err(e) if compat::is_event_mismatch(&e) => e,
             Err(e) => return Err(LinkError::service(name, "open event service", e)),
         };
-        if remove_dead_nodes_of(self.node.config()).unwrap_or(0) > 0 {
-            if let Ok(service) = open() {
-                return Ok(service);
-            }
+        if remove_dead_nodes_of(self.node.config()).unwrap_or(0) > 0
+            && let Ok(service) = open()
+        {
+            return Ok(service);
         }
         let holders = match self.node.service_builder(&service_name).event().open() {
             Ok(service) => compat::holders(&service, self.node.id()),
