@@ -353,7 +353,11 @@ impl<'a> LaneGraph<'a> {
                 // Lane j lies to lane i's left when p lies to j's right (same direction) or
                 // to j's left (opposite direction).
                 let j_on_left = (q.lateral_offset_m < 0.0) == parallel;
-                let d = if j_on_left { &mut to_left } else { &mut to_right };
+                let d = if j_on_left {
+                    &mut to_left
+                } else {
+                    &mut to_right
+                };
                 *d = d.min(q.distance_m);
             }
             let half = |d: f64| {
@@ -368,10 +372,7 @@ impl<'a> LaneGraph<'a> {
             derived_left.push([p[0] - s * hl, p[1] + c * hl]);
             derived_right.push([p[0] + s * hr, p[1] - c * hr]);
         }
-        (
-            left.unwrap_or(derived_left),
-            right.unwrap_or(derived_right),
-        )
+        (left.unwrap_or(derived_left), right.unwrap_or(derived_right))
     }
 
     /// Projection of `p` onto lane `i`'s centreline.

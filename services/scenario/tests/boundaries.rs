@@ -33,14 +33,26 @@ fn side_by_side_lanes_meet_halfway_and_kerb_sides_get_the_default() {
     let graph = LaneGraph::from_lanes(&lanes);
     let (al, ar) = graph.boundaries(0);
     assert_all_near(&offsets(&al, 0.0), 2.2, "a left (halfway to b)");
-    assert_all_near(&offsets(&ar, 0.0), -DEFAULT_HALF_LANE_WIDTH_M, "a right (kerb)");
+    assert_all_near(
+        &offsets(&ar, 0.0),
+        -DEFAULT_HALF_LANE_WIDTH_M,
+        "a right (kerb)",
+    );
     let (bl, br) = graph.boundaries(1);
-    assert_all_near(&offsets(&bl, 4.4), 2.0, "b left (halfway to the opposite lane c)");
+    assert_all_near(
+        &offsets(&bl, 4.4),
+        2.0,
+        "b left (halfway to the opposite lane c)",
+    );
     assert_all_near(&offsets(&br, 4.4), -2.2, "b right (halfway to a)");
     // c runs west: its left is south (towards b), its right north (towards d, too far).
     let (cl, cr) = graph.boundaries(2);
     assert_all_near(&offsets(&cl, 8.4), -2.0, "c left (halfway to b)");
-    assert_all_near(&offsets(&cr, 8.4), DEFAULT_HALF_LANE_WIDTH_M, "c right (d is 12 m away)");
+    assert_all_near(
+        &offsets(&cr, 8.4),
+        DEFAULT_HALF_LANE_WIDTH_M,
+        "c right (d is 12 m away)",
+    );
     assert!(12.0 > SHARED_BOUNDARY_MAX_SPACING_M);
     let (dl, dr) = graph.boundaries(3);
     assert_all_near(&offsets(&dl, 20.4), DEFAULT_HALF_LANE_WIDTH_M, "d left");
@@ -66,7 +78,11 @@ fn close_lanes_other_kinds_crossing_and_drawn_boundaries_are_left_alone() {
     let (al, ar) = graph.boundaries(0);
     assert_all_near(&offsets(&al, 0.0), DEFAULT_HALF_LANE_WIDTH_M, "a left");
     // a's right neighbour is the drawn lane's centreline, 4 m away: halfway is 2 m.
-    assert_all_near(&offsets(&ar, 0.0), -2.0, "a right (halfway to the drawn lane)");
+    assert_all_near(
+        &offsets(&ar, 0.0),
+        -2.0,
+        "a right (halfway to the drawn lane)",
+    );
     let (dl, dr) = graph.boundaries(4);
     assert_eq!(dl, lanes[4].left_boundary.clone().unwrap());
     assert_eq!(dr, lanes[4].right_boundary.clone().unwrap());
