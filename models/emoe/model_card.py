@@ -77,6 +77,9 @@ def card(run: Path, onnx_path: Path, manifest_path: Path, config_file: str, comm
         if m.trajectory_basis_degree
         else "one regressed value per future step and channel (the paper's MLP head)"
     )
+    if getattr(m, "reference_decode", False):
+        head += (", regressed in the Frenet frame of the route reference line (progress along it, offset beside it, "
+                 "heading change) and mapped back to the ego frame (`reference_decode`, `emoe/reference.py`)")
     out: list[str] = []
     w = out.append
     w(f"# Model card: `{version}` ({onnx_path.name})\n")
