@@ -23,6 +23,15 @@ use process_tests::{
 
 const FRAMES: u64 = 20;
 
+/// The tests of this file run one at a time: iceoryx2's dead-node cleanup sees every node of
+/// the machine, so a launcher of one test removes what another test's killed run left (and the
+/// other's "removed" report never comes).
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
 /// The controller of `docs/outside-clients.md` (Rust): node, subscriber and listener of
 /// `emoe/safe_trajectory`, opened with the links' own settings so that it may come first.
 struct Controller {
@@ -183,6 +192,7 @@ fn killed_run(config: &TestConfig, prefix: &str) {
 
 #[test]
 fn an_outside_subscriber_started_before_the_pipeline_receives_every_frame() {
+    let _serial = serial();
     require_model_and_ort();
     let _ = bin_dir();
     let prefix = unique_prefix("outside_first");
@@ -206,6 +216,7 @@ fn an_outside_subscriber_started_before_the_pipeline_receives_every_frame() {
 
 #[test]
 fn a_run_killed_with_sigkill_does_not_block_the_next() {
+    let _serial = serial();
     require_model_and_ort();
     let _ = bin_dir();
     let prefix = unique_prefix("stale");
@@ -249,6 +260,7 @@ fn a_run_killed_with_sigkill_does_not_block_the_next() {
 
 #[test]
 fn an_outside_subscriber_and_a_killed_run_before_the_pipeline() {
+    let _serial = serial();
     require_model_and_ort();
     let _ = bin_dir();
     let prefix = unique_prefix("stale_outside");
@@ -270,6 +282,7 @@ fn an_outside_subscriber_and_a_killed_run_before_the_pipeline() {
 
 #[test]
 fn a_client_holding_a_link_with_other_settings_is_refused_in_one_line() {
+    let _serial = serial();
     require_model_and_ort();
     let _ = bin_dir();
     let prefix = unique_prefix("foreign");
@@ -321,6 +334,7 @@ fn a_client_holding_a_link_with_other_settings_is_refused_in_one_line() {
 
 #[test]
 fn the_python_outside_subscriber_started_first_receives_every_frame() {
+    let _serial = serial();
     use std::io::{BufRead, BufReader};
     use std::process::{Command, Stdio};
     require_model_and_ort();
