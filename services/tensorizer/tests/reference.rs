@@ -6,15 +6,6 @@ mod common;
 use common::*;
 use core::f64::consts::FRAC_PI_2;
 use ipc_types::prelude::*;
-use tensorizer::{Tensorizer, TensorizerConfig};
-
-fn run(frame: &PerceptionFrame) -> (Box<FeatureTensors>, tensorizer::TensorizeStats) {
-    let mut out = FeatureTensors::boxed_zeroed();
-    let mut t = Tensorizer::new(TensorizerConfig::default());
-    let stats = t.tensorize(frame, &mut out).expect("valid frame");
-    validate_feature_tensors(&out, None).expect("output validates");
-    (out, stats)
-}
 
 fn s_of(r: usize) -> f32 {
     (r as f64 - REF_ORIGIN_INDEX as f64) as f32 * REF_SPACING_M as f32

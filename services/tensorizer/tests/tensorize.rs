@@ -8,14 +8,6 @@ use core::f64::consts::FRAC_PI_2;
 use ipc_types::prelude::*;
 use tensorizer::{TensorizeError, Tensorizer, TensorizerConfig};
 
-fn run(frame: &PerceptionFrame) -> (Box<FeatureTensors>, tensorizer::TensorizeStats) {
-    let mut out = FeatureTensors::boxed_zeroed();
-    let mut t = Tensorizer::new(TensorizerConfig::default());
-    let stats = t.tensorize(frame, &mut out).expect("valid frame");
-    validate_feature_tensors(&out, None).expect("output validates");
-    (out, stats)
-}
-
 #[test]
 fn rotation_and_translation_into_the_ego_frame() {
     // ego at (10, 5) facing north (+y map) at 4 m/s: ego x = map +y, ego y (left) = map -x

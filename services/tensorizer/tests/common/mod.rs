@@ -117,3 +117,12 @@ pub fn bytes(t: &FeatureTensors) -> &[u8] {
         )
     }
 }
+
+/// Tensorizes `frame` with the default config; the frame must be valid and so must the output.
+pub fn run(frame: &PerceptionFrame) -> (Box<FeatureTensors>, tensorizer::TensorizeStats) {
+    let mut out = FeatureTensors::boxed_zeroed();
+    let mut t = tensorizer::Tensorizer::new(tensorizer::TensorizerConfig::default());
+    let stats = t.tensorize(frame, &mut out).expect("valid frame");
+    validate_feature_tensors(&out, None).expect("output validates");
+    (out, stats)
+}
