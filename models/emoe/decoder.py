@@ -207,6 +207,7 @@ class PlanningDecoder(nn.Module):
         super().__init__()
         self.cfg = cfg
         self.reference_decode = bool(cfg.reference_decode)
+        self.dt_s = dt_s
         self.ref_spacing_m, self.ref_origin = refline.reference_geometry(contract) if self.reference_decode else (2.0, 0)
         d = cfg.d_model
         self.traj_channels = traj_channels
@@ -245,11 +246,13 @@ class PlanningDecoder(nn.Module):
         return q
 
     def forward(self, memory: Tensor, memory_mask: Tensor, scene: Tensor, start_velocity: Tensor | None = None,
-                reference: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:
+                reference: Tensor | None = None, reference_mask: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:
         """``start_velocity [B, 2]``: the ego's current (vx, vy) in its frame, m/s; the curve head
         (``trajectory_basis_degree > 0``) starts every mode with it; the per-step head ignores it.
         ``reference [B, N_R, 4]``: the route reference line; given (with ``reference_decode``),
-        the curves are regressed in its Frenet frame and mapped back (``reference.py``)."""
+        the curves are regressed in its Frenet frame and mapped back (``reference.py``).
+        ``reference_mask [B, N_R]`` (with ``route_end_stop``): every mode is held inside a
+        comfortable stop before the route's end."""
         q = self.mode_queries(scene)
         for layer in self.layers:
             q = layer(q, memory, memory_mask, scene)
@@ -266,6 +269,11 @@ class PlanningDecoder(nn.Module):
             uwa, vel = self.curve(q, v0)  # [B, K, T, 3] (u, w, heading change), [B, K, T, 2]
             u = uwa[..., 0] + u0[:, None, None]
             w = uwa[..., 1] + w0[:, None, None]
+            speed = torch.sqrt((vel * vel).sum(-1, keepdim=True) + 1e-6)
+            if reference_mask is not None and self.cfg.route_end_stop:
+                u_stop = refline.route_end_progress(reference_mask, self.ref_spacing_m, self.ref_origin, self.cfg.route_end_margin_m)
+                u, held = refline.route_end_envelope(u, speed[..., 0], u0, u_stop, self.dt_s, self.cfg.route_end_decel_mps2)
+                speed = held.unsqueeze(-1)
             xy, d = refline.decode(reference, u, w, self.ref_spacing_m, self.ref_origin)
             # heading = change since now + (line direction there - line direction at the ego)
             rel = refline.rotate(d, c0[:, None, None], -s0[:, None, None])  # [B, K, T, 2]
@@ -273,7 +281,6 @@ class PlanningDecoder(nn.Module):
             ca, sa = a.cos(), a.sin()
             cos_h = ca * rel[..., 0] - sa * rel[..., 1]
             sin_h = sa * rel[..., 0] + ca * rel[..., 1]
-            speed = torch.sqrt((vel * vel).sum(-1, keepdim=True) + 1e-6)
             ch = {self.xy_index: xy[..., 0:1], self.xy_index + 1: xy[..., 1:2], self.cos_index: cos_h.unsqueeze(-1),
                   self.cos_index + 1: sin_h.unsqueeze(-1), self.v_index: speed}
             traj = torch.cat([ch[i] for i in range(self.traj_channels)], dim=-1)

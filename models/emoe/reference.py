@@ -98,3 +98,41 @@ def to_frenet_np(ref: np.ndarray, pts: np.ndarray, spacing_m: float, origin_inde
         p = torch.from_numpy(np.ascontiguousarray(pts[s : s + chunk], dtype=np.float32)).unsqueeze(1)
         out[s : s + chunk] = to_frenet(r, p, spacing_m, origin_index)[:, 0].double().numpy()
     return out
+
+
+def route_end_progress(mask: Tensor, spacing_m: float, origin_index: int, margin_m: float) -> Tensor:
+    """Where a plan along the line must stop ``[B]``: ``margin_m`` before the last point on a
+    lane (``reference_mask`` 1) when the line runs on beyond it (the route and the map end
+    ahead), measured like ``decode``'s ``u`` from the origin point. Without such an end in the
+    line (lanes to its last point, or no lane at all) it is far beyond the line's reach."""
+    r = mask.shape[1]
+    m = (mask > 0).to(torch.float32)
+    idx = torch.arange(r, dtype=torch.float32, device=mask.device)
+    last = (m * idx).amax(dim=1)  # index of the last lane point (0 when none)
+    has_end = (m.amax(dim=1) > 0) & (last < r - 1)
+    end = (last - origin_index) * spacing_m - margin_m
+    far = torch.full_like(end, 1.0e4)
+    return torch.where(has_end, end, far)
+
+
+def route_end_envelope(u: Tensor, speed: Tensor, u_start: Tensor, u_stop: Tensor, dt_s: float,
+                       decel_mps2: float) -> tuple[Tensor, Tensor]:
+    """Progress ``u [B, K, T]`` and speed ``speed [B, K, T]`` held inside a comfortable stop at
+    ``u_stop [B]``: each step may advance at most ``sqrt(2 a d) * dt`` where ``d`` is the room left,
+    so a plan that would run past the end of the route brakes at ``decel_mps2`` to stand there
+    (``u_start [B]``: the ego's own progress now). A plan that stops short is unchanged; a plan
+    already past the end stands still. Differentiable; unrolled over T in the ONNX graph."""
+    stop = u_stop[:, None]
+    prev = u_start[:, None].expand_as(u[..., 0])
+    out = []
+    for t in range(u.shape[-1]):
+        room = (stop - prev).clamp(min=0.0)
+        cap = prev + torch.sqrt(2.0 * decel_mps2 * room + 1e-4) * dt_s
+        cap = torch.minimum(cap, torch.maximum(stop, prev))  # the root's epsilon never creeps past
+        cur = torch.minimum(u[..., t], cap)
+        out.append(cur)
+        prev = cur
+    held = torch.stack(out, dim=-1)
+    room = (stop[..., None] - held).clamp(min=0.0)
+    v_cap = torch.sqrt(2.0 * decel_mps2 * room + 1e-4)
+    return held, torch.minimum(speed, v_cap)

@@ -91,3 +91,54 @@ def test_reference_model_starts_at_the_ego_and_exports_with_parity(small_cfg, co
     assert [i.name for i in sess.get_inputs()] == [s.name for s in contract.model_inputs]
     got = sess.run(list(OUTPUT_NAMES), x)
     assert np.abs(got[0] - traj.numpy()).max() < 1e-3
+
+
+def test_route_end_stop_is_where_the_lanes_end(contract):
+    spacing, origin = refline.reference_geometry(contract)
+    n = contract.cap("N_R")
+    mask = torch.zeros(3, n, dtype=torch.uint8)
+    mask[0, 3:40] = 1  # lanes to point 39, then the straight continuation
+    mask[1, :] = 1  # lanes to the line's last point: no end in sight
+    # row 2: no lane at all (the straight fallback): no end either
+    stop = refline.route_end_progress(mask, spacing, origin, 3.5)
+    assert abs(float(stop[0]) - ((39 - origin) * spacing - 3.5)) < 1e-4
+    assert float(stop[1]) > 1e3 and float(stop[2]) > 1e3
+
+
+def test_route_end_envelope_brakes_to_a_stand_before_the_end():
+    dt, a = 0.1, 1.5
+    t = torch.arange(1, 81, dtype=torch.float32) * dt
+    u = (10.0 * t).view(1, 1, -1)  # 10 m/s for 8 s: 80 m, past a stop at 30 m
+    speed = torch.full_like(u, 10.0)
+    held, v = refline.route_end_envelope(u, speed, torch.zeros(1), torch.tensor([30.0]), dt, a)
+    assert float(held.max()) <= 30.0 + 0.02
+    assert float(held[0, 0, -1]) > 29.5  # it gets there
+    step = torch.diff(torch.cat([torch.zeros(1, 1, 1), held], -1), dim=-1) / dt
+    assert (step[0, 0, 1:] - step[0, 0, :-1]).min() > -(a * dt + 0.5), "braking harder than the envelope"
+    assert float(v[0, 0, -1]) < 0.2
+    # a plan that stops short of the end is untouched; one already past it stands still
+    short = (2.5 * t).view(1, 1, -1)
+    same, _ = refline.route_end_envelope(short, torch.full_like(short, 2.5), torch.zeros(1), torch.tensor([30.0]), dt, a)
+    assert torch.allclose(same, short)
+    past, _ = refline.route_end_envelope(u + 70.0, speed, torch.tensor([70.0]), torch.tensor([30.0]), dt, a)
+    assert float((past - 70.0).abs().max()) < 0.01
+
+
+def test_route_end_stop_model_never_plans_past_the_end(small_cfg, contract, tmp_path):
+    cfg = dataclasses.replace(small_cfg.model, trajectory_basis_degree=9, reference_decode=True, route_end_stop=True)
+    model = build_model(cfg, seed=5, contract=contract).eval()
+    spacing, origin = refline.reference_geometry(contract)
+    n = contract.cap("N_R")
+    x = random_inputs(batch=2, seed=3)
+    x["reference_line"] = np.repeat(_arc(0.0, 0.0, 0.0, spacing, origin, n).numpy(), 2, axis=0)
+    mask = np.zeros((2, n), dtype=np.uint8)
+    mask[:, : origin + 8] = 1  # the lanes end 16 m ahead of the ego
+    x["reference_mask"] = mask
+    x["ego_state"][:, 0] = 12.0  # driving at 12 m/s
+    with torch.no_grad():
+        traj = model(**as_torch(x))["trajectories"]
+    stop = (origin + 7 - origin) * spacing - cfg.route_end_margin_m
+    assert float(traj[..., 0].max()) <= stop + 0.05, float(traj[..., 0].max())
+    full = dataclasses.replace(small_cfg, model=cfg)
+    info = export_model(model, tmp_path / "stop.onnx", full, seed=5)
+    assert info["parity_max_abs"] < 1e-3
