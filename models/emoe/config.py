@@ -58,13 +58,16 @@ class ModelConfig:
     # heading change, so a mode with zero offset follows the lane through curves and junctions;
     # needs trajectory_basis_degree > 0. False: the modes are curves in the ego frame
     reference_decode: bool = False
-    # with reference_decode: hold every mode inside a comfortable stop (route_end_decel_mps2)
-    # route_end_margin_m before the route's end, where the line runs on past its last lane point
-    # (``reference_mask``): the world's expert stops at its route's end, and a vehicle does not
-    # plan into unmapped space (``reference.route_end_envelope``; no weights, so it can be
-    # switched on for a trained model at export)
-    route_end_stop: bool = False
-    route_end_decel_mps2: float = 1.5
+    # with reference_decode: hold every mode inside a speed envelope along the reference line
+    # (``reference.speed_envelope``): at most sqrt(envelope_lat_accel_mps2 / |curvature|) in
+    # curves, reached braking at envelope_decel_mps2; never backwards along the line; a
+    # comfortable stop route_end_margin_m before the route's end where the line runs on past its
+    # last lane point (``reference_mask``: the world's expert stops at its route's end, and a
+    # vehicle does not plan into unmapped space). No weights, so it can be switched on for a
+    # trained model at export (``--speed-envelope``)
+    speed_envelope: bool = False
+    envelope_lat_accel_mps2: float = 2.5
+    envelope_decel_mps2: float = 1.5
     route_end_margin_m: float = 3.5
     # the contract's sizes: None means "take the contract's value"; a value must agree with it
     history_steps: int | None = None  # T_H
@@ -129,13 +132,13 @@ class ModelConfig:
                 raise ConfigError(f"config {name} must be in [0, 1], got {v!r}")
         if cfg.reference_decode is True and not cfg.trajectory_basis_degree:
             raise ConfigError("config reference_decode needs trajectory_basis_degree > 0 (the curve head decodes along the line)")
-        if cfg.route_end_stop is True and cfg.reference_decode is not True:
-            raise ConfigError("config route_end_stop needs reference_decode (the stop is placed along the reference line)")
-        for name in ("route_end_decel_mps2", "route_end_margin_m"):
+        if cfg.speed_envelope is True and cfg.reference_decode is not True:
+            raise ConfigError("config speed_envelope needs reference_decode (the envelope lies along the reference line)")
+        for name in ("envelope_lat_accel_mps2", "envelope_decel_mps2", "route_end_margin_m"):
             v = getattr(cfg, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 < v < 20.0:
                 raise ConfigError(f"config {name} must be a number in (0, 20), got {v!r}")
-        for name in ("use_emoe", "use_scene_query", "use_interaction", "score_trajectory_features", "reference_decode", "route_end_stop"):
+        for name in ("use_emoe", "use_scene_query", "use_interaction", "score_trajectory_features", "reference_decode", "speed_envelope"):
             if not isinstance(getattr(cfg, name), bool):
                 raise ConfigError(f"config {name} must be true or false, got {getattr(cfg, name)!r}")
         kept = set(range(c.num_channels("ego"))) - set(c.ego_dropout_channels)

@@ -245,14 +245,28 @@ class PlanningDecoder(nn.Module):
             q = q + self.anchor_embed(self.anchors.index_select(0, scene))
         return q
 
+    def _along_line(self, reference: Tensor, u: Tensor, w: Tensor, a: Tensor, speed: Tensor, c0: Tensor, s0: Tensor) -> Tensor:
+        """The trajectory [B, K, T, C] of modes given along the line: progress ``u``, offset ``w``,
+        heading change ``a`` since now, ``speed [B, K, T, 1]``; ``(c0, s0)`` the line's direction
+        at the ego."""
+        xy, d = refline.decode(reference, u, w, self.ref_spacing_m, self.ref_origin)
+        # heading = change since now + (line direction there - line direction at the ego)
+        rel = refline.rotate(d, c0[:, None, None], -s0[:, None, None])  # [B, K, T, 2]
+        ca, sa = a.cos(), a.sin()
+        cos_h = ca * rel[..., 0] - sa * rel[..., 1]
+        sin_h = sa * rel[..., 0] + ca * rel[..., 1]
+        ch = {self.xy_index: xy[..., 0:1], self.xy_index + 1: xy[..., 1:2], self.cos_index: cos_h.unsqueeze(-1),
+              self.cos_index + 1: sin_h.unsqueeze(-1), self.v_index: speed}
+        return torch.cat([ch[i] for i in range(self.traj_channels)], dim=-1)
+
     def forward(self, memory: Tensor, memory_mask: Tensor, scene: Tensor, start_velocity: Tensor | None = None,
                 reference: Tensor | None = None, reference_mask: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:
         """``start_velocity [B, 2]``: the ego's current (vx, vy) in its frame, m/s; the curve head
         (``trajectory_basis_degree > 0``) starts every mode with it; the per-step head ignores it.
         ``reference [B, N_R, 4]``: the route reference line; given (with ``reference_decode``),
         the curves are regressed in its Frenet frame and mapped back (``reference.py``).
-        ``reference_mask [B, N_R]`` (with ``route_end_stop``): every mode is held inside a
-        comfortable stop before the route's end."""
+        ``reference_mask [B, N_R]`` (with ``speed_envelope``): every mode is held inside a
+        speed envelope (curves, the route's end)."""
         q = self.mode_queries(scene)
         for layer in self.layers:
             q = layer(q, memory, memory_mask, scene)
@@ -269,21 +283,21 @@ class PlanningDecoder(nn.Module):
             uwa, vel = self.curve(q, v0)  # [B, K, T, 3] (u, w, heading change), [B, K, T, 2]
             u = uwa[..., 0] + u0[:, None, None]
             w = uwa[..., 1] + w0[:, None, None]
-            speed = torch.sqrt((vel * vel).sum(-1, keepdim=True) + 1e-6)
-            if reference_mask is not None and self.cfg.route_end_stop:
-                u_stop = refline.route_end_progress(reference_mask, self.ref_spacing_m, self.ref_origin, self.cfg.route_end_margin_m)
-                u, held = refline.route_end_envelope(u, speed[..., 0], u0, u_stop, self.dt_s, self.cfg.route_end_decel_mps2)
-                speed = held.unsqueeze(-1)
-            xy, d = refline.decode(reference, u, w, self.ref_spacing_m, self.ref_origin)
-            # heading = change since now + (line direction there - line direction at the ego)
-            rel = refline.rotate(d, c0[:, None, None], -s0[:, None, None])  # [B, K, T, 2]
             a = uwa[..., 2]
-            ca, sa = a.cos(), a.sin()
-            cos_h = ca * rel[..., 0] - sa * rel[..., 1]
-            sin_h = sa * rel[..., 0] + ca * rel[..., 1]
-            ch = {self.xy_index: xy[..., 0:1], self.xy_index + 1: xy[..., 1:2], self.cos_index: cos_h.unsqueeze(-1),
-                  self.cos_index + 1: sin_h.unsqueeze(-1), self.v_index: speed}
-            traj = torch.cat([ch[i] for i in range(self.traj_channels)], dim=-1)
+            speed = torch.sqrt((vel * vel).sum(-1, keepdim=True) + 1e-6)
+            traj = self._along_line(reference, u, w, a, speed, c0, s0)
+            score_traj = traj
+            if reference_mask is not None and self.cfg.speed_envelope:
+                # the same path, re-timed inside the envelope; the score head reads the mode as
+                # regressed (it was trained on those), so the envelope changes no mode's score
+                c = self.cfg
+                v_allowed, u_stop = refline.speed_envelope(reference, reference_mask, self.ref_spacing_m, self.ref_origin,
+                                                           c.envelope_lat_accel_mps2, c.envelope_decel_mps2, c.route_end_margin_m)
+                knots, held, v_held = refline.envelope_progress(u, speed[..., 0], u0, v_allowed, u_stop, self.dt_s,
+                                                                self.ref_spacing_m, self.ref_origin)
+                w_held = refline.along_path(knots, w, held, u0, w0)
+                a_held = refline.along_path(knots, a, held, u0, torch.zeros_like(w0))
+                traj = self._along_line(reference, held, w_held, a_held, v_held.unsqueeze(-1), c0, s0)
         elif self.curve is not None:
             v0 = None if start_velocity is None else start_velocity.unsqueeze(1).expand(b, k, 2)
             xya, vel = self.curve(q, v0)  # [B, K, T, 3] (x, y, angle), [B, K, T, 2]
@@ -295,8 +309,10 @@ class PlanningDecoder(nn.Module):
         else:
             traj = self.traj_head(q).reshape(b, k, self.cfg.future_steps, self.traj_channels - 1) * self.traj_scale
             traj = _heading_from_angle(traj, self.cos_index)
+        if self.curve is None or reference is None:
+            score_traj = traj
         if self.score_steps:
-            f = (traj[:, :, self.score_steps, :].detach() * self.score_feature_scale).reshape(b, k, -1)
+            f = (score_traj[:, :, self.score_steps, :].detach() * self.score_feature_scale).reshape(b, k, -1)
             logits = self.score_head(torch.cat([q, f], dim=-1))[..., 0]
         else:
             logits = self.score_head(q)[..., 0]  # [B, K] (indexing, not squeeze: no If node in the graph)

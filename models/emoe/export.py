@@ -49,9 +49,10 @@ def weights_digest(model: EMoEPlanner) -> str:
     for name, t in sorted(model.state_dict().items()):
         h.update(name.encode())
         h.update(t.detach().cpu().contiguous().numpy().tobytes())
-    if model.cfg.route_end_stop:
+    if model.cfg.speed_envelope:
         # parameter-free behaviour that changes the outputs: the same weights make another model
-        h.update(f"route_end_stop {model.cfg.route_end_decel_mps2} {model.cfg.route_end_margin_m}".encode())
+        c = model.cfg
+        h.update(f"speed_envelope {c.envelope_lat_accel_mps2} {c.envelope_decel_mps2} {c.route_end_margin_m}".encode())
     return h.hexdigest()
 
 
@@ -242,10 +243,10 @@ def export_model(
     return {"path": str(out), "metadata": meta, "parity_max_abs": err, "variant": variant, "opset": OPSET, "ir_version": proto.ir_version}
 
 
-def with_route_end_stop(model: EMoEPlanner, cfg: Config, contract: Contract) -> tuple[EMoEPlanner, Config]:
-    """The same weights with ``route_end_stop`` switched on (refused for a model that does not
+def with_speed_envelope(model: EMoEPlanner, cfg: Config, contract: Contract) -> tuple[EMoEPlanner, Config]:
+    """The same weights with ``speed_envelope`` switched on (refused for a model that does not
     decode along the reference line)."""
-    cfg = Config(model=dataclasses.replace(cfg.model, route_end_stop=True), loss=cfg.loss).resolved(contract)
+    cfg = Config(model=dataclasses.replace(cfg.model, speed_envelope=True), loss=cfg.loss).resolved(contract)
     out = EMoEPlanner(cfg.model, contract)
     out.load_state_dict(model.state_dict())
     return out, cfg
@@ -258,8 +259,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--config", help="config JSON ({'model': {...}, 'loss': {...}})")
     ap.add_argument("--checkpoint", help="trained weights (torch.save of {'state_dict', 'config'})")
     ap.add_argument("--variant", choices=VARIANTS, help="ablation switches to apply over the config")
-    ap.add_argument("--route-end-stop", action="store_true",
-                    help="hold every mode inside a comfortable stop before the route's end (ModelConfig.route_end_stop; no weights, "
+    ap.add_argument("--speed-envelope", action="store_true",
+                    help="hold every mode inside the speed envelope along the reference line: curves, the route's end (ModelConfig.speed_envelope; no weights, "
                          "so it applies to any reference-decoding checkpoint)")
     ap.add_argument("--tolerance", type=float, default=1e-4, help="max abs PyTorch/ORT difference accepted")
     args = ap.parse_args(argv)
@@ -269,8 +270,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.checkpoint:
             model, cfg = load_checkpoint(args.checkpoint, cfg, contract, args.variant)
             seed = None
-            if args.route_end_stop:
-                model, cfg = with_route_end_stop(model, cfg, contract)
+            if args.speed_envelope:
+                model, cfg = with_speed_envelope(model, cfg, contract)
         else:
             cfg = cfg or Config()
             if args.variant:

@@ -136,9 +136,9 @@ class EMoEPlanner(nn.Module):
         if self.cfg.reference_decode and reference_line is None:
             raise ValueError("this model decodes along the reference line: pass reference_line")
         ref = reference_line if self.cfg.reference_decode else None
-        if self.cfg.route_end_stop and reference_mask is None:
+        if self.cfg.speed_envelope and reference_mask is None:
             raise ValueError("this model stops at the route's end: pass reference_mask")
-        ref_mask = reference_mask if self.cfg.route_end_stop else None
+        ref_mask = reference_mask if self.cfg.speed_envelope else None
         traj, mode_logits, ego_q = self.planner(enc, valid, scene, ego_state[:, vx : vx + 2], ref, ref_mask)
         n_a = self.cfg.num_agents
         pred = self.predictor(enc[:, 1 : 1 + n_a], agent_pose, a_valid, ego_q)

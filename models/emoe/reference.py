@@ -115,24 +115,92 @@ def route_end_progress(mask: Tensor, spacing_m: float, origin_index: int, margin
     return torch.where(has_end, end, far)
 
 
-def route_end_envelope(u: Tensor, speed: Tensor, u_start: Tensor, u_stop: Tensor, dt_s: float,
-                       decel_mps2: float) -> tuple[Tensor, Tensor]:
-    """Progress ``u [B, K, T]`` and speed ``speed [B, K, T]`` held inside a comfortable stop at
-    ``u_stop [B]``: each step may advance at most ``sqrt(2 a d) * dt`` where ``d`` is the room left,
-    so a plan that would run past the end of the route brakes at ``decel_mps2`` to stand there
-    (``u_start [B]``: the ego's own progress now). A plan that stops short is unchanged; a plan
-    already past the end stands still. Differentiable; unrolled over T in the ONNX graph."""
+def line_curvature(ref: Tensor, spacing_m: float, half_window: int) -> Tensor:
+    """``|kappa| [B, R]`` of the line: the heading change between the points ``half_window``
+    before and after each point over the arc between them (the chord of their unit directions,
+    ``2 asin(|d1 - d0| / 2)``, so no atan2), ends replicated."""
+    d = ref[..., 2:4]
+    d = d / d.norm(dim=-1, keepdim=True).clamp(min=1e-6)
+    r = ref.shape[1]
+    h = half_window
+    first = d[:, :1].expand(-1, h, -1)
+    last = d[:, -1:].expand(-1, h, -1)
+    padded = torch.cat([first, d, last], dim=1)
+    ahead, behind = padded[:, 2 * h :], padded[:, : r]
+    chord = (ahead - behind).norm(dim=-1)
+    turn = 2.0 * torch.asin((0.5 * chord).clamp(0.0, 1.0))
+    return turn / (2.0 * h * spacing_m)
+
+
+def speed_envelope(ref: Tensor, mask: Tensor, spacing_m: float, origin_index: int, lat_accel_mps2: float,
+                   decel_mps2: float, margin_m: float, half_window: int = 3) -> tuple[Tensor, Tensor]:
+    """The highest speed a plan may have at each point of the line ``[B, R]`` and where it must
+    stand ``u_stop [B]``: the curve's ``sqrt(a_lat / |kappa|)``, reached from further along
+    braking at ``decel_mps2`` (a backward pass), and a comfortable stop ``margin_m`` before the
+    route's end (:func:`route_end_progress`). Unrolled over the line's points in ONNX."""
+    kappa = line_curvature(ref, spacing_m, half_window)
+    v = torch.sqrt(lat_accel_mps2 / kappa.clamp(min=1e-4))
+    r = ref.shape[1]
+    cols = [v[:, r - 1]]
+    for i in range(r - 2, -1, -1):
+        cols.append(torch.minimum(v[:, i], torch.sqrt(cols[-1] * cols[-1] + 2.0 * decel_mps2 * spacing_m)))
+    v = torch.stack(cols[::-1], dim=1)
+    u_stop = route_end_progress(mask, spacing_m, origin_index, margin_m)
+    u_pts = (torch.arange(r, dtype=ref.dtype, device=ref.device) - origin_index) * spacing_m
+    v_end = torch.sqrt(2.0 * decel_mps2 * (u_stop[:, None] - u_pts[None, :]).clamp(min=0.0) + 1e-4)
+    return torch.minimum(v, v_end), u_stop
+
+
+def _at(values: Tensor, u: Tensor, spacing_m: float, origin_index: int) -> Tensor:
+    """``values [B, R]`` linearly interpolated at progress ``u [B, K]`` (ends held)."""
+    r = values.shape[1]
+    pos = (origin_index + u / spacing_m).clamp(0.0, r - 1 - 1e-4)
+    i0 = pos.floor()
+    f = pos - i0
+    i0 = i0.to(torch.int64)
+    v0 = torch.gather(values, 1, i0)
+    v1 = torch.gather(values, 1, i0 + 1)
+    return v0 + f * (v1 - v0)
+
+
+def envelope_progress(u: Tensor, speed: Tensor, u_start: Tensor, v_allowed: Tensor, u_stop: Tensor, dt_s: float,
+                      spacing_m: float, origin_index: int) -> tuple[Tensor, Tensor, Tensor]:
+    """Progress ``u [B, K, T]`` and speed ``speed [B, K, T]`` held inside the envelope: each step
+    advances at most ``v_allowed`` (at the progress reached, :func:`speed_envelope`) times ``dt``,
+    never backwards along the line and never past ``u_stop`` (``u_start [B]``: the ego's own
+    progress now). Returns the plan's own progress made monotone (the knots :func:`along_path`
+    looks the path up by), the held progress and the held speed; a plan inside the envelope
+    comes back unchanged. Unrolled over T in ONNX."""
     stop = u_stop[:, None]
     prev = u_start[:, None].expand_as(u[..., 0])
+    mono = prev
+    knots = []
     out = []
     for t in range(u.shape[-1]):
-        room = (stop - prev).clamp(min=0.0)
-        cap = prev + torch.sqrt(2.0 * decel_mps2 * room + 1e-4) * dt_s
+        mono = torch.maximum(mono, u[..., t])
+        knots.append(mono)
+        cap = prev + _at(v_allowed, prev, spacing_m, origin_index) * dt_s
         cap = torch.minimum(cap, torch.maximum(stop, prev))  # the root's epsilon never creeps past
-        cur = torch.minimum(u[..., t], cap)
+        cur = torch.maximum(torch.minimum(u[..., t], cap), prev)
         out.append(cur)
         prev = cur
     held = torch.stack(out, dim=-1)
-    room = (stop[..., None] - held).clamp(min=0.0)
-    v_cap = torch.sqrt(2.0 * decel_mps2 * room + 1e-4)
-    return held, torch.minimum(speed, v_cap)
+    b, k, t = held.shape
+    v_cap = _at(v_allowed, held.reshape(b, k * t), spacing_m, origin_index).reshape(b, k, t)
+    return torch.stack(knots, dim=-1), held, torch.minimum(speed, v_cap)
+
+
+def along_path(knots: Tensor, values: Tensor, at: Tensor, u_start: Tensor, v_start: Tensor) -> Tensor:
+    """A mode's ``values [B, K, T]`` (its offset, its heading change) looked up by progress: the
+    value the mode had where its own progress ``knots [B, K, T]`` (monotone) reached ``at``
+    ``[B, K, T]``, linearly between its steps, from ``(u_start, v_start) [B]`` now. So a re-timed
+    plan keeps the path the network drew."""
+    b, k, t = values.shape
+    x = torch.cat([u_start[:, None, None].expand(b, k, 1), knots], dim=-1)  # [B, K, T+1]
+    y = torch.cat([v_start[:, None, None].expand(b, k, 1), values], dim=-1)
+    below = (x.unsqueeze(-2) <= at.unsqueeze(-1)).to(at.dtype).sum(-1)  # [B, K, T] knots at or below
+    i0 = (below - 1.0).clamp(0.0, float(t - 1)).to(torch.int64)
+    x0, x1 = torch.gather(x, 2, i0), torch.gather(x, 2, i0 + 1)
+    y0, y1 = torch.gather(y, 2, i0), torch.gather(y, 2, i0 + 1)
+    f = ((at - x0) / (x1 - x0).clamp(min=1e-6)).clamp(0.0, 1.0)
+    return y0 + f * (y1 - y0)

@@ -93,7 +93,7 @@ def test_reference_model_starts_at_the_ego_and_exports_with_parity(small_cfg, co
     assert np.abs(got[0] - traj.numpy()).max() < 1e-3
 
 
-def test_route_end_stop_is_where_the_lanes_end(contract):
+def test_speed_envelope_is_where_the_lanes_end(contract):
     spacing, origin = refline.reference_geometry(contract)
     n = contract.cap("N_R")
     mask = torch.zeros(3, n, dtype=torch.uint8)
@@ -105,27 +105,66 @@ def test_route_end_stop_is_where_the_lanes_end(contract):
     assert float(stop[1]) > 1e3 and float(stop[2]) > 1e3
 
 
-def test_route_end_envelope_brakes_to_a_stand_before_the_end():
-    dt, a = 0.1, 1.5
-    t = torch.arange(1, 81, dtype=torch.float32) * dt
-    u = (10.0 * t).view(1, 1, -1)  # 10 m/s for 8 s: 80 m, past a stop at 30 m
-    speed = torch.full_like(u, 10.0)
-    held, v = refline.route_end_envelope(u, speed, torch.zeros(1), torch.tensor([30.0]), dt, a)
-    assert float(held.max()) <= 30.0 + 0.02
-    assert float(held[0, 0, -1]) > 29.5  # it gets there
-    step = torch.diff(torch.cat([torch.zeros(1, 1, 1), held], -1), dim=-1) / dt
-    assert (step[0, 0, 1:] - step[0, 0, :-1]).min() > -(a * dt + 0.5), "braking harder than the envelope"
-    assert float(v[0, 0, -1]) < 0.2
-    # a plan that stops short of the end is untouched; one already past it stands still
-    short = (2.5 * t).view(1, 1, -1)
-    same, _ = refline.route_end_envelope(short, torch.full_like(short, 2.5), torch.zeros(1), torch.tensor([30.0]), dt, a)
-    assert torch.allclose(same, short)
-    past, _ = refline.route_end_envelope(u + 70.0, speed, torch.tensor([70.0]), torch.tensor([30.0]), dt, a)
-    assert float((past - 70.0).abs().max()) < 0.01
+def _held(ref, mask, u, speed, u_start, contract, lat=2.5, dec=1.5, margin=3.5):
+    spacing, origin = refline.reference_geometry(contract)
+    v_allowed, stop = refline.speed_envelope(ref, mask, spacing, origin, lat, dec, margin)
+    return refline.envelope_progress(u, speed, u_start, v_allowed, stop, 0.1, spacing, origin)[1:] + (stop,)
 
 
-def test_route_end_stop_model_never_plans_past_the_end(small_cfg, contract, tmp_path):
-    cfg = dataclasses.replace(small_cfg.model, trajectory_basis_degree=9, reference_decode=True, route_end_stop=True)
+def test_speed_envelope_brakes_to_a_stand_before_the_route_end(contract):
+    spacing, origin = refline.reference_geometry(contract)
+    n = contract.cap("N_R")
+    ref = _arc(0.0, 0.0, 0.0, spacing, origin, n)
+    mask = torch.zeros(1, n, dtype=torch.uint8)
+    mask[0, : origin + 21] = 1  # lanes end 40 m ahead: stand at 36.5 m
+    t = torch.arange(1, 81, dtype=torch.float32) * 0.1
+    u = (10.0 * t).view(1, 1, -1)  # 10 m/s for 8 s: 80 m
+    held, v, stop = _held(ref, mask, u, torch.full_like(u, 10.0), torch.zeros(1), contract)
+    assert abs(float(stop) - 36.5) < 1e-4
+    assert float(held.max()) <= 36.5 + 0.02
+    assert float(held[0, 0, -1]) > 36.0  # it gets there
+    step = torch.diff(torch.cat([torch.zeros(1, 1, 1), held], -1), dim=-1) / 0.1
+    dv = step[0, 0, 1:] - step[0, 0, :-1]
+    moving = step[0, 0, :-1] > 2.0  # the last 2 m interpolate the root linearly: a firmer last metre
+    assert dv[moving].min() > -1.5 * 1.5 * 0.1, "braking harder than the envelope (the root is interpolated linearly between points 2 m apart)"
+    assert float(held[0, 0, -1] - held[0, 0, -11]) < 0.3  # standing for the last second
+    assert float(v[0, 0, -1]) < 1.5  # the speed channel: the envelope's at the point reached
+    # a slow plan is untouched; one already past the end stands still; none goes backwards
+    slow = (2.5 * t).view(1, 1, -1)
+    same, _, _ = _held(ref, mask, slow, torch.full_like(slow, 2.5), torch.zeros(1), contract)
+    assert torch.allclose(same, slow)
+    past, _, _ = _held(ref, mask, u + 50.0, torch.full_like(u, 10.0), torch.tensor([50.0]), contract)
+    assert float((past - 50.0).abs().max()) < 0.01
+    back, _, _ = _held(ref, mask, -slow, torch.full_like(slow, 2.5), torch.zeros(1), contract)
+    assert float(back.min()) >= 0.0
+
+
+def test_speed_envelope_slows_for_a_curve(contract):
+    spacing, origin = refline.reference_geometry(contract)
+    n = contract.cap("N_R")
+    ref = _arc(0.1, 0.0, 0.0, spacing, origin, n)  # radius 10 m all along: sqrt(2.5 / 0.1) = 5 m/s
+    mask = torch.ones(1, n, dtype=torch.uint8)
+    t = torch.arange(1, 81, dtype=torch.float32) * 0.1
+    u = (10.0 * t).view(1, 1, -1)
+    held, v, stop = _held(ref, mask, u, torch.full_like(u, 10.0), torch.zeros(1), contract)
+    assert float(stop) > 1e3  # lanes to the line's end: no stop
+    step = torch.diff(torch.cat([torch.zeros(1, 1, 1), held], -1), dim=-1) / 0.1
+    assert float(step.max()) < 5.0 * 1.05 and float(step.min()) > 5.0 * 0.9, step
+    assert float(v.max()) < 5.0 * 1.05
+    # the re-timed plan keeps the drawn path: an offset growing with progress stays that function
+    spacing_, origin_ = refline.reference_geometry(contract)
+    v_allowed, stop = refline.speed_envelope(ref, mask, spacing_, origin_, 2.5, 1.5, 3.5)
+    knots, held2, _ = refline.envelope_progress(u, torch.full_like(u, 10.0), torch.zeros(1), v_allowed, stop, 0.1, spacing_, origin_)
+    w = refline.along_path(knots, 0.05 * u, held2, torch.zeros(1), torch.zeros(1))
+    assert torch.allclose(w, 0.05 * held2, atol=1e-4)
+    # on a straight line without an end the same plan comes back unchanged
+    straight = _arc(0.0, 0.0, 0.0, spacing, origin, n)
+    same, _, _ = _held(straight, mask, u, torch.full_like(u, 10.0), torch.zeros(1), contract)
+    assert torch.allclose(same, u, atol=1e-5)
+
+
+def test_speed_envelope_model_never_plans_past_the_end(small_cfg, contract, tmp_path):
+    cfg = dataclasses.replace(small_cfg.model, trajectory_basis_degree=9, reference_decode=True, speed_envelope=True)
     model = build_model(cfg, seed=5, contract=contract).eval()
     spacing, origin = refline.reference_geometry(contract)
     n = contract.cap("N_R")
@@ -137,7 +176,7 @@ def test_route_end_stop_model_never_plans_past_the_end(small_cfg, contract, tmp_
     x["ego_state"][:, 0] = 12.0  # driving at 12 m/s
     with torch.no_grad():
         traj = model(**as_torch(x))["trajectories"]
-    stop = (origin + 7 - origin) * spacing - cfg.route_end_margin_m
+    stop = 7 * spacing - cfg.route_end_margin_m
     assert float(traj[..., 0].max()) <= stop + 0.05, float(traj[..., 0].max())
     full = dataclasses.replace(small_cfg, model=cfg)
     info = export_model(model, tmp_path / "stop.onnx", full, seed=5)
