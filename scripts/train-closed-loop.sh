@@ -113,4 +113,5 @@ v5="$data/ds-visited-r5"
 (cd models && python -m emoe.train --out "$runs/ref1" --config configs/cpu-closed-loop-ref.json \
   --init-from "$runs/cl4/last.pt" --init-partial --resume --data "$data/ds-cl" $v1 $v1 $v1 $v1 $v2 $v2 $v2 $v2 $v2 $v2 \
   $v3 $v3 $v3 $v3 $v3 $v3 $v3 $v3 $v4 $v4 $v4 $v4 $v4 $v4 $v4 $v4 $v5 $v5 $v5 $v5 $v5 $v5 $v5 $v5)
-[ -f "$runs/ref1-final.onnx" ] || (cd models && python -m emoe.export --checkpoint "$runs/ref1/last.pt" --out "$runs/ref1-final.onnx")
+# the speed envelope (no weights) is switched on at export: curves, the route's end, never backwards
+[ -f "$runs/ref1-final.onnx" ] || (cd models && python -m emoe.export --checkpoint "$runs/ref1/last.pt" --speed-envelope --out "$runs/ref1-final.onnx")

@@ -80,6 +80,13 @@ def card(run: Path, onnx_path: Path, manifest_path: Path, config_file: str, comm
     if getattr(m, "reference_decode", False):
         head += (", regressed in the Frenet frame of the route reference line (progress along it, offset beside it, "
                  "heading change) and mapped back to the ego frame (`reference_decode`, `emoe/reference.py`)")
+    exported = json.loads(meta.get("emoe.config", "{}")).get("model", {})
+    if exported.get("speed_envelope"):
+        head += (f"; every mode held inside the speed envelope along the line (`speed_envelope`, no weights): at most "
+                 f"sqrt({exported.get('envelope_lat_accel_mps2')} m/s² / |curvature|) in curves, reached braking at "
+                 f"{exported.get('envelope_decel_mps2')} m/s², never backwards, standing "
+                 f"{exported.get('route_end_margin_m')} m before the route's end; the path is the network's, re-timed, "
+                 "and the mode scores are those of the modes as regressed")
     out: list[str] = []
     w = out.append
     w(f"# Model card: `{version}` ({onnx_path.name})\n")
