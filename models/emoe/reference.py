@@ -139,12 +139,15 @@ def speed_envelope(ref: Tensor, mask: Tensor, spacing_m: float, origin_index: in
     braking at ``decel_mps2`` (a backward pass), and a comfortable stop ``margin_m`` before the
     route's end (:func:`route_end_progress`). Unrolled over the line's points in ONNX."""
     kappa = line_curvature(ref, spacing_m, half_window)
-    v = torch.sqrt(lat_accel_mps2 / kappa.clamp(min=1e-4))
+    v2 = lat_accel_mps2 / kappa.clamp(min=1e-4)  # the curve's limit, squared
     r = ref.shape[1]
-    cols = [v[:, r - 1]]
-    for i in range(r - 2, -1, -1):
-        cols.append(torch.minimum(v[:, i], torch.sqrt(cols[-1] * cols[-1] + 2.0 * decel_mps2 * spacing_m)))
-    v = torch.stack(cols[::-1], dim=1)
+    # reached braking from further along: v_i^2 <= min over j >= i of v_j^2 + 2 a (s_j - s_i), as
+    # one [R, R] minimum (the backward pass in closed form: a few ops instead of R steps)
+    idx = torch.arange(r, dtype=ref.dtype, device=ref.device)
+    gap = (idx[None, :] - idx[:, None]) * spacing_m  # [i, j] = s_j - s_i
+    reach = v2[:, None, :] + 2.0 * decel_mps2 * gap[None]
+    reach = torch.where(gap[None] >= 0.0, reach, torch.full_like(reach, 1.0e9))
+    v = torch.sqrt(reach.amin(dim=-1))
     u_stop = route_end_progress(mask, spacing_m, origin_index, margin_m)
     u_pts = (torch.arange(r, dtype=ref.dtype, device=ref.device) - origin_index) * spacing_m
     v_end = torch.sqrt(2.0 * decel_mps2 * (u_stop[:, None] - u_pts[None, :]).clamp(min=0.0) + 1e-4)
