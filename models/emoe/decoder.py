@@ -272,6 +272,7 @@ class PlanningDecoder(nn.Module):
             q = layer(q, memory, memory_mask, scene)
         q = self.norm(q)
         b, k, _ = q.shape
+        score_traj: Tensor | None = None  # what the score head reads, when not the output itself
         if self.curve is not None and reference is not None:
             u0, w0, t0 = refline.origin_frame(reference, self.ref_origin)
             c0, s0 = t0[:, 0], t0[:, 1]
@@ -286,7 +287,6 @@ class PlanningDecoder(nn.Module):
             a = uwa[..., 2]
             speed = torch.sqrt((vel * vel).sum(-1, keepdim=True) + 1e-6)
             traj = self._along_line(reference, u, w, a, speed, c0, s0)
-            score_traj = traj
             if reference_mask is not None and self.cfg.speed_envelope:
                 # the same path, re-timed inside the envelope; the score head reads the mode as
                 # regressed (it was trained on those), so the envelope changes no mode's score
@@ -297,6 +297,7 @@ class PlanningDecoder(nn.Module):
                                                                 self.ref_spacing_m, self.ref_origin)
                 w_held = refline.along_path(knots, w, held, u0, w0)
                 a_held = refline.along_path(knots, a, held, u0, torch.zeros_like(w0))
+                score_traj = traj
                 traj = self._along_line(reference, held, w_held, a_held, v_held.unsqueeze(-1), c0, s0)
         elif self.curve is not None:
             v0 = None if start_velocity is None else start_velocity.unsqueeze(1).expand(b, k, 2)
@@ -309,7 +310,7 @@ class PlanningDecoder(nn.Module):
         else:
             traj = self.traj_head(q).reshape(b, k, self.cfg.future_steps, self.traj_channels - 1) * self.traj_scale
             traj = _heading_from_angle(traj, self.cos_index)
-        if self.curve is None or reference is None:
+        if score_traj is None:
             score_traj = traj
         if self.score_steps:
             f = (score_traj[:, :, self.score_steps, :].detach() * self.score_feature_scale).reshape(b, k, -1)

@@ -276,6 +276,8 @@ def main(argv: list[str] | None = None) -> int:
             cfg = cfg or Config()
             if args.variant:
                 cfg = Config(model=cfg.model.with_variant(args.variant), loss=cfg.loss)
+            if args.speed_envelope:  # refused by resolved() for a config that does not decode along the line
+                cfg = Config(model=dataclasses.replace(cfg.model, speed_envelope=True), loss=cfg.loss)
             cfg = cfg.resolved(contract)
             model = build_model(cfg.model, seed=args.seed, contract=contract)
             seed = args.seed

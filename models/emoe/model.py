@@ -137,7 +137,7 @@ class EMoEPlanner(nn.Module):
             raise ValueError("this model decodes along the reference line: pass reference_line")
         ref = reference_line if self.cfg.reference_decode else None
         if self.cfg.speed_envelope and reference_mask is None:
-            raise ValueError("this model stops at the route's end: pass reference_mask")
+            raise ValueError("this model holds its modes inside the speed envelope, which needs the route's end: pass reference_mask")
         ref_mask = reference_mask if self.cfg.speed_envelope else None
         traj, mode_logits, ego_q = self.planner(enc, valid, scene, ego_state[:, vx : vx + 2], ref, ref_mask)
         n_a = self.cfg.num_agents

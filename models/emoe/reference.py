@@ -46,17 +46,23 @@ def rotate(v: Tensor, c: Tensor, s: Tensor) -> Tensor:
     return torch.stack([v[..., 0] * c - v[..., 1] * s, v[..., 0] * s + v[..., 1] * c], dim=-1)
 
 
+def _line_index(u: Tensor, r: int, spacing_m: float, origin_index: int) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """Progress ``u [B, N]`` as a place on a line of ``r`` points: the fractional point index,
+    the same held inside the line, the index of the point before it and the fraction past it."""
+    pos = origin_index + u / spacing_m
+    posc = pos.clamp(0.0, r - 1 - 1e-4)
+    i0 = posc.floor()
+    return pos, posc, i0.to(torch.int64), posc - i0
+
+
 def decode(ref: Tensor, u: Tensor, w: Tensor, spacing_m: float, origin_index: int) -> tuple[Tensor, Tensor]:
     """Points ``u`` metres along the line from its origin point and ``w`` to its left, ``u``,
     ``w`` [B, ...]: positions ``[B, ..., 2]`` and the line's unit direction there ``[B, ..., 2]``
     (ego frame). Beyond either end of the line it goes on straight."""
     b, r = ref.shape[0], ref.shape[1]
     shape = u.shape
-    pos = origin_index + u.reshape(b, -1) / spacing_m  # [B, N] fractional point index
-    posc = pos.clamp(0.0, r - 1 - 1e-4)
-    i0 = posc.floor()
-    f = (posc - i0).unsqueeze(-1)
-    i0 = i0.to(torch.int64)
+    pos, posc, i0, f = _line_index(u.reshape(b, -1), r, spacing_m, origin_index)
+    f = f.unsqueeze(-1)
     idx0 = i0.unsqueeze(-1).expand(-1, -1, 4)
     p0 = torch.gather(ref, 1, idx0)
     p1 = torch.gather(ref, 1, idx0 + 1)
@@ -149,18 +155,14 @@ def speed_envelope(ref: Tensor, mask: Tensor, spacing_m: float, origin_index: in
     reach = torch.where(gap[None] >= 0.0, reach, torch.full_like(reach, 1.0e9))
     v = torch.sqrt(reach.amin(dim=-1))
     u_stop = route_end_progress(mask, spacing_m, origin_index, margin_m)
-    u_pts = (torch.arange(r, dtype=ref.dtype, device=ref.device) - origin_index) * spacing_m
+    u_pts = (idx - origin_index) * spacing_m
     v_end = torch.sqrt(2.0 * decel_mps2 * (u_stop[:, None] - u_pts[None, :]).clamp(min=0.0) + 1e-4)
     return torch.minimum(v, v_end), u_stop
 
 
 def _at(values: Tensor, u: Tensor, spacing_m: float, origin_index: int) -> Tensor:
     """``values [B, R]`` linearly interpolated at progress ``u [B, K]`` (ends held)."""
-    r = values.shape[1]
-    pos = (origin_index + u / spacing_m).clamp(0.0, r - 1 - 1e-4)
-    i0 = pos.floor()
-    f = pos - i0
-    i0 = i0.to(torch.int64)
+    _, _, i0, f = _line_index(u, values.shape[1], spacing_m, origin_index)
     v0 = torch.gather(values, 1, i0)
     v1 = torch.gather(values, 1, i0 + 1)
     return v0 + f * (v1 - v0)

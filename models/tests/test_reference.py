@@ -181,3 +181,12 @@ def test_speed_envelope_model_never_plans_past_the_end(small_cfg, contract, tmp_
     full = dataclasses.replace(small_cfg, model=cfg)
     info = export_model(model, tmp_path / "stop.onnx", full, seed=5)
     assert info["parity_max_abs"] < 1e-3
+
+
+def test_speed_envelope_export_flag_is_refused_without_reference_decoding(tmp_path, capsys):
+    from emoe.export import main
+
+    # the default config decodes in the ego frame: the flag must not be silently ignored
+    assert main(["--out", str(tmp_path / "m.onnx"), "--speed-envelope"]) == 2
+    assert "speed_envelope needs reference_decode" in capsys.readouterr().err
+    assert not (tmp_path / "m.onnx").exists()
