@@ -69,6 +69,13 @@ class ModelConfig:
     envelope_lat_accel_mps2: float = 2.5
     envelope_decel_mps2: float = 1.5
     route_end_margin_m: float = 3.5
+    # with reference_decode: per scene name, the largest offset (m) beside the reference line a
+    # mode may take, or the ego's own offset now when that is larger; where a mode is held at
+    # the bound it runs parallel to the line. Scenes not named have no bound. The expert's
+    # offsets (ds-cl, 12,000 training samples): at most 1.5-2.05 m in junctions, roundabouts and
+    # U-turns, up to 4.6 m on straight roads and merges, where it changes lanes. No weights, so
+    # it can be set for a trained model at export (``--lateral-limit``)
+    lateral_limit_m: dict[str, float] = field(default_factory=dict)
     # the contract's sizes: None means "take the contract's value"; a value must agree with it
     history_steps: int | None = None  # T_H
     future_steps: int | None = None  # T_F
@@ -138,6 +145,17 @@ class ModelConfig:
             v = getattr(cfg, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 < v < 20.0:
                 raise ConfigError(f"config {name} must be a number in (0, 20), got {v!r}")
+        lim = cfg.lateral_limit_m
+        if not isinstance(lim, dict):
+            raise ConfigError(f"config lateral_limit_m must map scene names to metres, got {lim!r}")
+        if lim and cfg.reference_decode is not True:
+            raise ConfigError("config lateral_limit_m needs reference_decode (the bound is beside the reference line)")
+        scenes = list(c.raw["scenes"])
+        for k, v in lim.items():
+            if k not in scenes:
+                raise ConfigError(f"config lateral_limit_m names scene {k!r}; the contract's scenes are {', '.join(scenes)}")
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 < v < 20.0:
+                raise ConfigError(f"config lateral_limit_m[{k!r}] must be a number of metres in (0, 20), got {v!r}")
         for name in ("use_emoe", "use_scene_query", "use_interaction", "score_trajectory_features", "reference_decode", "speed_envelope"):
             if not isinstance(getattr(cfg, name), bool):
                 raise ConfigError(f"config {name} must be true or false, got {getattr(cfg, name)!r}")

@@ -233,6 +233,10 @@ class PlanningDecoder(nn.Module):
         self.score_steps = list(range(9, cfg.future_steps, 10)) if cfg.score_trajectory_features else []
         feat = len(self.score_steps) * traj_channels
         self.score_head = Mlp(d + feat, d, 1)
+        # per scene: the largest offset beside the line a mode may take (no weights; 1e4 = none)
+        lim = [float(cfg.lateral_limit_m.get(name, 1.0e4)) for name in scenes]
+        self.lateral_limited = bool(cfg.lateral_limit_m)
+        self.register_buffer("lateral_limit", torch.tensor(lim, dtype=torch.float32), persistent=False)
         if feat:
             unit = torch.ones(traj_channels)
             unit[[xy_index, xy_index + 1, self.v_index]] = 1.0 / cfg.output_scale  # metres, m/s in the heads' unit
@@ -287,6 +291,15 @@ class PlanningDecoder(nn.Module):
             a = uwa[..., 2]
             speed = torch.sqrt((vel * vel).sum(-1, keepdim=True) + 1e-6)
             traj = self._along_line(reference, u, w, a, speed, c0, s0)
+            if self.lateral_limited:
+                # held within the scene's bound beside the line (or the ego's own offset now),
+                # parallel to the line where held; the score head reads the mode as regressed
+                score_traj = traj
+                bound = torch.maximum(self.lateral_limit.index_select(0, scene), w0.abs())[:, None, None]
+                inside = w.abs() <= bound
+                w = torch.minimum(torch.maximum(w, -bound), bound)
+                a = torch.where(inside, a, torch.zeros_like(a))
+                traj = self._along_line(reference, u, w, a, speed, c0, s0)
             if reference_mask is not None and self.cfg.speed_envelope:
                 # the same path, re-timed inside the envelope; the score head reads the mode as
                 # regressed (it was trained on those), so the envelope changes no mode's score
@@ -295,9 +308,10 @@ class PlanningDecoder(nn.Module):
                                                            c.envelope_lat_accel_mps2, c.envelope_decel_mps2, c.route_end_margin_m)
                 knots, held, v_held = refline.envelope_progress(u, speed[..., 0], u0, v_allowed, u_stop, self.dt_s,
                                                                 self.ref_spacing_m, self.ref_origin)
-                w_held = refline.along_path(knots, w, held, u0, w0)
-                a_held = refline.along_path(knots, a, held, u0, torch.zeros_like(w0))
-                score_traj = traj
+                wa = refline.along_path(knots, torch.stack([w, a], dim=-1), held, u0, torch.stack([w0, torch.zeros_like(w0)], dim=-1))
+                w_held, a_held = wa[..., 0], wa[..., 1]
+                if score_traj is None:
+                    score_traj = traj
                 traj = self._along_line(reference, held, w_held, a_held, v_held.unsqueeze(-1), c0, s0)
         elif self.curve is not None:
             v0 = None if start_velocity is None else start_velocity.unsqueeze(1).expand(b, k, 2)

@@ -53,6 +53,9 @@ def weights_digest(model: EMoEPlanner) -> str:
         # parameter-free behaviour that changes the outputs: the same weights make another model
         c = model.cfg
         h.update(f"speed_envelope {c.envelope_lat_accel_mps2} {c.envelope_decel_mps2} {c.route_end_margin_m}".encode())
+        h.update(b"envelope in closed form")  # the time along the envelope, not the 80-step recursion
+    if model.cfg.lateral_limit_m:
+        h.update(("lateral_limit_m " + json.dumps(model.cfg.lateral_limit_m, sort_keys=True)).encode())
     return h.hexdigest()
 
 
@@ -243,10 +246,28 @@ def export_model(
     return {"path": str(out), "metadata": meta, "parity_max_abs": err, "variant": variant, "opset": OPSET, "ir_version": proto.ir_version}
 
 
-def with_speed_envelope(model: EMoEPlanner, cfg: Config, contract: Contract) -> tuple[EMoEPlanner, Config]:
-    """The same weights with ``speed_envelope`` switched on (refused for a model that does not
-    decode along the reference line)."""
-    cfg = Config(model=dataclasses.replace(cfg.model, speed_envelope=True), loss=cfg.loss).resolved(contract)
+def parse_lateral_limit(text: str) -> dict[str, float]:
+    """``--lateral-limit`` as ``SCENE=METRES,SCENE=METRES`` (checked against the contract by
+    ``ModelConfig.resolved``)."""
+    out: dict[str, float] = {}
+    for part in filter(None, (p.strip() for p in text.split(","))):
+        name, sep, value = part.partition("=")
+        try:
+            if not sep:
+                raise ValueError
+            out[name.strip()] = float(value)
+        except ValueError:
+            raise ConfigError(f"--lateral-limit takes SCENE=METRES[,SCENE=METRES...], got {part!r}") from None
+    if not out:
+        raise ConfigError("--lateral-limit takes SCENE=METRES[,SCENE=METRES...], got nothing")
+    return out
+
+
+def with_decode_options(model: EMoEPlanner, cfg: Config, contract: Contract, **changes: Any) -> tuple[EMoEPlanner, Config]:
+    """The same weights with the weight-free decoding options ``changes`` (``speed_envelope``,
+    ``lateral_limit_m``) set; refused for a model that does not decode
+    along the reference line."""
+    cfg = Config(model=dataclasses.replace(cfg.model, **changes), loss=cfg.loss).resolved(contract)
     out = EMoEPlanner(cfg.model, contract)
     out.load_state_dict(model.state_dict())
     return out, cfg
@@ -262,22 +283,30 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--speed-envelope", action="store_true",
                     help="hold every mode inside the speed envelope along the reference line: curves, the route's end (ModelConfig.speed_envelope; no weights, "
                          "so it applies to any reference-decoding checkpoint)")
+    ap.add_argument("--lateral-limit", metavar="SCENE=M,...",
+                    help="the largest offset beside the reference line a mode may take, per scene name (ModelConfig.lateral_limit_m; no weights; "
+                         "e.g. left_turn_junction=2,right_turn_junction=2)")
     ap.add_argument("--tolerance", type=float, default=1e-4, help="max abs PyTorch/ORT difference accepted")
     args = ap.parse_args(argv)
     try:
         contract = load_contract()
         cfg = Config.load(args.config) if args.config else None
+        changes: dict[str, Any] = {}
+        if args.speed_envelope:
+            changes["speed_envelope"] = True
+        if args.lateral_limit is not None:
+            changes["lateral_limit_m"] = parse_lateral_limit(args.lateral_limit)
         if args.checkpoint:
             model, cfg = load_checkpoint(args.checkpoint, cfg, contract, args.variant)
             seed = None
-            if args.speed_envelope:
-                model, cfg = with_speed_envelope(model, cfg, contract)
+            if changes:
+                model, cfg = with_decode_options(model, cfg, contract, **changes)
         else:
             cfg = cfg or Config()
             if args.variant:
                 cfg = Config(model=cfg.model.with_variant(args.variant), loss=cfg.loss)
-            if args.speed_envelope:  # refused by resolved() for a config that does not decode along the line
-                cfg = Config(model=dataclasses.replace(cfg.model, speed_envelope=True), loss=cfg.loss)
+            if changes:  # refused by resolved() for a config that does not decode along the line
+                cfg = Config(model=dataclasses.replace(cfg.model, **changes), loss=cfg.loss)
             cfg = cfg.resolved(contract)
             model = build_model(cfg.model, seed=args.seed, contract=contract)
             seed = args.seed

@@ -87,6 +87,10 @@ def card(run: Path, onnx_path: Path, manifest_path: Path, config_file: str, comm
                  f"{exported.get('envelope_decel_mps2')} m/s², never backwards, standing "
                  f"{exported.get('route_end_margin_m')} m before the route's end; the path is the network's, re-timed, "
                  "and the mode scores are those of the modes as regressed")
+    if exported.get("lateral_limit_m"):
+        lim = ", ".join(f"{k} {v:g} m" for k, v in sorted(exported["lateral_limit_m"].items()))
+        head += (f"; every mode held within a bound beside the line in the scene the router chose (`lateral_limit_m`, "
+                 f"no weights: {lim}; or the ego's own offset now when larger), running parallel to the line where held")
     out: list[str] = []
     w = out.append
     w(f"# Model card: `{version}` ({onnx_path.name})\n")

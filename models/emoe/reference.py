@@ -168,44 +168,111 @@ def _at(values: Tensor, u: Tensor, spacing_m: float, origin_index: int) -> Tenso
     return v0 + f * (v1 - v0)
 
 
+def envelope_time(v_allowed: Tensor, spacing_m: float) -> Tensor:
+    """``tau [B, R]``: seconds from the line's first point to each point driving at the allowed
+    speed (:func:`speed_envelope`), with the speed's square linear between points (a constant
+    acceleration per segment, the braking reach's own shape): ``2 spacing / (v_j + v_j+1)`` per
+    segment, summed."""
+    v = v_allowed.clamp(min=1.0e-3)
+    seg = 2.0 * spacing_m / (v[:, 1:] + v[:, :-1])
+    return torch.cat([torch.zeros_like(v[:, :1]), torch.cumsum(seg, dim=1)], dim=1)
+
+
+def _time_at(tau: Tensor, v_allowed: Tensor, u: Tensor, spacing_m: float, origin_index: int) -> Tensor:
+    """``tau`` at progress ``u [B, N]``: inside a segment the time at its constant acceleration
+    (``2 d / (v_j + v(d))``); beyond the line's ends on at the end point's speed."""
+    r = tau.shape[1]
+    v = v_allowed.clamp(min=1.0e-3)
+    pos, posc, i0, f = _line_index(u, r, spacing_m, origin_index)
+    v0 = torch.gather(v, 1, i0)
+    v1 = torch.gather(v, 1, i0 + 1)
+    vd = torch.sqrt(v0 * v0 + f * (v1 * v1 - v0 * v0))
+    inside = 2.0 * f * spacing_m / (v0 + vd)
+    return torch.gather(tau, 1, i0) + inside + (pos - posc) * spacing_m / vd
+
+
+def _progress_at_time(tau: Tensor, v_allowed: Tensor, y: Tensor, spacing_m: float, origin_index: int) -> Tensor:
+    """The inverse of :func:`_time_at`: the progress ``[B, N]`` whose time is ``y [B, N]``."""
+    r = tau.shape[1]
+    v = v_allowed.clamp(min=1.0e-3)
+    below = (tau.unsqueeze(1) <= y.unsqueeze(-1)).to(y.dtype).sum(-1)  # [B, N] points reached by then
+    j = (below - 1.0).clamp(0.0, float(r - 2))
+    ji = j.to(torch.int64)
+    t0 = torch.gather(tau, 1, ji)
+    span = torch.gather(tau, 1, ji + 1) - t0
+    v0 = torch.gather(v, 1, ji)
+    v1 = torch.gather(v, 1, ji + 1)
+    e = (y - t0).clamp(min=0.0)
+    e_in = torch.minimum(e, span)
+    acc = (v1 - v0) / span.clamp(min=1.0e-9)
+    d = v0 * e_in + 0.5 * acc * e_in * e_in + v1 * (e - e_in)  # past the last point: on at its speed
+    return j * spacing_m + d - origin_index * spacing_m
+
+
+def _scan(x: Tensor, op, fill: float, exclusive: bool = False) -> Tensor:
+    """Running ``op`` (``torch.maximum`` or ``torch.minimum``) of ``x [..., T]`` along the last
+    axis, in log2(T) shift-and-combine steps (Hillis-Steele), so the ONNX graph holds a few ops
+    on [..., T] instead of a [..., T, T] triangle; ``exclusive``: of the entries before each."""
+    t = x.shape[-1]
+    pad = torch.full_like(x[..., :1], fill)
+    if exclusive:
+        x = torch.cat([pad, x[..., :-1]], dim=-1)
+    shift = 1
+    while shift < t:
+        x = op(x, torch.cat([pad.expand(*x.shape[:-1], shift), x[..., :-shift]], dim=-1))
+        shift *= 2
+    return x
+
+
 def envelope_progress(u: Tensor, speed: Tensor, u_start: Tensor, v_allowed: Tensor, u_stop: Tensor, dt_s: float,
                       spacing_m: float, origin_index: int) -> tuple[Tensor, Tensor, Tensor]:
-    """Progress ``u [B, K, T]`` and speed ``speed [B, K, T]`` held inside the envelope: each step
-    advances at most ``v_allowed`` (at the progress reached, :func:`speed_envelope`) times ``dt``,
-    never backwards along the line and never past ``u_stop`` (``u_start [B]``: the ego's own
-    progress now). Returns the plan's own progress made monotone (the knots :func:`along_path`
-    looks the path up by), the held progress and the held speed; a plan inside the envelope
-    comes back unchanged. Unrolled over T in ONNX."""
-    stop = u_stop[:, None]
-    prev = u_start[:, None].expand_as(u[..., 0])
-    mono = prev
-    knots = []
-    out = []
-    for t in range(u.shape[-1]):
-        mono = torch.maximum(mono, u[..., t])
-        knots.append(mono)
-        cap = prev + _at(v_allowed, prev, spacing_m, origin_index) * dt_s
-        cap = torch.minimum(cap, torch.maximum(stop, prev))  # the root's epsilon never creeps past
-        cur = torch.maximum(torch.minimum(u[..., t], cap), prev)
-        out.append(cur)
-        prev = cur
-    held = torch.stack(out, dim=-1)
-    b, k, t = held.shape
+    """Progress ``u [B, K, T]`` and speed ``speed [B, K, T]`` held inside the envelope: never
+    faster along the line than the allowed speed (:func:`speed_envelope`), never backwards and
+    never past ``u_stop`` (``u_start [B]``: the ego's own progress now). Returns the plan's own
+    progress made monotone (the knots :func:`along_path` looks the path up by), the held
+    progress and the held speed; a plan inside the envelope comes back unchanged, bit for bit.
+
+    In closed form, without a recursion over the steps: with ``tau`` the time to each point at
+    the allowed speed (:func:`envelope_time`) and ``a`` the monotone plan under the stop, the
+    held progress at step ``i`` has the time ``min(tau(a_i), i dt + min(tau(x_0), min_(s < i)
+    tau(a_s) - s dt))``: the plan's own place, or the farthest the envelope lets it get from any
+    earlier place of the plan (a running minimum, then the inverse of ``tau``)."""
+    b, k, t = u.shape
+    big = 1.0e9
+    steps = torch.arange(t, device=u.device)
+    start = u_start[:, None, None]
+    knots = torch.maximum(_scan(u, torch.maximum, -big), start)  # the plan's own progress made monotone
+    a = torch.minimum(knots, torch.maximum(u_stop[:, None, None], start))
+    tau = envelope_time(v_allowed, spacing_m)
+    ta = _time_at(tau, v_allowed, a.reshape(b, k * t), spacing_m, origin_index).reshape(b, k, t)
+    t_start = _time_at(tau, v_allowed, u_start[:, None], spacing_m, origin_index)[:, :, None]  # [B, 1, 1]
+    clock = (steps.to(u.dtype) + 1.0) * dt_s  # the time of step i
+    earlier = _scan(ta - clock, torch.minimum, big, exclusive=True)  # min over s < i
+    reach = clock + torch.minimum(t_start, earlier)
+    capped = reach < ta
+    reached = _progress_at_time(tau, v_allowed, reach.reshape(b, k * t), spacing_m, origin_index).reshape(b, k, t)
+    held = torch.where(capped, torch.minimum(reached, a), a)
     v_cap = _at(v_allowed, held.reshape(b, k * t), spacing_m, origin_index).reshape(b, k, t)
-    return torch.stack(knots, dim=-1), held, torch.minimum(speed, v_cap)
+    return knots, held, torch.minimum(speed, v_cap)
 
 
 def along_path(knots: Tensor, values: Tensor, at: Tensor, u_start: Tensor, v_start: Tensor) -> Tensor:
-    """A mode's ``values [B, K, T]`` (its offset, its heading change) looked up by progress: the
-    value the mode had where its own progress ``knots [B, K, T]`` (monotone) reached ``at``
-    ``[B, K, T]``, linearly between its steps, from ``(u_start, v_start) [B]`` now. So a re-timed
-    plan keeps the path the network drew."""
-    b, k, t = values.shape
+    """A mode's ``values [B, K, T]`` or ``[B, K, T, C]`` (its offset, its heading change) looked
+    up by progress: the value the mode had where its own progress ``knots [B, K, T]``
+    (monotone) reached ``at [B, K, T]``, linearly between its steps, from ``(u_start [B],
+    v_start [B] or [B, C])`` now; one search for every channel. So a re-timed plan keeps the
+    path the network drew."""
+    single = values.dim() == 3
+    if single:
+        values, v_start = values.unsqueeze(-1), v_start.unsqueeze(-1)
+    b, k, t, c = values.shape
     x = torch.cat([u_start[:, None, None].expand(b, k, 1), knots], dim=-1)  # [B, K, T+1]
-    y = torch.cat([v_start[:, None, None].expand(b, k, 1), values], dim=-1)
+    y = torch.cat([v_start[:, None, None, :].expand(b, k, 1, c), values], dim=2)  # [B, K, T+1, C]
     below = (x.unsqueeze(-2) <= at.unsqueeze(-1)).to(at.dtype).sum(-1)  # [B, K, T] knots at or below
     i0 = (below - 1.0).clamp(0.0, float(t - 1)).to(torch.int64)
     x0, x1 = torch.gather(x, 2, i0), torch.gather(x, 2, i0 + 1)
-    y0, y1 = torch.gather(y, 2, i0), torch.gather(y, 2, i0 + 1)
-    f = ((at - x0) / (x1 - x0).clamp(min=1e-6)).clamp(0.0, 1.0)
-    return y0 + f * (y1 - y0)
+    f = ((at - x0) / (x1 - x0).clamp(min=1e-6)).clamp(0.0, 1.0).unsqueeze(-1)
+    i0c = i0.unsqueeze(-1).expand(b, k, t, c)
+    y0, y1 = torch.gather(y, 2, i0c), torch.gather(y, 2, i0c + 1)
+    out = y0 + f * (y1 - y0)
+    return out[..., 0] if single else out

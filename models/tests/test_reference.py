@@ -190,3 +190,98 @@ def test_speed_envelope_export_flag_is_refused_without_reference_decoding(tmp_pa
     assert main(["--out", str(tmp_path / "m.onnx"), "--speed-envelope"]) == 2
     assert "speed_envelope needs reference_decode" in capsys.readouterr().err
     assert not (tmp_path / "m.onnx").exists()
+
+
+def _recursion(u, u_start, v_allowed, u_stop, dt, spacing, origin, substeps=40):
+    """The envelope step by step, as it is meant: each step goes to the plan's own (monotone,
+    stopped) place or as far as driving at the allowed speed takes it, in fine Euler substeps."""
+    b, k, t = u.shape
+    a = torch.maximum(torch.cummax(u, dim=-1).values, u_start[:, None, None])
+    a = torch.minimum(a, torch.maximum(u_stop, u_start)[:, None, None])
+    x = u_start[:, None].expand(b, k).clone()
+    out = torch.zeros_like(u)
+    for i in range(t):
+        free = x
+        for _ in range(substeps):
+            free = free + refline._at(v_allowed, free, spacing, origin) * (dt / substeps)
+        x = torch.minimum(a[..., i], free)
+        out[..., i] = x
+    return out
+
+
+def test_speed_envelope_closed_form_is_the_recursion(contract):
+    spacing, origin = refline.reference_geometry(contract)
+    n = contract.cap("N_R")
+    g = torch.Generator().manual_seed(4)
+    ref = torch.cat([_arc(k, 0.0, 0.0, spacing, origin, n) for k in (0.0, 0.05, -0.12)])
+    mask = torch.ones(3, n, dtype=torch.uint8)
+    mask[2, origin + 30 :] = 0  # the third line's lanes end 60 m ahead
+    v_allowed, stop = refline.speed_envelope(ref, mask, spacing, origin, 2.5, 1.5, 3.5)
+    # plans of 5 modes with noisy speeds up to 20 m/s, some stopping and backing off
+    steps = torch.rand(3, 5, 80, generator=g) * 2.0 - 0.2
+    u_start = torch.tensor([0.0, 1.5, -0.5])
+    u = torch.cumsum(steps, dim=-1) + u_start[:, None, None]
+    knots, held, _ = refline.envelope_progress(u, torch.ones_like(u), u_start, v_allowed, stop, 0.1, spacing, origin)
+    want = _recursion(u, u_start, v_allowed, stop, 0.1, spacing, origin)
+    assert float((held - want).abs().max()) < 0.1, float((held - want).abs().max())
+    assert bool((torch.diff(held, dim=-1) >= -1e-5).all()), "never backwards"
+    assert bool((held <= knots + 1e-5).all()), "never ahead of the plan itself"
+    assert float(held[2].max()) <= float(stop[2]) + 1e-4, "never past the stop"
+    # the envelope caps: the fast plans are slowed on the tight curve
+    assert float(held[2].max()) < float(u[2].max()) - 5.0
+    # a plan inside the envelope comes back bit for bit
+    slow = torch.cumsum(torch.full((3, 5, 80), 0.2), dim=-1) + u_start[:, None, None]
+    _, same, _ = refline.envelope_progress(slow, torch.ones_like(slow), u_start, v_allowed, stop, 0.1, spacing, origin)
+    assert torch.equal(same, slow)
+
+
+def test_lateral_limit_holds_modes_beside_the_line_and_keeps_scores(small_cfg, contract, tmp_path):
+    from emoe.config import ConfigError, Config
+
+    base = dataclasses.replace(small_cfg.model, trajectory_basis_degree=9, reference_decode=True)
+    scenes = list(contract.raw["scenes"])
+    limited = dataclasses.replace(base, lateral_limit_m={s: 0.5 for s in scenes if s != "straight"})
+    spacing, origin = refline.reference_geometry(contract)
+    n = contract.cap("N_R")
+    x = random_inputs(batch=2, seed=3)
+    x["reference_line"] = np.concatenate([_arc(0.0, 0.0, 0.2, spacing, origin, n).numpy(),
+                                          _arc(-0.01, 0.0, -0.3, spacing, origin, n).numpy()])
+    free = build_model(base, seed=5, contract=contract).eval()
+    held = build_model(limited, seed=5, contract=contract).eval()
+    held.load_state_dict(free.state_dict())
+    with torch.no_grad():
+        a, b = free(**as_torch(x)), held(**as_torch(x))
+    ref = torch.from_numpy(x["reference_line"])
+    for out, scene in ((a, None), (b, b["scene_index"])):
+        traj = out["trajectories"]
+        uw = refline.to_frenet(ref, traj[..., 0:2].reshape(2, -1, 2), spacing, origin)
+        w = uw[..., 1].abs().reshape(2, -1).amax(-1)
+        if scene is None:
+            assert float(w.min()) > 0.6, "the untrained free model wanders further than the bound (else this test proves nothing)"
+        else:
+            for i in range(2):
+                bound = 1e4 if scenes[int(scene[i])] == "straight" else 0.5
+                w0 = (0.2, 0.3)[i]
+                assert float(w[i]) <= max(bound, w0) + 0.02, (i, float(w[i]))
+    assert torch.allclose(a["probabilities"], b["probabilities"]), "the bound changes no mode's score"
+    full = dataclasses.replace(small_cfg, model=limited)
+    assert export_model(held, tmp_path / "lim.onnx", full, seed=5)["parity_max_abs"] < 1e-3
+    with_bad = dataclasses.replace(base, lateral_limit_m={"motorway": 2.0})
+    try:
+        Config(model=with_bad).resolved(contract)
+    except ConfigError as e:
+        assert "motorway" in str(e) and "left_turn_junction" in str(e)
+    else:
+        raise AssertionError("an unknown scene name was accepted")
+
+
+def test_lateral_limit_export_flag(tmp_path, capsys):
+    from emoe.export import main, parse_lateral_limit
+
+    assert parse_lateral_limit("left_turn_junction=2, u_turn=1.5") == {"left_turn_junction": 2.0, "u_turn": 1.5}
+    assert main(["--out", str(tmp_path / "m.onnx"), "--lateral-limit", "left_turn_junction"]) == 2
+    assert "SCENE=METRES" in capsys.readouterr().err
+    # the default config decodes in the ego frame: refused, not ignored
+    assert main(["--out", str(tmp_path / "m.onnx"), "--lateral-limit", "u_turn=2"]) == 2
+    assert "lateral_limit_m needs reference_decode" in capsys.readouterr().err
+    assert not (tmp_path / "m.onnx").exists()
