@@ -76,6 +76,16 @@ class ModelConfig:
     # U-turns, up to 4.6 m on straight roads and merges, where it changes lanes. No weights, so
     # it can be set for a trained model at export (``--lateral-limit``)
     lateral_limit_m: dict[str, float] = field(default_factory=dict)
+    # with speed_envelope: every mode also stands short of the first other road user it would
+    # meet on its path (``reference.yield_stop``: the agents and static objects now, moved on at
+    # constant velocity up to yield_horizon_s, a meeting within yield_lateral_margin_m beside
+    # and yield_gap_m + yield_headway_s x the ego's speed behind), braking into the stop like
+    # into the route's end (PDM-Closed's leading-agent rule). No weights (``--yield``)
+    yield_to_agents: bool = False
+    yield_horizon_s: float = 4.0
+    yield_gap_m: float = 2.0
+    yield_headway_s: float = 0.5
+    yield_lateral_margin_m: float = 0.3
     # the contract's sizes: None means "take the contract's value"; a value must agree with it
     history_steps: int | None = None  # T_H
     future_steps: int | None = None  # T_F
@@ -145,6 +155,14 @@ class ModelConfig:
             v = getattr(cfg, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 < v < 20.0:
                 raise ConfigError(f"config {name} must be a number in (0, 20), got {v!r}")
+        if cfg.yield_to_agents is True and cfg.speed_envelope is not True:
+            raise ConfigError("config yield_to_agents needs speed_envelope (the stop is braked into along the envelope)")
+        for name, hi in (("yield_horizon_s", 8.0), ("yield_gap_m", 20.0), ("yield_headway_s", 5.0), ("yield_lateral_margin_m", 5.0)):
+            v = getattr(cfg, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 <= v <= hi:
+                raise ConfigError(f"config {name} must be a number in [0, {hi:g}], got {v!r}")
+        if not 0.5 <= cfg.yield_horizon_s <= 8.0:
+            raise ConfigError(f"config yield_horizon_s must be in [0.5, 8] s (looked at every 0.5 s), got {cfg.yield_horizon_s!r}")
         lim = cfg.lateral_limit_m
         if not isinstance(lim, dict):
             raise ConfigError(f"config lateral_limit_m must map scene names to metres, got {lim!r}")
@@ -156,7 +174,7 @@ class ModelConfig:
                 raise ConfigError(f"config lateral_limit_m names scene {k!r}; the contract's scenes are {', '.join(scenes)}")
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 < v < 20.0:
                 raise ConfigError(f"config lateral_limit_m[{k!r}] must be a number of metres in (0, 20), got {v!r}")
-        for name in ("use_emoe", "use_scene_query", "use_interaction", "score_trajectory_features", "reference_decode", "speed_envelope"):
+        for name in ("use_emoe", "use_scene_query", "use_interaction", "score_trajectory_features", "reference_decode", "speed_envelope", "yield_to_agents"):
             if not isinstance(getattr(cfg, name), bool):
                 raise ConfigError(f"config {name} must be true or false, got {getattr(cfg, name)!r}")
         kept = set(range(c.num_channels("ego"))) - set(c.ego_dropout_channels)

@@ -264,13 +264,16 @@ class PlanningDecoder(nn.Module):
         return torch.cat([ch[i] for i in range(self.traj_channels)], dim=-1)
 
     def forward(self, memory: Tensor, memory_mask: Tensor, scene: Tensor, start_velocity: Tensor | None = None,
-                reference: Tensor | None = None, reference_mask: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:
+                reference: Tensor | None = None, reference_mask: Tensor | None = None,
+                others: tuple[Tensor, Tensor, Tensor, Tensor] | None = None) -> tuple[Tensor, Tensor, Tensor]:
         """``start_velocity [B, 2]``: the ego's current (vx, vy) in its frame, m/s; the curve head
         (``trajectory_basis_degree > 0``) starts every mode with it; the per-step head ignores it.
         ``reference [B, N_R, 4]``: the route reference line; given (with ``reference_decode``),
         the curves are regressed in its Frenet frame and mapped back (``reference.py``).
         ``reference_mask [B, N_R]`` (with ``speed_envelope``): every mode is held inside a
-        speed envelope (curves, the route's end)."""
+        speed envelope (curves, the route's end). ``others`` (with ``yield_to_agents``): the other
+        road users now, ``(boxes [B, M, 6], velocity [B, M, 2], valid [B, M], ego size [B, 2])``
+        (``reference.yield_stop``): every mode also stands short of the first it would meet."""
         q = self.mode_queries(scene)
         for layer in self.layers:
             q = layer(q, memory, memory_mask, scene)
@@ -306,8 +309,27 @@ class PlanningDecoder(nn.Module):
                 c = self.cfg
                 v_allowed, u_stop = refline.speed_envelope(reference, reference_mask, self.ref_spacing_m, self.ref_origin,
                                                            c.envelope_lat_accel_mps2, c.envelope_decel_mps2, c.route_end_margin_m)
-                knots, held, v_held = refline.envelope_progress(u, speed[..., 0], u0, v_allowed, u_stop, self.dt_s,
-                                                                self.ref_spacing_m, self.ref_origin)
+                if others is not None and c.yield_to_agents:
+                    # a stop per mode, short of the first road user it would meet
+                    boxes, velocity, valid, ego_size = others
+                    ego_speed = start_velocity.norm(dim=-1) if start_velocity is not None else torch.zeros_like(u0)
+                    knots = refline.monotone_progress(u, u0)
+                    meet = refline.yield_stop(reference, knots, w, u0, boxes, velocity, valid, ego_size, ego_speed,
+                                              self.ref_spacing_m, self.ref_origin, self.dt_s, c.yield_horizon_s,
+                                              c.yield_gap_m, c.yield_headway_s, c.yield_lateral_margin_m)
+                    stop_k = torch.minimum(u_stop[:, None], meet)  # [B, K]
+                    r = reference.shape[1]
+                    v_k = torch.minimum(v_allowed[:, None, :], refline.stop_speed(stop_k, r, self.ref_spacing_m, self.ref_origin,
+                                                                                  c.envelope_decel_mps2))
+                    t = u.shape[-1]
+                    flat = lambda x: x.reshape(b * k, 1, t)  # noqa: E731 -- one plan per row
+                    knots, held, v_held = refline.envelope_progress(
+                        flat(u), flat(speed[..., 0]), u0[:, None].expand(b, k).reshape(b * k), v_k.reshape(b * k, r),
+                        stop_k.reshape(b * k), self.dt_s, self.ref_spacing_m, self.ref_origin)
+                    knots, held, v_held = knots.reshape(b, k, t), held.reshape(b, k, t), v_held.reshape(b, k, t)
+                else:
+                    knots, held, v_held = refline.envelope_progress(u, speed[..., 0], u0, v_allowed, u_stop, self.dt_s,
+                                                                    self.ref_spacing_m, self.ref_origin)
                 wa = refline.along_path(knots, torch.stack([w, a], dim=-1), held, u0, torch.stack([w0, torch.zeros_like(w0)], dim=-1))
                 w_held, a_held = wa[..., 0], wa[..., 1]
                 if score_traj is None:

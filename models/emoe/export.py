@@ -54,6 +54,9 @@ def weights_digest(model: EMoEPlanner) -> str:
         c = model.cfg
         h.update(f"speed_envelope {c.envelope_lat_accel_mps2} {c.envelope_decel_mps2} {c.route_end_margin_m}".encode())
         h.update(b"envelope in closed form")  # the time along the envelope, not the 80-step recursion
+    if model.cfg.yield_to_agents:
+        c = model.cfg
+        h.update(f"yield {c.yield_horizon_s} {c.yield_gap_m} {c.yield_headway_s} {c.yield_lateral_margin_m}".encode())
     if model.cfg.lateral_limit_m:
         h.update(("lateral_limit_m " + json.dumps(model.cfg.lateral_limit_m, sort_keys=True)).encode())
     return h.hexdigest()
@@ -265,7 +268,7 @@ def parse_lateral_limit(text: str) -> dict[str, float]:
 
 def with_decode_options(model: EMoEPlanner, cfg: Config, contract: Contract, **changes: Any) -> tuple[EMoEPlanner, Config]:
     """The same weights with the weight-free decoding options ``changes`` (``speed_envelope``,
-    ``lateral_limit_m``) set; refused for a model that does not decode
+    ``yield_to_agents``, ``lateral_limit_m``) set; refused for a model that does not decode
     along the reference line."""
     cfg = Config(model=dataclasses.replace(cfg.model, **changes), loss=cfg.loss).resolved(contract)
     out = EMoEPlanner(cfg.model, contract)
@@ -286,6 +289,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--lateral-limit", metavar="SCENE=M,...",
                     help="the largest offset beside the reference line a mode may take, per scene name (ModelConfig.lateral_limit_m; no weights; "
                          "e.g. left_turn_junction=2,right_turn_junction=2)")
+    ap.add_argument("--yield", dest="yield_to_agents", action="store_true",
+                    help="with --speed-envelope: every mode stands short of the first other road user it would meet on its path "
+                         "(ModelConfig.yield_to_agents; no weights)")
     ap.add_argument("--tolerance", type=float, default=1e-4, help="max abs PyTorch/ORT difference accepted")
     args = ap.parse_args(argv)
     try:
@@ -294,6 +300,8 @@ def main(argv: list[str] | None = None) -> int:
         changes: dict[str, Any] = {}
         if args.speed_envelope:
             changes["speed_envelope"] = True
+        if args.yield_to_agents:
+            changes["yield_to_agents"] = True
         if args.lateral_limit is not None:
             changes["lateral_limit_m"] = parse_lateral_limit(args.lateral_limit)
         if args.checkpoint:

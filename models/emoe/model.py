@@ -139,7 +139,10 @@ class EMoEPlanner(nn.Module):
         if self.cfg.speed_envelope and reference_mask is None:
             raise ValueError("this model holds its modes inside the speed envelope, which needs the route's end: pass reference_mask")
         ref_mask = reference_mask if self.cfg.speed_envelope else None
-        traj, mode_logits, ego_q = self.planner(enc, valid, scene, ego_state[:, vx : vx + 2], ref, ref_mask)
+        others = None
+        if self.cfg.yield_to_agents:
+            others = self._others(agents, steps_mask, static_objects, s_mask, ego_state)
+        traj, mode_logits, ego_q = self.planner(enc, valid, scene, ego_state[:, vx : vx + 2], ref, ref_mask, others)
         n_a = self.cfg.num_agents
         pred = self.predictor(enc[:, 1 : 1 + n_a], agent_pose, a_valid, ego_q)
         return {
@@ -152,6 +155,22 @@ class EMoEPlanner(nn.Module):
             "scene_index": scene,
             "mode_anchors": self.mode_anchors(scene, ref),  # [B, K, 2]
         }
+
+    def _others(self, agents: Tensor, steps_mask: Tensor, static_objects: Tensor, s_mask: Tensor,
+                ego_state: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """The other road users now for ``yield_to_agents``: the agents' current boxes and
+        velocities and the static objects (standing), ``(boxes [B, M, 6], velocity [B, M, 2],
+        valid [B, M], ego size [B, 2])``."""
+        c = self.contract
+        a = agents[:, :, -1]  # the current step (history is oldest first)
+        ai = [c.channel("agent", n) for n in ("x", "y", "cos_h", "sin_h", "length", "width")]
+        si = [c.channel("static", n) for n in ("x", "y", "cos_h", "sin_h", "length", "width")]
+        avx, svx = c.channel("agent", "vx"), c.channel("agent", "vy")
+        boxes = torch.cat([a[..., ai], static_objects[..., si]], dim=1)
+        vel = torch.cat([a[..., [avx, svx]], torch.zeros_like(static_objects[..., 0:2])], dim=1)
+        valid = torch.cat([steps_mask[:, :, -1], s_mask], dim=1)
+        ego_size = ego_state[:, [c.channel("ego", "length"), c.channel("ego", "width")]]
+        return boxes, vel, valid, ego_size
 
     def mode_anchors(self, scene: Tensor, reference: Tensor | None) -> Tensor:
         """The routed scene's anchors as ego-frame endpoints ``[B, K, 2]``. With

@@ -155,9 +155,81 @@ def speed_envelope(ref: Tensor, mask: Tensor, spacing_m: float, origin_index: in
     reach = torch.where(gap[None] >= 0.0, reach, torch.full_like(reach, 1.0e9))
     v = torch.sqrt(reach.amin(dim=-1))
     u_stop = route_end_progress(mask, spacing_m, origin_index, margin_m)
-    u_pts = (idx - origin_index) * spacing_m
-    v_end = torch.sqrt(2.0 * decel_mps2 * (u_stop[:, None] - u_pts[None, :]).clamp(min=0.0) + 1e-4)
-    return torch.minimum(v, v_end), u_stop
+    return torch.minimum(v, stop_speed(u_stop, r, spacing_m, origin_index, decel_mps2)), u_stop
+
+
+def stop_speed(u_stop: Tensor, r: int, spacing_m: float, origin_index: int, decel_mps2: float) -> Tensor:
+    """``[..., R]``: the highest speed at each point of the line from which a stop at ``u_stop
+    [...]`` is reached braking at ``decel_mps2`` (0 at and past it, up to a root's epsilon)."""
+    u_pts = (torch.arange(r, dtype=u_stop.dtype, device=u_stop.device) - origin_index) * spacing_m
+    return torch.sqrt(2.0 * decel_mps2 * (u_stop.unsqueeze(-1) - u_pts).clamp(min=0.0) + 1e-4)
+
+
+def to_frenet_with_direction(ref: Tensor, pts: Tensor, spacing_m: float, origin_index: int) -> tuple[Tensor, Tensor]:
+    """:func:`to_frenet` and the line's unit direction at each foot point ``[B, N, 2]``."""
+    a, bb = ref[:, :-1, 0:2], ref[:, 1:, 0:2]
+    d = bb - a
+    len2 = (d * d).sum(-1).clamp(min=1e-9)
+    rel = pts.unsqueeze(2) - a.unsqueeze(1)
+    t = ((rel * d.unsqueeze(1)).sum(-1) / len2.unsqueeze(1)).clamp(0.0, 1.0)
+    foot = a.unsqueeze(1) + t.unsqueeze(-1) * d.unsqueeze(1)
+    j = ((pts.unsqueeze(2) - foot) ** 2).sum(-1).argmin(-1)
+    tj = torch.gather(t, 2, j.unsqueeze(-1)).squeeze(-1)
+    dj = torch.gather(d, 1, j.unsqueeze(-1).expand(-1, -1, 2))
+    fj = torch.gather(foot, 2, j[..., None, None].expand(-1, -1, 1, 2)).squeeze(2)
+    dj = dj / dj.norm(dim=-1, keepdim=True).clamp(min=1e-6)
+    off = pts - fj
+    w = dj[..., 0] * off[..., 1] - dj[..., 1] * off[..., 0]
+    u = (j.to(pts.dtype) + tj - origin_index) * spacing_m
+    return torch.stack([u, w], dim=-1), dj
+
+
+def yield_stop(ref: Tensor, knots: Tensor, w_plan: Tensor, u_start: Tensor, boxes: Tensor, velocity: Tensor, valid: Tensor,
+               ego_size: Tensor, ego_speed: Tensor, spacing_m: float, origin_index: int, dt_s: float, horizon_s: float,
+               gap_m: float, headway_s: float, lateral_margin_m: float, every: int = 5) -> Tensor:
+    """Per mode ``[B, K]``: where along the line the mode must stand so as not to meet another
+    road user on its path, else far beyond the line (PDM-Closed's leading-agent rule, for
+    crossing, oncoming and leading agents alike).
+
+    ``boxes [B, M, 6]`` (x, y, cos h, sin h, length, width; ego frame, box centres) and
+    ``velocity [B, M, 2]`` are the others now, moved on at constant velocity and looked at
+    every ``every`` steps up to ``horizon_s``, each projected onto the line with its extent
+    beside and along it. A mode meets one at such a time when the mode's own (monotone,
+    un-enveloped) progress ``knots [B, K, T]`` and offset ``w_plan [B, K, T]`` put the ego's box
+    (``ego_size [B, 2]`` length, width) within ``lateral_margin_m`` beside it and within
+    ``gap_m + headway_s * ego_speed`` behind it, up to its far end, the other being ahead of the
+    ego's front now (``u_start [B]``). The stop is that gap short of the first such meeting."""
+    b, k, t = knots.shape
+    steps = [i for i in range(every - 1, t, every) if (i + 1) * dt_s <= horizon_s + 1e-6]
+    times = torch.tensor([(i + 1) * dt_s for i in steps], dtype=boxes.dtype, device=boxes.device)
+    n_t = len(steps)
+    m = boxes.shape[1]
+    pts = boxes[:, :, None, 0:2] + velocity[:, :, None, :] * times[None, None, :, None]  # [B, M, S, 2]
+    uw, d = to_frenet_with_direction(ref, pts.reshape(b, m * n_t, 2), spacing_m, origin_index)
+    uw, d = uw.reshape(b, m, n_t, 2), d.reshape(b, m, n_t, 2)
+    hc, hs = boxes[:, :, None, 2], boxes[:, :, None, 3]
+    cos_rel = (hc * d[..., 0] + hs * d[..., 1]).abs()
+    sin_rel = (d[..., 0] * hs - d[..., 1] * hc).abs()
+    length, width = boxes[:, :, None, 4], boxes[:, :, None, 5]
+    along = 0.5 * (cos_rel * length + sin_rel * width)  # [B, M, S]
+    beside = 0.5 * (sin_rel * length + cos_rel * width)
+    ua, wa = uw[..., 0], uw[..., 1]
+    half_len = 0.5 * ego_size[:, 0][:, None, None, None]
+    half_wid = 0.5 * ego_size[:, 1][:, None, None, None]
+    gap = gap_m + headway_s * ego_speed.clamp(min=0.0)[:, None, None, None]
+    x = knots[..., steps].unsqueeze(2)  # [B, K, 1, S]
+    wm = w_plan[..., steps].unsqueeze(2)
+    ua_, wa_, along_, beside_ = ua.unsqueeze(1), wa.unsqueeze(1), along.unsqueeze(1), beside.unsqueeze(1)  # [B, 1, M, S]
+    lateral = (wm - wa_).abs() < half_wid + beside_ + lateral_margin_m
+    reaches = x + half_len + gap > ua_ - along_
+    not_past = x - half_len < ua_ + along_
+    ahead = ua_ - along_ > u_start[:, None, None, None] + half_len
+    meet = lateral & reaches & not_past & ahead & valid[:, None, :, None]
+    stop = ua_ - along_ - half_len - gap  # [B, 1, M, S] -> [B, K, M, S]
+    big = torch.full_like(stop.expand_as(meet), 1.0e4)
+    return torch.where(meet, stop.expand_as(meet), big).amin(dim=-1).amin(dim=-1)
+
+
 
 
 def _at(values: Tensor, u: Tensor, spacing_m: float, origin_index: int) -> Tensor:
@@ -224,6 +296,12 @@ def _scan(x: Tensor, op, fill: float, exclusive: bool = False) -> Tensor:
     return x
 
 
+def monotone_progress(u: Tensor, u_start: Tensor) -> Tensor:
+    """A plan's progress ``u [B, K, T]`` made monotone from the ego's own ``u_start [B]``: its
+    running maximum."""
+    return torch.maximum(_scan(u, torch.maximum, -1.0e9), u_start[:, None, None])
+
+
 def envelope_progress(u: Tensor, speed: Tensor, u_start: Tensor, v_allowed: Tensor, u_stop: Tensor, dt_s: float,
                       spacing_m: float, origin_index: int) -> tuple[Tensor, Tensor, Tensor]:
     """Progress ``u [B, K, T]`` and speed ``speed [B, K, T]`` held inside the envelope: never
@@ -241,7 +319,7 @@ def envelope_progress(u: Tensor, speed: Tensor, u_start: Tensor, v_allowed: Tens
     big = 1.0e9
     steps = torch.arange(t, device=u.device)
     start = u_start[:, None, None]
-    knots = torch.maximum(_scan(u, torch.maximum, -big), start)  # the plan's own progress made monotone
+    knots = monotone_progress(u, u_start)
     a = torch.minimum(knots, torch.maximum(u_stop[:, None, None], start))
     tau = envelope_time(v_allowed, spacing_m)
     ta = _time_at(tau, v_allowed, a.reshape(b, k * t), spacing_m, origin_index).reshape(b, k, t)

@@ -285,3 +285,48 @@ def test_lateral_limit_export_flag(tmp_path, capsys):
     assert main(["--out", str(tmp_path / "m.onnx"), "--lateral-limit", "u_turn=2"]) == 2
     assert "lateral_limit_m needs reference_decode" in capsys.readouterr().err
     assert not (tmp_path / "m.onnx").exists()
+
+
+def test_yield_stops_short_of_a_road_user_on_the_path_only(small_cfg, contract, tmp_path):
+    cfg = dataclasses.replace(small_cfg.model, trajectory_basis_degree=9, reference_decode=True, speed_envelope=True,
+                              yield_to_agents=True)
+    model = build_model(cfg, seed=5, contract=contract).eval()
+    free = build_model(dataclasses.replace(cfg, yield_to_agents=False), seed=5, contract=contract).eval()
+    free.load_state_dict(model.state_dict())
+    spacing, origin = refline.reference_geometry(contract)
+    n = contract.cap("N_R")
+    x = random_inputs(batch=1, seed=3)
+    x["reference_line"] = _arc(0.0, 0.0, 0.0, spacing, origin, n).numpy()
+    x["reference_mask"] = np.ones((1, n), dtype=np.uint8)
+    ego = {c: contract.channel("ego", c) for c in ("vx", "vy", "length", "width")}
+    x["ego_state"][:] = 0.0
+    x["ego_state"][0, ego["vx"]], x["ego_state"][0, ego["length"]], x["ego_state"][0, ego["width"]] = 8.0, 4.8, 2.0
+    # the planner's untrained modes all go forward fast: hold them to > 60 m so a stop shows
+    ch = {c: contract.channel("agent", c) for c in ("x", "y", "cos_h", "sin_h", "vx", "vy", "length", "width", "is_vehicle")}
+    x["agents"][:] = 0.0
+    x["agents_mask"][:] = 0
+    x["static_mask"][:] = 0
+
+    def put(i, px, py, vx=0.0):
+        x["agents"][0, i, :, ch["x"]], x["agents"][0, i, :, ch["y"]] = px, py
+        x["agents"][0, i, :, ch["cos_h"]], x["agents"][0, i, :, ch["vx"]] = 1.0, vx
+        x["agents"][0, i, :, ch["length"]], x["agents"][0, i, :, ch["width"]] = 4.6, 1.9
+        x["agents"][0, i, :, ch["is_vehicle"]] = 1.0
+        x["agents_mask"][0, i, :] = 1
+
+    put(0, 20.0, 3.6)  # the next lane: not on the path
+    put(1, -12.0, 0.0, vx=8.0)  # behind, following: never a reason to stop
+    with torch.no_grad():
+        before = free(**as_torch(x))["trajectories"][..., 0]
+        beside = model(**as_torch(x))["trajectories"][..., 0]
+    assert float(before.max()) > 20.0, "the free modes must reach past the parked car, else this proves nothing"
+    assert torch.allclose(before, beside, atol=1e-4), "a car in the next lane or behind changed the plan"
+    put(2, 20.0, 0.2)  # standing in the ego's lane 20 m ahead
+    with torch.no_grad():
+        held = model(**as_torch(x))["trajectories"]
+    gap = cfg.yield_gap_m + cfg.yield_headway_s * 8.0
+    stand = 20.0 - 2.3 - 2.4 - gap  # its near end, the ego's half length, the gap
+    assert float(held[..., 0].max()) <= stand + 0.05, (float(held[..., 0].max()), stand)
+    assert float(held[..., 0].max()) > stand - 1.5, "it still gets close"
+    full = dataclasses.replace(small_cfg, model=cfg)
+    assert export_model(model, tmp_path / "yield.onnx", full, seed=5)["parity_max_abs"] < 1e-3
