@@ -86,6 +86,7 @@ class ModelConfig:
     yield_gap_m: float = 2.0
     yield_headway_s: float = 0.5
     yield_lateral_margin_m: float = 0.3
+    yield_decel_mps2: float = 1.5  # braking into a yield stop (the route's end keeps envelope_decel_mps2)
     # the contract's sizes: None means "take the contract's value"; a value must agree with it
     history_steps: int | None = None  # T_H
     future_steps: int | None = None  # T_F
@@ -157,7 +158,7 @@ class ModelConfig:
                 raise ConfigError(f"config {name} must be a number in (0, 20), got {v!r}")
         if cfg.yield_to_agents is True and cfg.speed_envelope is not True:
             raise ConfigError("config yield_to_agents needs speed_envelope (the stop is braked into along the envelope)")
-        for name, hi in (("yield_horizon_s", 8.0), ("yield_gap_m", 20.0), ("yield_headway_s", 5.0), ("yield_lateral_margin_m", 5.0)):
+        for name, hi in (("yield_horizon_s", 8.0), ("yield_gap_m", 20.0), ("yield_headway_s", 5.0), ("yield_lateral_margin_m", 5.0), ("yield_decel_mps2", 8.0)):
             v = getattr(cfg, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 <= v <= hi:
                 raise ConfigError(f"config {name} must be a number in [0, {hi:g}], got {v!r}")

@@ -319,8 +319,8 @@ class PlanningDecoder(nn.Module):
                                               c.yield_gap_m, c.yield_headway_s, c.yield_lateral_margin_m)
                     stop_k = torch.minimum(u_stop[:, None], meet)  # [B, K]
                     r = reference.shape[1]
-                    v_k = torch.minimum(v_allowed[:, None, :], refline.stop_speed(stop_k, r, self.ref_spacing_m, self.ref_origin,
-                                                                                  c.envelope_decel_mps2))
+                    v_k = torch.minimum(v_allowed[:, None, :], refline.stop_speed(meet, r, self.ref_spacing_m, self.ref_origin,
+                                                                                  c.yield_decel_mps2))
                     t = u.shape[-1]
                     flat = lambda x: x.reshape(b * k, 1, t)  # noqa: E731 -- one plan per row
                     knots, held, v_held = refline.envelope_progress(

@@ -44,21 +44,30 @@ class ExportError(RuntimeError):
     """The export could not be produced or failed its own checks."""
 
 
+DECODING_FIELDS = ("speed_envelope", "envelope_lat_accel_mps2", "envelope_decel_mps2", "route_end_margin_m",
+                   "lateral_limit_m", "yield_to_agents", "yield_horizon_s", "yield_gap_m",
+                   "yield_headway_s", "yield_lateral_margin_m", "yield_decel_mps2")
+
+
+def decoding_options(cfg: ModelConfig) -> dict[str, Any]:
+    """The weight-free decoding options of ``cfg`` that differ from their defaults (the speed
+    envelope in closed form, the lateral bound, yielding)."""
+    base = ModelConfig()
+    out = {f: getattr(cfg, f) for f in DECODING_FIELDS if getattr(cfg, f) != getattr(base, f)}
+    if cfg.speed_envelope:
+        out["envelope_form"] = "closed"  # the time along the envelope, not session 8's 80-step recursion
+    return out
+
+
 def weights_digest(model: EMoEPlanner) -> str:
     h = hashlib.sha256()
     for name, t in sorted(model.state_dict().items()):
         h.update(name.encode())
         h.update(t.detach().cpu().contiguous().numpy().tobytes())
-    if model.cfg.speed_envelope:
-        # parameter-free behaviour that changes the outputs: the same weights make another model
-        c = model.cfg
-        h.update(f"speed_envelope {c.envelope_lat_accel_mps2} {c.envelope_decel_mps2} {c.route_end_margin_m}".encode())
-        h.update(b"envelope in closed form")  # the time along the envelope, not the 80-step recursion
-    if model.cfg.yield_to_agents:
-        c = model.cfg
-        h.update(f"yield {c.yield_horizon_s} {c.yield_gap_m} {c.yield_headway_s} {c.yield_lateral_margin_m}".encode())
-    if model.cfg.lateral_limit_m:
-        h.update(("lateral_limit_m " + json.dumps(model.cfg.lateral_limit_m, sort_keys=True)).encode())
+    # the weight-free decoding options change the outputs: the same weights make another model
+    opts = decoding_options(model.cfg)
+    if opts:
+        h.update(("decoding " + json.dumps(opts, sort_keys=True)).encode())
     return h.hexdigest()
 
 
@@ -292,6 +301,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--yield", dest="yield_to_agents", action="store_true",
                     help="with --speed-envelope: every mode stands short of the first other road user it would meet on its path "
                          "(ModelConfig.yield_to_agents; no weights)")
+    ap.add_argument("--yield-decel", dest="yield_decel_mps2", type=float, metavar="M/S2",
+                    help="with --yield: the braking into a yield stop (ModelConfig.yield_decel_mps2; default 1.5)")
+    ap.add_argument("--yield-horizon", dest="yield_horizon_s", type=float, metavar="S",
+                    help="with --yield: how far ahead the others are looked at (ModelConfig.yield_horizon_s; default 4)")
+    ap.add_argument("--yield-headway", dest="yield_headway_s", type=float, metavar="S",
+                    help="with --yield: the gap's share per m/s of the ego's speed (ModelConfig.yield_headway_s; default 0.5)")
     ap.add_argument("--tolerance", type=float, default=1e-4, help="max abs PyTorch/ORT difference accepted")
     args = ap.parse_args(argv)
     try:
@@ -302,6 +317,9 @@ def main(argv: list[str] | None = None) -> int:
             changes["speed_envelope"] = True
         if args.yield_to_agents:
             changes["yield_to_agents"] = True
+        for name in ("yield_decel_mps2", "yield_horizon_s", "yield_headway_s"):
+            if getattr(args, name) is not None:
+                changes[name] = getattr(args, name)
         if args.lateral_limit is not None:
             changes["lateral_limit_m"] = parse_lateral_limit(args.lateral_limit)
         if args.checkpoint:

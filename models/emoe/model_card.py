@@ -87,6 +87,11 @@ def card(run: Path, onnx_path: Path, manifest_path: Path, config_file: str, comm
                  f"{exported.get('envelope_decel_mps2')} m/s², never backwards, standing "
                  f"{exported.get('route_end_margin_m')} m before the route's end; the path is the network's, re-timed, "
                  "and the mode scores are those of the modes as regressed")
+    if exported.get("yield_to_agents"):
+        head += (f"; every mode stands short of the first other road user it would meet on its path (`yield_to_agents`, no "
+                 f"weights: the agents and static objects now at constant velocity up to {exported.get('yield_horizon_s')} s, "
+                 f"a gap of {exported.get('yield_gap_m')} m + {exported.get('yield_headway_s')} s x the ego's speed, braked into "
+                 f"at {exported.get('yield_decel_mps2')} m/s²)")
     if exported.get("lateral_limit_m"):
         lim = ", ".join(f"{k} {v:g} m" for k, v in sorted(exported["lateral_limit_m"].items()))
         head += (f"; every mode held within a bound beside the line in the scene the router chose (`lateral_limit_m`, "
