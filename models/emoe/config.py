@@ -87,6 +87,8 @@ class ModelConfig:
     yield_headway_s: float = 0.5
     yield_lateral_margin_m: float = 0.3
     yield_decel_mps2: float = 1.5  # braking into a yield stop (the route's end keeps envelope_decel_mps2)
+    # the scenes (the router's choice) in which the modes yield; empty: every scene
+    yield_scenes: list[str] = field(default_factory=list)
     # the contract's sizes: None means "take the contract's value"; a value must agree with it
     history_steps: int | None = None  # T_H
     future_steps: int | None = None  # T_F
@@ -164,6 +166,14 @@ class ModelConfig:
                 raise ConfigError(f"config {name} must be a number in [0, {hi:g}], got {v!r}")
         if not 0.5 <= cfg.yield_horizon_s <= 8.0:
             raise ConfigError(f"config yield_horizon_s must be in [0.5, 8] s (looked at every 0.5 s), got {cfg.yield_horizon_s!r}")
+        ys = cfg.yield_scenes
+        if not isinstance(ys, list) or not all(isinstance(x, str) for x in ys):
+            raise ConfigError(f"config yield_scenes must be a list of scene names, got {ys!r}")
+        if ys and cfg.yield_to_agents is not True:
+            raise ConfigError("config yield_scenes needs yield_to_agents (it says in which scenes the modes yield)")
+        for x in ys:
+            if x not in list(c.raw["scenes"]):
+                raise ConfigError(f"config yield_scenes names scene {x!r}; the contract's scenes are {', '.join(c.raw['scenes'])}")
         lim = cfg.lateral_limit_m
         if not isinstance(lim, dict):
             raise ConfigError(f"config lateral_limit_m must map scene names to metres, got {lim!r}")

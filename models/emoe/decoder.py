@@ -237,6 +237,10 @@ class PlanningDecoder(nn.Module):
         lim = [float(cfg.lateral_limit_m.get(name, 1.0e4)) for name in scenes]
         self.lateral_limited = bool(cfg.lateral_limit_m)
         self.register_buffer("lateral_limit", torch.tensor(lim, dtype=torch.float32), persistent=False)
+        # per scene: whether the modes yield there (yield_scenes; none named: every scene)
+        on = [1.0 if not cfg.yield_scenes or name in cfg.yield_scenes else 0.0 for name in scenes]
+        self.yield_everywhere = all(on)
+        self.register_buffer("yield_on", torch.tensor(on, dtype=torch.float32), persistent=False)
         if feat:
             unit = torch.ones(traj_channels)
             unit[[xy_index, xy_index + 1, self.v_index]] = 1.0 / cfg.output_scale  # metres, m/s in the heads' unit
@@ -317,6 +321,8 @@ class PlanningDecoder(nn.Module):
                     meet = refline.yield_stop(reference, knots, w, u0, boxes, velocity, valid, ego_size, ego_speed,
                                               self.ref_spacing_m, self.ref_origin, self.dt_s, c.yield_horizon_s,
                                               c.yield_gap_m, c.yield_headway_s, c.yield_lateral_margin_m)
+                    if not self.yield_everywhere:  # not in the routed scene: no yield stop
+                        meet = torch.where(self.yield_on.index_select(0, scene)[:, None] > 0.5, meet, torch.full_like(meet, 1.0e4))
                     stop_k = torch.minimum(u_stop[:, None], meet)  # [B, K]
                     r = reference.shape[1]
                     v_k = torch.minimum(v_allowed[:, None, :], refline.stop_speed(meet, r, self.ref_spacing_m, self.ref_origin,

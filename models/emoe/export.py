@@ -46,7 +46,7 @@ class ExportError(RuntimeError):
 
 DECODING_FIELDS = ("speed_envelope", "envelope_lat_accel_mps2", "envelope_decel_mps2", "route_end_margin_m",
                    "lateral_limit_m", "yield_to_agents", "yield_horizon_s", "yield_gap_m",
-                   "yield_headway_s", "yield_lateral_margin_m", "yield_decel_mps2")
+                   "yield_headway_s", "yield_lateral_margin_m", "yield_decel_mps2", "yield_scenes")
 
 
 def decoding_options(cfg: ModelConfig) -> dict[str, Any]:
@@ -307,7 +307,12 @@ def main(argv: list[str] | None = None) -> int:
                     help="with --yield: how far ahead the others are looked at (ModelConfig.yield_horizon_s; default 4)")
     ap.add_argument("--yield-headway", dest="yield_headway_s", type=float, metavar="S",
                     help="with --yield: the gap's share per m/s of the ego's speed (ModelConfig.yield_headway_s; default 0.5)")
+    ap.add_argument("--yield-scenes", metavar="SCENE,...",
+                    help="with --yield: only in these scenes (the router's choice) do the modes yield (ModelConfig.yield_scenes; default every scene)")
     ap.add_argument("--tolerance", type=float, default=1e-4, help="max abs PyTorch/ORT difference accepted")
+    ap.add_argument("--save-checkpoint", metavar="PT",
+                    help="also write the exported weights with the config as exported (decoding options included) as a checkpoint, "
+                         "so that a later export of PT alone gives the same model (the release's emoe-full.pt)")
     args = ap.parse_args(argv)
     try:
         contract = load_contract()
@@ -320,6 +325,8 @@ def main(argv: list[str] | None = None) -> int:
         for name in ("yield_decel_mps2", "yield_horizon_s", "yield_headway_s"):
             if getattr(args, name) is not None:
                 changes[name] = getattr(args, name)
+        if args.yield_scenes is not None:
+            changes["yield_scenes"] = [x.strip() for x in args.yield_scenes.split(",") if x.strip()]
         if args.lateral_limit is not None:
             changes["lateral_limit_m"] = parse_lateral_limit(args.lateral_limit)
         if args.checkpoint:
@@ -337,6 +344,12 @@ def main(argv: list[str] | None = None) -> int:
             model = build_model(cfg.model, seed=args.seed, contract=contract)
             seed = args.seed
         info = export_model(model, args.out, cfg, seed, contract, args.tolerance)
+        if args.save_checkpoint:
+            save = Path(args.save_checkpoint)
+            save.parent.mkdir(parents=True, exist_ok=True)
+            tmp = save.with_name(save.name + ".tmp")
+            torch.save({"state_dict": model.state_dict(), "config": cfg.to_dict()}, tmp)
+            os.replace(tmp, save)
     except (ConfigError, ExportError, ValueError) as e:
         print(f"emoe.export: error: {e}", file=sys.stderr)
         return 2

@@ -26,6 +26,7 @@ from .config import ConfigError
 from .contract import load_contract
 from .efficiency import count_flops, params
 from .evaluate import best_epoch, load_metrics, load_run, training_seconds
+from .export import load_checkpoint
 
 TERMS = ("total", "regression", "classification", "collision", "prediction", "router")
 
@@ -50,14 +51,24 @@ def _overall(result: dict[str, Any]) -> dict[str, dict[str, Any]]:
     return {r["planner"]: r for r in result["summary"]["rows"] if r["scene_type"] == "overall"}
 
 
-def card(run: Path, onnx_path: Path, manifest_path: Path, config_file: str, command: str, closed_loop: dict[str, Path]) -> str:
-    contract = load_contract()
-    model, cfg, ckpt_path = load_run(run, contract)
-    m = cfg.model
-    n = params(model)
-    flops = count_flops(onnx_path)["flops"]
-    meta = {p.key: p.value for p in onnx.load(str(onnx_path), load_external_data=False).metadata_props}
-    version = meta.get("emoe.model_version", "?")
+def _kept_sections(old_card: Path) -> str:
+    """The data and training sections of an existing card (from ``## Data`` to the closed loop),
+    for a re-export of the same weights whose run folder is gone."""
+    try:
+        text = old_card.read_text(encoding="utf-8")
+    except OSError as e:
+        raise ConfigError(f"--refresh {old_card}: {e}") from e
+    start = text.find("## Data")
+    if start < 0:
+        raise ConfigError(f"--refresh {old_card}: no '## Data' section to keep (is it a model card?)")
+    end = text.find("## Closed loop", start)
+    return text[start:end if end >= 0 else len(text)].rstrip("\n") + "\n"
+
+
+def _run_sections(run: Path, manifest_path: Path, command: str, config_file: str, num_anchors: int) -> str:
+    """The data and training sections, from the dataset manifest and the run folder."""
+    out: list[str] = []
+    w = out.append
     manifest = json.loads(manifest_path.read_text(encoding="utf-8"))
     splits = manifest["splits"]
     # best.pt keeps weights and config only; last.pt (emoe.train's resume point) the train config too
@@ -69,63 +80,6 @@ def card(run: Path, onnx_path: Path, manifest_path: Path, config_file: str, comm
     best = best_epoch(epochs)
     last = epochs[-1]
     warm = (run / "init_from.txt").read_text().strip() if (run / "init_from.txt").is_file() else None
-    results = {name: json.loads(Path(p).read_text(encoding="utf-8")) for name, p in closed_loop.items()}
-
-    head = (
-        f"a degree-{m.trajectory_basis_degree} Bezier curve per mode (the control polygon's second differences "
-        "regressed, leaving with the ego's current velocity and heading; speed and heading are the curve's own)"
-        if m.trajectory_basis_degree
-        else "one regressed value per future step and channel (the paper's MLP head)"
-    )
-    if getattr(m, "reference_decode", False):
-        head += (", regressed in the Frenet frame of the route reference line (progress along it, offset beside it, "
-                 "heading change) and mapped back to the ego frame (`reference_decode`, `emoe/reference.py`)")
-    exported = json.loads(meta.get("emoe.config", "{}")).get("model", {})
-    if exported.get("speed_envelope"):
-        head += (f"; every mode held inside the speed envelope along the line (`speed_envelope`, no weights): at most "
-                 f"sqrt({exported.get('envelope_lat_accel_mps2')} m/s² / |curvature|) in curves, reached braking at "
-                 f"{exported.get('envelope_decel_mps2')} m/s², never backwards, standing "
-                 f"{exported.get('route_end_margin_m')} m before the route's end; the path is the network's, re-timed, "
-                 "and the mode scores are those of the modes as regressed")
-    if exported.get("yield_to_agents"):
-        head += (f"; every mode stands short of the first other road user it would meet on its path (`yield_to_agents`, no "
-                 f"weights: the agents and static objects now at constant velocity up to {exported.get('yield_horizon_s')} s, "
-                 f"a gap of {exported.get('yield_gap_m')} m + {exported.get('yield_headway_s')} s x the ego's speed, braked into "
-                 f"at {exported.get('yield_decel_mps2')} m/s²)")
-    if exported.get("lateral_limit_m"):
-        lim = ", ".join(f"{k} {v:g} m" for k, v in sorted(exported["lateral_limit_m"].items()))
-        head += (f"; every mode held within a bound beside the line in the scene the router chose (`lateral_limit_m`, "
-                 f"no weights: {lim}; or the ego's own offset now when larger), running parallel to the line where held")
-    out: list[str] = []
-    w = out.append
-    w(f"# Model card: `{version}` ({onnx_path.name})\n")
-    w("The pipeline's default model (`config/planner.toml` → `models/build/emoe.onnx`, installed from here by "
-      "`scripts/setup.sh`). EMoE-Planner, full variant (scene router, 7 experts, scene-specific anchor queries, "
-      "interaction-oriented loss and prediction), trained on this project's generated world on the 2-core CPU. "
-      "This card is written by `python -m emoe.model_card` (`scripts/results.sh main`) from the files below.\n")
-    if "generated" in results:
-        o = _overall(results["generated"])
-        if "emoe_top1" in o and "pdm_closed" in o:
-            a, b = o["emoe_top1"]["score"], o["pdm_closed"]["score"]
-            verdict = "at or above" if a >= b else "below"
-            w(f"**Closed loop without post-processing it scores {a:.2f} CLS-NR on the generated test set, {verdict} "
-              f"PDM-Closed-style's {b:.2f}** (all figures below and in `docs/results/tables.md`).\n")
-    w("| file | what |\n| --- | --- |")
-    w(f"| `{onnx_path.name}` | the ONNX export, metadata `emoe.{{contract_hash,model_version,config,scene_names,anchors}}`; "
-      f"contract `{meta.get('emoe.contract_hash', '?')}` |")
-    w("| `emoe-full.pt` | its weights and config (`{\"state_dict\", \"config\"}`): `setup.sh` re-exports from them when the contract hash changes |")
-    w("| `training-metrics.jsonl` | one line per epoch: mean train losses, validation metrics, elapsed time |")
-    w("| `anchors.json`, `anchors.svg` | the K_A = 24 anchors per scene type (k-means of training ground-truth endpoints, section III-D) |\n")
-
-    w("## Network")
-    w(f"`{config_file}`: D = {m.d_model}, {m.num_heads} heads, {m.encoder_layers} encoder and {m.decoder_layers} decoder layers, "
-      f"expert hidden {m.expert_hidden}, FFN hidden {m.ffn_hidden}, {m.fourier_bands} Fourier bands, {m.mixer_blocks} MLP-Mixer "
-      f"block(s), dropout {m.dropout}, SDE state dropout {m.state_dropout} on the contract's ego dropout channels, heads in units "
-      f"of {m.output_scale:g} m. Trajectory head: {head}. Every other size is the contract's: T_H = {m.history_steps}, "
-      f"T_F = {m.future_steps}, N_A = {m.num_agents}, N_S = {m.num_static}, N_M = {m.num_polylines} polylines of "
-      f"{m.polyline_points} points, K_A = {m.num_anchors} modes, {m.num_scenes} scenes. {n['total'] / 1e6:.2f} M parameters "
-      f"({n['active'] / 1e6:.2f} M active per inference), {flops / 1e9:.3f} GFLOPs per inference (counted on the ONNX graph).\n")
-
     w("## Data")
     w(f"Dataset manifest `{manifest_path}` (contract `{manifest.get('contract_hash', '?')}`), cut by `build-dataset` with the "
       "service's own frame builder and tensorizer, split by scenario id:\n")
@@ -160,7 +114,100 @@ def card(run: Path, onnx_path: Path, manifest_path: Path, config_file: str, comm
         cols = [f"{v.get(k, float('nan')):.2f}" for k in ("ade_m", "fde_m", "min_ade_m", "min_fde_m")]
         w(f"| {ep} | {e['step']} | " + " | ".join(vals) + " | " + " | ".join(cols)
           + f" | {v.get('miss_rate_2m', float('nan')):.3f} | {v.get('router_accuracy', float('nan')):.3f} | {v.get('prediction_ade_m', float('nan')):.2f} |")
-    w(f"\n(validation on the first {best['val'].get('samples', '?')} validation samples; ADE/FDE of the most probable mode, minADE/minFDE of the best of the {m.num_anchors})\n")
+    w(f"\n(validation on the first {best['val'].get('samples', '?')} validation samples; ADE/FDE of the most probable mode, minADE/minFDE of the best of the {num_anchors})\n")
+
+    return "\n".join(out) + "\n"
+
+
+def card(
+    run: Path | None,
+    onnx_path: Path,
+    manifest_path: Path | None,
+    config_file: str,
+    command: str | None,
+    closed_loop: dict[str, Path],
+    checkpoint: Path | None = None,
+    refresh: Path | None = None,
+) -> str:
+    """The card's text. From a run folder (``run``, ``manifest_path``, ``command``), or, with
+    ``refresh`` (an existing card of the same weights) and ``checkpoint`` (those weights and the
+    config they are exported with), the network and closed-loop sections anew and the data and
+    training sections kept as they are: a re-export with other decoding options, no retraining."""
+    contract = load_contract()
+    if refresh is not None:
+        if checkpoint is None:
+            raise ConfigError("--refresh needs --checkpoint (the released weights, emoe-full.pt)")
+        model, cfg = load_checkpoint(checkpoint, None, contract)
+        kept = _kept_sections(refresh)
+    else:
+        if run is None or manifest_path is None or command is None:
+            raise ConfigError("a card is written from --run, --manifest and --command (or from --refresh CARD --checkpoint PT)")
+        model, cfg, _ = load_run(run, contract)
+        kept = _run_sections(run, manifest_path, command, config_file, cfg.model.num_anchors)
+    m = cfg.model
+    n = params(model)
+    flops = count_flops(onnx_path)["flops"]
+    meta = {p.key: p.value for p in onnx.load(str(onnx_path), load_external_data=False).metadata_props}
+    version = meta.get("emoe.model_version", "?")
+    results = {name: json.loads(Path(p).read_text(encoding="utf-8")) for name, p in closed_loop.items()}
+
+    head = (
+        f"a degree-{m.trajectory_basis_degree} Bezier curve per mode (the control polygon's second differences "
+        "regressed, leaving with the ego's current velocity and heading; speed and heading are the curve's own)"
+        if m.trajectory_basis_degree
+        else "one regressed value per future step and channel (the paper's MLP head)"
+    )
+    if getattr(m, "reference_decode", False):
+        head += (", regressed in the Frenet frame of the route reference line (progress along it, offset beside it, "
+                 "heading change) and mapped back to the ego frame (`reference_decode`, `emoe/reference.py`)")
+    exported = json.loads(meta.get("emoe.config", "{}")).get("model", {})
+    if exported.get("speed_envelope"):
+        head += (f"; every mode held inside the speed envelope along the line (`speed_envelope`, no weights): at most "
+                 f"sqrt({exported.get('envelope_lat_accel_mps2')} m/s² / |curvature|) in curves, reached braking at "
+                 f"{exported.get('envelope_decel_mps2')} m/s², never backwards, standing "
+                 f"{exported.get('route_end_margin_m')} m before the route's end; the path is the network's, re-timed, "
+                 "and the mode scores are those of the modes as regressed")
+    if exported.get("yield_to_agents"):
+        head += (f"; every mode stands short of the first other road user it would meet on its path (`yield_to_agents`, no "
+                 f"weights: the agents and static objects now at constant velocity up to {exported.get('yield_horizon_s')} s, "
+                 f"a gap of {exported.get('yield_gap_m')} m + {exported.get('yield_headway_s')} s x the ego's speed, braked into "
+                 f"at {exported.get('yield_decel_mps2')} m/s²"
+                 + (f"; only where the router chose {', '.join(exported['yield_scenes'])}" if exported.get("yield_scenes") else "")
+                 + ")")
+    if exported.get("lateral_limit_m"):
+        lim = ", ".join(f"{k} {v:g} m" for k, v in sorted(exported["lateral_limit_m"].items()))
+        head += (f"; every mode held within a bound beside the line in the scene the router chose (`lateral_limit_m`, "
+                 f"no weights: {lim}; or the ego's own offset now when larger), running parallel to the line where held")
+    out: list[str] = []
+    w = out.append
+    w(f"# Model card: `{version}` ({onnx_path.name})\n")
+    w("The pipeline's default model (`config/planner.toml` → `models/build/emoe.onnx`, installed from here by "
+      "`scripts/setup.sh`). EMoE-Planner, full variant (scene router, 7 experts, scene-specific anchor queries, "
+      "interaction-oriented loss and prediction), trained on this project's generated world on the 2-core CPU. "
+      "This card is written by `python -m emoe.model_card` (`scripts/results.sh main`) from the files below.\n")
+    if "generated" in results:
+        o = _overall(results["generated"])
+        if "emoe_top1" in o and "pdm_closed" in o:
+            a, b = o["emoe_top1"]["score"], o["pdm_closed"]["score"]
+            verdict = "at or above" if a >= b else "below"
+            w(f"**Closed loop without post-processing it scores {a:.2f} CLS-NR on the generated test set, {verdict} "
+              f"PDM-Closed-style's {b:.2f}** (all figures below and in `docs/results/tables.md`).\n")
+    w("| file | what |\n| --- | --- |")
+    w(f"| `{onnx_path.name}` | the ONNX export, metadata `emoe.{{contract_hash,model_version,config,scene_names,anchors}}`; "
+      f"contract `{meta.get('emoe.contract_hash', '?')}` |")
+    w("| `emoe-full.pt` | its weights and config (`{\"state_dict\", \"config\"}`): `setup.sh` re-exports from them when the contract hash changes |")
+    w("| `training-metrics.jsonl` | one line per epoch: mean train losses, validation metrics, elapsed time |")
+    w("| `anchors.json`, `anchors.svg` | the K_A = 24 anchors per scene type (k-means of training ground-truth endpoints, section III-D) |\n")
+
+    w("## Network")
+    w(f"`{config_file}`: D = {m.d_model}, {m.num_heads} heads, {m.encoder_layers} encoder and {m.decoder_layers} decoder layers, "
+      f"expert hidden {m.expert_hidden}, FFN hidden {m.ffn_hidden}, {m.fourier_bands} Fourier bands, {m.mixer_blocks} MLP-Mixer "
+      f"block(s), dropout {m.dropout}, SDE state dropout {m.state_dropout} on the contract's ego dropout channels, heads in units "
+      f"of {m.output_scale:g} m. Trajectory head: {head}. Every other size is the contract's: T_H = {m.history_steps}, "
+      f"T_F = {m.future_steps}, N_A = {m.num_agents}, N_S = {m.num_static}, N_M = {m.num_polylines} polylines of "
+      f"{m.polyline_points} points, K_A = {m.num_anchors} modes, {m.num_scenes} scenes. {n['total'] / 1e6:.2f} M parameters "
+      f"({n['active'] / 1e6:.2f} M active per inference), {flops / 1e9:.3f} GFLOPs per inference (counted on the ONNX graph).\n")
+    w(kept)
 
     if results:
         w("## Closed loop (CLS-NR, nuPlan rules, non-reactive agents)")
@@ -179,11 +226,14 @@ def card(run: Path, onnx_path: Path, manifest_path: Path, config_file: str, comm
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m emoe.model_card", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--run", required=True, help="the emoe.train run folder (best.pt, metrics.jsonl)")
+    ap.add_argument("--run", help="the emoe.train run folder (best.pt, metrics.jsonl)")
     ap.add_argument("--onnx", required=True, help="the released ONNX export of RUN/best.pt")
-    ap.add_argument("--manifest", required=True, help="the training dataset's manifest.json")
+    ap.add_argument("--manifest", help="the training dataset's manifest.json (with --run)")
     ap.add_argument("--config-file", required=True, help="the config file the run was trained with (named in the card)")
-    ap.add_argument("--command", required=True, help="the command that trained it (named in the card)")
+    ap.add_argument("--command", help="the command that trained it (named in the card; with --run)")
+    ap.add_argument("--refresh", metavar="CARD", help="instead of --run: keep this card's data and training sections (the same weights, "
+                    "re-exported with other decoding options) and write the rest anew from --checkpoint and --onnx")
+    ap.add_argument("--checkpoint", metavar="PT", help="with --refresh: the released weights and config (emoe-full.pt)")
     ap.add_argument("--closed-loop", action="append", default=[], metavar="NAME=JSON", help="eval-planners results (repeatable)")
     ap.add_argument("--out", required=True)
     args = ap.parse_args(argv)
@@ -194,7 +244,9 @@ def main(argv: list[str] | None = None) -> int:
             if not sep or not Path(path).is_file():
                 raise ConfigError(f"--closed-loop wants NAME=JSON of an existing file, got {item!r}")
             loops[name] = Path(path)
-        text = card(Path(args.run), Path(args.onnx), Path(args.manifest), args.config_file, args.command, loops)
+        opt = lambda v: Path(v) if v else None  # noqa: E731
+        text = card(opt(args.run), Path(args.onnx), opt(args.manifest), args.config_file, args.command, loops,
+                    checkpoint=opt(args.checkpoint), refresh=opt(args.refresh))
     except (ConfigError, OSError, KeyError, json.JSONDecodeError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -154,3 +154,50 @@ def test_graph_has_no_control_flow(exported):
     for name in exported:
         proto = onnx.load(exported[name][1]["path"])
         assert not [n.name for n in proto.graph.node if n.op_type in ("If", "Loop", "Scan")], name
+
+
+def test_cli_save_checkpoint_keeps_the_decoding_options(tmp_path, small_cfg):
+    # a release is written as ONNX plus weights; exporting those weights alone must give the
+    # same model, decoding options (here the speed envelope and a lateral bound) included
+    mcfg = dataclasses.replace(small_cfg.model, trajectory_basis_degree=9, reference_decode=True)
+    cfg = Config(model=mcfg, loss=small_cfg.loss)
+    model = build_model(cfg.resolved().model, seed=6)
+    ckpt, saved = tmp_path / "trained.pt", tmp_path / "release.pt"
+    torch.save({"state_dict": model.state_dict(), "config": cfg.to_dict()}, ckpt)
+    first, again = tmp_path / "first.onnx", tmp_path / "again.onnx"
+    assert export_main(["--out", str(first), "--checkpoint", str(ckpt), "--speed-envelope",
+                        "--lateral-limit", "u_turn=1.5", "--save-checkpoint", str(saved)]) == 0
+    stored = torch.load(saved, map_location="cpu", weights_only=True)["config"]["model"]
+    assert stored["speed_envelope"] is True and stored["lateral_limit_m"] == {"u_turn": 1.5}
+    assert export_main(["--out", str(again), "--checkpoint", str(saved)]) == 0
+    ma, mb = (_session(p).get_modelmeta().custom_metadata_map for p in (first, again))
+    assert ma["emoe.model_version"] == mb["emoe.model_version"]
+    assert ma["emoe.config"] == mb["emoe.config"]
+    x = random_inputs(batch=1, seed=2)
+    ya, yb = _session(first).run(["trajectories"], x)[0], _session(again).run(["trajectories"], x)[0]
+    assert np.abs(ya - yb).max() <= 1e-6
+
+
+def test_model_card_refresh_keeps_data_and_training(tmp_path, small_cfg, capsys):
+    # a re-export of released weights (the run folder gone): the network section and the
+    # version are written anew, the data and training sections kept word for word
+    from emoe.model_card import main as card_main
+
+    cfg = Config(model=small_cfg.model, loss=small_cfg.loss)
+    model = build_model(cfg.resolved().model, seed=8)
+    ckpt, onnx_path = tmp_path / "full.pt", tmp_path / "m.onnx"
+    torch.save({"state_dict": model.state_dict(), "config": cfg.to_dict()}, ckpt)
+    assert export_main(["--out", str(onnx_path), "--checkpoint", str(ckpt)]) == 0
+    old = tmp_path / "OLD.md"
+    kept = "## Data\nthe manifest's table\n\n## Training\nthe run's epochs\n"
+    old.write_text("# Model card: `old-version`\n\n## Network\nold words\n\n" + kept + "\n## Closed loop\nold figures\n")
+    new = tmp_path / "NEW.md"
+    assert card_main(["--refresh", str(old), "--checkpoint", str(ckpt), "--onnx", str(onnx_path),
+                      "--config-file", "small.json", "--out", str(new)]) == 0
+    text = new.read_text()
+    version = _session(onnx_path).get_modelmeta().custom_metadata_map["emoe.model_version"]
+    assert f"`{version}`" in text and "old-version" not in text and "old words" not in text
+    assert kept in text and "old figures" not in text
+    # neither a run nor a card to refresh: a clear error
+    assert card_main(["--onnx", str(onnx_path), "--config-file", "small.json", "--out", str(new)]) == 2
+    assert "--refresh" in capsys.readouterr().err

@@ -6,10 +6,12 @@ import dataclasses
 import math
 
 import numpy as np
+import pytest
 import onnxruntime as ort
 import torch
 
 from emoe import reference as refline
+from emoe.config import ConfigError
 from emoe.export import export_model
 from emoe.model import OUTPUT_NAMES, build_model
 from emoe.sample import as_torch, random_inputs
@@ -330,3 +332,21 @@ def test_yield_stops_short_of_a_road_user_on_the_path_only(small_cfg, contract, 
     assert float(held[..., 0].max()) > stand - 1.5, "it still gets close"
     full = dataclasses.replace(small_cfg, model=cfg)
     assert export_model(model, tmp_path / "yield.onnx", full, seed=5)["parity_max_abs"] < 1e-3
+    # yield_scenes: where the router chose a scene not named, the modes do not yield
+    with torch.no_grad():
+        routed = int(model(**as_torch(x))["scene_index"][0])
+    scenes = list(contract.scenes)
+    others = [s for s in scenes if s != scenes[routed]]
+    elsewhere = build_model(dataclasses.replace(cfg, yield_scenes=others), seed=5, contract=contract).eval()
+    here = build_model(dataclasses.replace(cfg, yield_scenes=[scenes[routed]]), seed=5, contract=contract).eval()
+    elsewhere.load_state_dict(model.state_dict())
+    here.load_state_dict(model.state_dict())
+    with torch.no_grad():
+        unheld = elsewhere(**as_torch(x))["trajectories"]
+        held_here = here(**as_torch(x))["trajectories"]
+    assert torch.allclose(held_here, held, atol=1e-5)
+    assert torch.allclose(unheld, free(**as_torch(x))["trajectories"], atol=1e-4)
+    with pytest.raises(ConfigError, match="yield_scenes names scene"):
+        dataclasses.replace(cfg, yield_scenes=["motorway"]).resolved(contract)
+    with pytest.raises(ConfigError, match="yield_scenes needs yield_to_agents"):
+        dataclasses.replace(cfg, yield_to_agents=False, yield_scenes=[scenes[0]]).resolved(contract)
