@@ -56,6 +56,8 @@ def decoding_options(cfg: ModelConfig) -> dict[str, Any]:
     out = {f: getattr(cfg, f) for f in DECODING_FIELDS if getattr(cfg, f) != getattr(base, f)}
     if cfg.speed_envelope:
         out["envelope_form"] = "closed"  # the time along the envelope, not session 8's 80-step recursion
+    if cfg.yield_to_agents:
+        out["yield_form"] = "ahead-now"  # only others ahead of the ego now (session 10), not those carried past it
     return out
 
 

@@ -223,7 +223,12 @@ def yield_stop(ref: Tensor, knots: Tensor, w_plan: Tensor, u_start: Tensor, boxe
     lateral = (wm - wa_).abs() < half_wid + beside_ + lateral_margin_m
     reaches = x + half_len + gap > ua_ - along_
     not_past = x - half_len < ua_ + along_
-    ahead = ua_ - along_ > u_start[:, None, None, None] + half_len
+    # ahead of the ego's front *now*: a faster follower that constant velocity carries through
+    # the ego and past it is not a road user to stand short of (it would be met from behind)
+    now, d_now = to_frenet_with_direction(ref, boxes[..., 0:2], spacing_m, origin_index)  # [B, M, 2]
+    along_now = 0.5 * ((hc[..., 0] * d_now[..., 0] + hs[..., 0] * d_now[..., 1]).abs() * length[..., 0]
+                       + (d_now[..., 0] * hs[..., 0] - d_now[..., 1] * hc[..., 0]).abs() * width[..., 0])
+    ahead = (now[..., 0] - along_now)[:, None, :, None] > u_start[:, None, None, None] + half_len
     meet = lateral & reaches & not_past & ahead & valid[:, None, :, None]
     stop = ua_ - along_ - half_len - gap  # [B, 1, M, S] -> [B, K, M, S]
     big = torch.full_like(stop.expand_as(meet), 1.0e4)

@@ -318,6 +318,8 @@ def test_yield_stops_short_of_a_road_user_on_the_path_only(small_cfg, contract, 
 
     put(0, 20.0, 3.6)  # the next lane: not on the path
     put(1, -12.0, 0.0, vx=8.0)  # behind, following: never a reason to stop
+    put(3, -8.0, 0.0, vx=20.0)  # behind and faster: constant velocity carries it through the ego and
+    # ahead within the horizon, still no reason to stop (it was standing short of such followers)
     with torch.no_grad():
         before = free(**as_torch(x))["trajectories"][..., 0]
         beside = model(**as_torch(x))["trajectories"][..., 0]
