@@ -20,7 +20,7 @@ data="${1:-/work/data}"
 runs="${2:-/work/runs}"
 cd "$root"
 source scripts/env.sh
-cargo build --release -p scenario-gen -p tensorizer -p learned-planner --bins
+cargo build --release -p scenario-gen -p dataset -p learned-planner --bins
 mkdir -p "$data" "$runs"
 [ -d "$data/gen-train" ] || target/release/scenario-gen generate --out "$data/gen-train" --count 2450 --seed 7001 --cap-per-type 350 --bin-only
 [ -f "$data/ds-cl/manifest.json" ] || target/release/build-dataset --out "$data/ds-cl" --config models/configs/dataset-closed-loop.json "$data/gen-train"
@@ -113,5 +113,10 @@ v5="$data/ds-visited-r5"
 (cd models && python -m emoe.train --out "$runs/ref1" --config configs/cpu-closed-loop-ref.json \
   --init-from "$runs/cl4/last.pt" --init-partial --resume --data "$data/ds-cl" $v1 $v1 $v1 $v1 $v2 $v2 $v2 $v2 $v2 $v2 \
   $v3 $v3 $v3 $v3 $v3 $v3 $v3 $v3 $v4 $v4 $v4 $v4 $v4 $v4 $v4 $v4 $v5 $v5 $v5 $v5 $v5 $v5 $v5 $v5)
-# the speed envelope (no weights) is switched on at export: curves, the route's end, never backwards
-[ -f "$runs/ref1-final.onnx" ] || (cd models && python -m emoe.export --checkpoint "$runs/ref1/last.pt" --speed-envelope --out "$runs/ref1-final.onnx")
+# the decoding options (no weights) are switched on at export: the speed envelope (curves, the
+# route's end, never backwards), the lateral bound per scene, and yielding to the road users on
+# each mode's path (session 10). The release (models/release/) is this export:
+#   --out ../models/release/emoe.onnx --save-checkpoint ../models/release/emoe-full.pt
+[ -f "$runs/ref1-final.onnx" ] || (cd models && python -m emoe.export --checkpoint "$runs/ref1/last.pt" --speed-envelope \
+  --lateral-limit left_turn_junction=2,straight_junction=2,right_turn_junction=1,roundabout=2,u_turn=2 \
+  --yield --yield-horizon 2.5 --out "$runs/ref1-final.onnx")

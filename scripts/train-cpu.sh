@@ -15,7 +15,7 @@ runs="${2:-/work/runs}"
 source "$here/scripts/env.sh"
 cd "$here"
 if [ ! -d "$data/train-scen" ] || [ ! -f "$data/ds2/manifest.json" ]; then
-  cargo build --release -q -p scenario-gen -p tensorizer
+  cargo build --release -q -p scenario-gen -p dataset
 fi
 if [ ! -d "$data/train-scen" ]; then
   target/release/scenario-gen generate --out "$data/train-scen" --count 2100 --seed 1000000 --cap-per-type 300 --bin-only

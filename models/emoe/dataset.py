@@ -2,7 +2,7 @@
 
 The Rust builder (``services/tensorizer``'s ``build-dataset``) writes the nine model inputs
 exactly as the running tensorizer produces them, plus ground truth, into safetensors shards with a
-``manifest.json`` (``tensorizer::dataset::sample_tensor_specs``). This module reads them, checks them against the contract (names,
+``manifest.json`` (``dataset::sample_tensor_specs``). This module reads them, checks them against the contract (names,
 dtypes, shapes, contract hash) and serves batches as torch tensors. It never recomputes a feature:
 training and serving share the one tensorizer.
 
@@ -32,7 +32,7 @@ TARGETS = {
     "interaction_interval": ("int64", lambda c: (2,)),
     "interaction_labels": ("uint8", lambda c: (c.cap("N_A"),)),
 }
-# what the builder stores (tensorizer::dataset::sample_tensor_specs) besides the model inputs
+# what the builder stores (dataset::sample_tensor_specs) besides the model inputs
 STORED = {
     "ego_future": ("float32", lambda c: (c.cap("T_F"), 4)),
     "ego_future_mask": ("uint8", lambda c: (c.cap("T_F"),)),
@@ -167,7 +167,7 @@ class ShardDataset:
                     raise DatasetError(f"{path}: {n} has {arr.shape[0]} samples, other tensors {count}")
                 if n in small_parts:
                     small_parts[n].append(np.array(arr))
-            # what each sample is (tensorizer::dataset::sample_kind bits); older sets have none
+            # what each sample is (dataset::sample_kind bits); older sets have none
             kinds.append(np.array(arrays["sample_kind"]) if "sample_kind" in arrays else np.zeros(int(count or 0), np.uint8))
             self._mapped.append({n: arrays[n] for n in self._big})
             self.shards.append(Shard(path, int(count or 0)))

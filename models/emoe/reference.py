@@ -205,8 +205,11 @@ def yield_stop(ref: Tensor, knots: Tensor, w_plan: Tensor, u_start: Tensor, boxe
     n_t = len(steps)
     m = boxes.shape[1]
     pts = boxes[:, :, None, 0:2] + velocity[:, :, None, :] * times[None, None, :, None]  # [B, M, S, 2]
-    uw, d = to_frenet_with_direction(ref, pts.reshape(b, m * n_t, 2), spacing_m, origin_index)
-    uw, d = uw.reshape(b, m, n_t, 2), d.reshape(b, m, n_t, 2)
+    # one projection for the others now (m points) and at the sample times (m * S)
+    uw_all, d_all = to_frenet_with_direction(ref, torch.cat([boxes[..., 0:2], pts.reshape(b, m * n_t, 2)], dim=1),
+                                             spacing_m, origin_index)
+    now, d_now = uw_all[:, :m], d_all[:, :m]  # [B, M, 2]
+    uw, d = uw_all[:, m:].reshape(b, m, n_t, 2), d_all[:, m:].reshape(b, m, n_t, 2)
     hc, hs = boxes[:, :, None, 2], boxes[:, :, None, 3]
     cos_rel = (hc * d[..., 0] + hs * d[..., 1]).abs()
     sin_rel = (d[..., 0] * hs - d[..., 1] * hc).abs()
@@ -225,7 +228,6 @@ def yield_stop(ref: Tensor, knots: Tensor, w_plan: Tensor, u_start: Tensor, boxe
     not_past = x - half_len < ua_ + along_
     # ahead of the ego's front *now*: a faster follower that constant velocity carries through
     # the ego and past it is not a road user to stand short of (it would be met from behind)
-    now, d_now = to_frenet_with_direction(ref, boxes[..., 0:2], spacing_m, origin_index)  # [B, M, 2]
     along_now = 0.5 * ((hc[..., 0] * d_now[..., 0] + hs[..., 0] * d_now[..., 1]).abs() * length[..., 0]
                        + (d_now[..., 0] * hs[..., 0] - d_now[..., 1] * hc[..., 0]).abs() * width[..., 0])
     ahead = (now[..., 0] - along_now)[:, None, :, None] > u_start[:, None, None, None] + half_len

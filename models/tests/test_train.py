@@ -24,7 +24,7 @@ torch.set_num_threads(1)
 
 
 def write_dataset(root: Path, n_train: int = 12, n_val: int = 6, contract_hash: str | None = None) -> None:
-    """A small dataset in the builder's format (tensorizer::dataset: names, dtypes, manifest)."""
+    """A small dataset in the builder's format (the dataset crate: names, dtypes, manifest)."""
     c = load_contract()
     h = contract_hash or c.contract_hash
     t_f, n_a = c.cap("T_F"), c.cap("N_A")

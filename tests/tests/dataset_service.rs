@@ -7,6 +7,7 @@
 use std::collections::BTreeMap;
 use std::time::Duration;
 
+use dataset::{DatasetConfig, Split, build_dataset};
 use ipc_link::{Ipc, LoopControl, PlannerConfig, run_event_loop};
 use ipc_types::layouts;
 use ipc_types::{FeatureTensors, PerceptionFrame, SafeTrajectory, Zeroable, monotonic_ns};
@@ -15,7 +16,6 @@ use process_tests::{
     require_model_and_ort, unique_prefix,
 };
 use safetensors::SafeTensors;
-use tensorizer::dataset::{DatasetConfig, Split, build_dataset};
 
 fn element_size(ty: &str) -> usize {
     match ty {

@@ -14,9 +14,9 @@
 //! caps keep a deterministic subset (ordered by a hash of scenario id and step) so a
 //! frequent type (straight driving) does not drown the rare ones.
 
-use crate::augment::{self, AugmentConfig, Perturbation, Stream};
-use crate::future::{agent_futures_in_ego_frame, ego_future_in_ego_frame};
-use crate::{TensorizeError, TensorizeStats, Tensorizer, TensorizerConfig};
+pub mod augment;
+
+use augment::{AugmentConfig, Perturbation, Stream};
 use ipc_types::{
     EGO_CH, FeatureTensors, MapState, N_A, N_SCENE, PerceptionFrame, SCENE_NAMES, T_F, TRAJ_CH,
     Zeroable, contract_hash_hex,
@@ -30,6 +30,10 @@ use safetensors::Dtype;
 use scenario::{InteractionConfig, InteractionKind, LabelConfig, Scenario, SceneLabeller};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use tensorizer::{
+    TensorizeError, TensorizeStats, Tensorizer, TensorizerConfig, agent_futures_in_ego_frame,
+    ego_future_in_ego_frame,
+};
 
 /// A dataset split.
 #[derive(

@@ -2,11 +2,11 @@
 //! sample's model inputs are bit-identical to FrameBuilder + Tensorizer run in-process for that
 //! frame (the service's path).
 
+use dataset::{DatasetConfig, Split, build_dataset, sample_tensor_specs};
 use ipc_types::prelude::*;
 use perception_adapter::{FrameBuilder, FrameBuilderConfig};
 use safetensors::SafeTensors;
 use std::path::PathBuf;
-use tensorizer::dataset::{DatasetConfig, Split, build_dataset, sample_tensor_specs};
 use tensorizer::{Tensorizer, TensorizerConfig};
 
 fn real_dir() -> PathBuf {
@@ -145,11 +145,8 @@ fn split_by_scenario_is_stable_and_covers_the_fractions() {
     let config = DatasetConfig::default();
     let mut counts = [0usize; 3];
     for k in 0..2000 {
-        let split = tensorizer::dataset::split_of(&format!("scenario-{k}"), &config);
-        assert_eq!(
-            split,
-            tensorizer::dataset::split_of(&format!("scenario-{k}"), &config)
-        );
+        let split = dataset::split_of(&format!("scenario-{k}"), &config);
+        assert_eq!(split, dataset::split_of(&format!("scenario-{k}"), &config));
         counts[split as usize] += 1;
     }
     // 80 / 10 / 10 within a few percent

@@ -1,14 +1,14 @@
 //! DAgger rounds (issue 12): run a planner in closed loop, record the states it reaches, and
 //! label each with what the privileged `expert` (`sim::planners::ExpertPlanner`) would drive
-//! from there. The records (`tensorizer::dataset::VisitedState`, JSON lines) go to
+//! from there. The records (`dataset::VisitedState`, JSON lines) go to
 //! `build-dataset` (`visited` in its config), which cuts samples from them with the same frame
 //! builder and tensorizer the closed loop used to reach them.
 
 use crate::convert::logged_point_state;
+use dataset::VisitedState;
 use ipc_types::{T_F, T_H};
 use sim::planners::ExpertPlanner;
 use sim::{Plan, PlanError, Planner, PlannerInput, Pose2, World};
-use tensorizer::dataset::VisitedState;
 
 /// A label whose first point is farther than this from one step of the ego's travel, or
 /// turned more than [`MAX_LABEL_START_HEADING_RAD`] from its heading, is not recorded.

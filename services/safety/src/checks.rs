@@ -1,7 +1,7 @@
 //! The safety checks of a candidate that both post-processors share: the obstacles over the
 //! horizon (the model's predicted futures, the frame's tracks at constant velocity, the static
 //! objects), the collision of the ego's box along a trajectory with them (oriented boxes,
-//! parry2d's cuboid test through [`sim::OrientedBox`]), the drivable area (the union of the
+//! parry2d's cuboid test through [`kinematics::OrientedBox`]), the drivable area (the union of the
 //! frame's lane polygons), and the time to collision along the ego's current motion.
 //!
 //! Collisions are counted nuPlan's way, as at-fault only: the ego must be moving (a stopped ego
@@ -13,7 +13,7 @@
 
 use crate::transform::ego_to_map;
 use ipc_types::prelude::*;
-use sim::{OrientedBox, Pose2, VehicleParams};
+use kinematics::{OrientedBox, Pose2, VehicleParams};
 
 /// Box of an agent whose size the stage does not know (no frame), m.
 pub(crate) const DEFAULT_AGENT_SIZE: (f64, f64) = (4.5, 2.0);

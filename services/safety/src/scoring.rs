@@ -15,7 +15,7 @@
 //! the ego's box centre (the contract's reference point); the tracker and the bicycle work at
 //! the rear axle. Each candidate is handed to the tracker moved to the rear axle, the rollout
 //! starts from the ego's rear-axle state, and footprints are the boxes around the simulated
-//! centres; all three conversions are `sim`'s ([`sim::VehicleParams::rear_axle_from_center`]).
+//! centres; all three conversions are `kinematics`'s ([`kinematics::VehicleParams::rear_axle_from_center`]).
 //!
 //! Memory: every buffer a frame needs is sized in [`ScoringPostProcessor::new`] from the
 //! contract's capacities and the config, so that `process` allocates nothing
@@ -28,7 +28,7 @@ use crate::stop::{StartState, StopProfile, comfortable_stop};
 use crate::transform::{ego_to_map, wrap_angle};
 use crate::{Choice, NoCandidate, PostProcessor};
 use ipc_types::prelude::*;
-use sim::{
+use kinematics::{
     Controller, EgoState, OrientedBox, Pose2, RolloutBuffers, TrackError, Trajectory,
     TrajectoryPoint, VehicleParams,
 };

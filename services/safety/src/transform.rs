@@ -1,16 +1,8 @@
 //! Ego frame -> map frame.
 
-use std::f64::consts::PI;
-
-/// Wraps an angle to (-pi, pi].
-pub fn wrap_angle(a: f64) -> f64 {
-    // exact for angles already in range, so wrapping twice changes nothing
-    if a > -PI && a <= PI {
-        return a;
-    }
-    let w = (a + PI).rem_euclid(2.0 * PI) - PI;
-    if w <= -PI { w + 2.0 * PI } else { w }
-}
+/// Wraps an angle to (-pi, pi]: the one definition, `kinematics::wrap_angle` (exact for angles
+/// already in range, a non-finite angle returned as it is).
+pub use kinematics::wrap_angle;
 
 /// A trajectory point (x, y, heading, v) from the ego frame into the map frame, with
 /// `map_from_ego` = the ego pose in the map frame (x m, y m, heading rad).
@@ -29,6 +21,7 @@ pub fn ego_to_map(map_from_ego: [f64; 3], p: [f32; 4]) -> [f64; 4] {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::f64::consts::PI;
 
     #[test]
     fn wraps_into_half_open_interval() {
@@ -36,6 +29,11 @@ mod tests {
         assert!((wrap_angle(-PI) - PI).abs() < 1e-12);
         assert!((wrap_angle(0.5) - 0.5).abs() < 1e-12);
         assert!((wrap_angle(-2.0 * PI - 0.25) + 0.25).abs() < 1e-12);
+        // exact in range (wrapping twice changes nothing); a non-finite angle stays what it is
+        assert_eq!(wrap_angle(-0.1), -0.1);
+        assert_eq!(wrap_angle(wrap_angle(7.5)), wrap_angle(7.5));
+        assert!(wrap_angle(f64::NAN).is_nan());
+        assert_eq!(wrap_angle(f64::INFINITY), f64::INFINITY);
     }
 
     #[test]

@@ -1,10 +1,10 @@
 //! Reactive agents: logged vehicles that follow their own logged path with IDM, yielding to
 //! the simulated ego and to each other; everything else is replayed.
 
-use crate::geometry::Polyline;
 use crate::idm::{IdmParams, leader_on_path};
-use crate::vehicle::{EgoState, VehicleParams};
 use crate::world::{AgentState, TrackedObject, World};
+use kinematics::Polyline;
+use kinematics::{EgoState, VehicleParams};
 use scenario::AgentType;
 
 /// Below this peak logged speed a vehicle is parked and replayed.

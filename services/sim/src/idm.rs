@@ -1,9 +1,9 @@
 //! The intelligent driver model and the path-following helpers the baselines and the reactive
 //! agents share.
 
-use crate::geometry::{OrientedBox, Polyline};
-use crate::tracker::{Trajectory, TrajectoryPoint};
 use crate::world::TrackedObject;
+use kinematics::{OrientedBox, Polyline};
+use kinematics::{Trajectory, TrajectoryPoint};
 use serde::{Deserialize, Serialize};
 
 /// Strongest deceleration IDM may ask for.

@@ -1,7 +1,7 @@
 //! Closed-loop simulation to nuPlan's rules: kinematic bicycle, LQR tracker, CLS-NR metrics,
 //! the planner interface and rule-based baselines, the evaluation CLI.
 //!
-//! - **Ego model**: [`EgoState`] at the rear axle, [`KinematicBicycle`] with nuPlan's Pacifica
+//! - **Ego model** (from the `kinematics` crate, re-exported): [`EgoState`] at the rear axle, [`KinematicBicycle`] with nuPlan's Pacifica
 //!   [`VehicleParams`] and actuator lags, [`LqrTracker`] (nuPlan's two-stage LQR) and
 //!   [`Controller`] = tracker + bicycle. Trajectories ([`Trajectory`]) are rear-axle states in
 //!   the map frame at 0.1 s, the current state not included.
@@ -32,7 +32,6 @@
 
 mod agents;
 mod eval;
-mod geometry;
 mod idm;
 mod metrics;
 #[cfg(test)]
@@ -44,18 +43,20 @@ pub mod planners;
 mod render;
 #[cfg(test)]
 mod testutil;
-mod tracker;
-mod vehicle;
 mod world;
 
 pub use agents::ReactiveAgents;
 pub use eval::{GroupRow, RunRecord, Summary, run_one, summarize, to_markdown};
-pub use geometry::{
-    IndexedPolygon, OrientedBox, Polyline, PolylineProjection, Pose2, distance_to_polygon_border,
-    point_in_polygon, wrap_angle,
-};
+// the vehicle model, the tracker and the plane geometry live in `kinematics` (shared with the
+// safety stage); re-exported so that simulator code names them in one place
 pub use idm::{
     Forecast, IdmParams, forecast_boxes, idm_trajectory, leader_on_path, leader_on_path_predictive,
+};
+pub use kinematics::{
+    Command, Controller, EgoState, IndexedPolygon, KinematicBicycle, LqrConfig, LqrTracker,
+    OrientedBox, Polyline, PolylineProjection, Pose2, RolloutBuffers, TrackError,
+    TrackingReference, Trajectory, TrajectoryPoint, VehicleParams, distance_to_polygon_border,
+    point_in_polygon, wrap_angle,
 };
 pub use metrics::{
     CollisionEvent, CollisionType, ComfortDetail, MetricConfig, MetricReport, SimHistory,
@@ -68,9 +69,4 @@ pub use planner::{
 };
 pub use planners::pdm::{ProposalScore, score_rollout};
 pub use render::{RenderConfig, RenderError, default_snapshot, render_run};
-pub use tracker::{
-    Controller, LqrConfig, LqrTracker, RolloutBuffers, TrackError, TrackingReference, Trajectory,
-    TrajectoryPoint,
-};
-pub use vehicle::{Command, EgoState, KinematicBicycle, VehicleParams};
 pub use world::{AgentState, AgentTrack, MapIndex, MapLane, TrackedObject, World, WorldError};

@@ -5,9 +5,9 @@
 //! score = no_at_fault_collisions x drivable_area x driving_direction x making_progress
 //!       x (5 progress + 5 ttc + 4 speed_limit + 2 comfort) / 16.
 
-use crate::geometry::{Pose2, wrap_angle};
-use crate::vehicle::{EgoState, VehicleParams};
 use crate::world::{TrackedObject, World};
+use kinematics::{EgoState, VehicleParams};
+use kinematics::{Pose2, wrap_angle};
 use scenario::AgentType;
 use serde::{Deserialize, Serialize};
 use std::collections::HashSet;
@@ -507,9 +507,9 @@ fn ttc_at_step(
     let h = ego.pose.heading_rad;
     let ego_d = [h.cos() * ego_speed * step, h.sin() * ego_speed * step];
     let n_steps = cfg.ttc_horizon_s / step;
-    let elongated = |b: &crate::geometry::OrientedBox, d: [f64; 2]| {
+    let elongated = |b: &kinematics::OrientedBox, d: [f64; 2]| {
         let c = b.center;
-        crate::geometry::OrientedBox::new(
+        kinematics::OrientedBox::new(
             Pose2::new(
                 c.x_m + 0.5 * n_steps * d[0],
                 c.y_m + 0.5 * n_steps * d[1],
@@ -521,7 +521,7 @@ fn ttc_at_step(
     };
     let ego_long = elongated(&ego_box, ego_d);
     // Tracks move along their heading at their speed, as nuPlan assumes.
-    let relevant: Vec<(crate::geometry::OrientedBox, [f64; 2])> = tracks
+    let relevant: Vec<(kinematics::OrientedBox, [f64; 2])> = tracks
         .iter()
         .filter_map(|o| {
             let b = o.oriented_box();

@@ -1,10 +1,10 @@
 //! Each CLS-NR metric on hand-built histories.
 
-use crate::geometry::Pose2;
 use crate::metrics::*;
 use crate::testutil::{agent, two_lane_road};
-use crate::vehicle::{EgoState, VehicleParams};
 use crate::world::World;
+use kinematics::Pose2;
+use kinematics::{EgoState, VehicleParams};
 use scenario::AgentType;
 
 const DT: f64 = 0.1;

@@ -1,13 +1,14 @@
 //! The planner interface every planner (the baselines here, the learned planner later) plugs
 //! into, and the closed-loop runner that drives it.
 
+use crate::agents::ReactiveAgents;
 use crate::metrics::SimHistory;
-use crate::tracker::{
+use crate::world::{TrackedObject, World};
+use kinematics::Pose2;
+use kinematics::{
     Controller, LqrConfig, LqrTracker, TrackError, TrackingReference, Trajectory, TrajectoryPoint,
 };
-use crate::vehicle::{EgoState, VehicleParams};
-use crate::world::{TrackedObject, World};
-use crate::{agents::ReactiveAgents, geometry::Pose2};
+use kinematics::{EgoState, VehicleParams};
 
 /// What a planner sees at one step. Planners may read the scenario's map and route and the
 /// objects up to now; only the log-replay planner reads the logged ego's future.
@@ -115,7 +116,7 @@ pub fn logged_ego_state(world: &World, t: usize, params: &VehicleParams) -> Opti
             let v1 = n.vx_mps * n.heading_rad.cos() + n.vy_mps * n.heading_rad.sin();
             (
                 (v1 - speed) / world.dt_s,
-                crate::geometry::wrap_angle(n.heading_rad - h) / world.dt_s,
+                kinematics::wrap_angle(n.heading_rad - h) / world.dt_s,
             )
         }
         None => (0.0, 0.0),

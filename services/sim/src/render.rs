@@ -1,10 +1,10 @@
 //! PNG pictures of a simulated run: map, agents, the ego's footprints over time, the plan and
 //! the candidates at one step, so a person can see what happened.
 
-use crate::geometry::OrientedBox;
 use crate::planner::SimResult;
-use crate::vehicle::VehicleParams;
 use crate::world::World;
+use kinematics::OrientedBox;
+use kinematics::VehicleParams;
 use scenario::{AgentType, LaneKind};
 use tiny_skia::{Color, FillRule, Paint, PathBuilder, Pixmap, Stroke, Transform};
 

@@ -1,7 +1,7 @@
 //! The simulator's view of a scenario: tracks as per-step boxes, and the map indexed for the
 //! queries the metrics and planners make (lanes at a point, drivable area, route line).
 
-use crate::geometry::{IndexedPolygon, OrientedBox, Polyline, Pose2, distance_to_polygon_border};
+use kinematics::{IndexedPolygon, OrientedBox, Polyline, Pose2, distance_to_polygon_border};
 use scenario::{AgentType, BoxGrid, LaneGraph, LaneIndex, LaneKind, Scenario};
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -437,7 +437,7 @@ impl MapIndex {
                 self.lanes[l]
                     .centerline
                     .project(p)
-                    .map(|pr| crate::geometry::wrap_angle(pr.heading_rad - heading_rad).abs())
+                    .map(|pr| kinematics::wrap_angle(pr.heading_rad - heading_rad).abs())
                     .unwrap_or(f64::INFINITY)
             };
             mismatch(a).total_cmp(&mismatch(b))
@@ -588,7 +588,7 @@ fn track_of(agent: &scenario::Agent, num_steps: usize) -> AgentTrack {
             Some(AgentState {
                 x_m: get(&agent.x)?,
                 y_m: get(&agent.y)?,
-                heading_rad: crate::geometry::wrap_angle(get(&agent.heading)?),
+                heading_rad: kinematics::wrap_angle(get(&agent.heading)?),
                 vx_mps: get(&agent.vx).unwrap_or(0.0),
                 vy_mps: get(&agent.vy).unwrap_or(0.0),
             })

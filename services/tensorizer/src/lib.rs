@@ -1,5 +1,6 @@
 //! PerceptionFrame -> FeatureTensors: ego-frame transform, nearest-N selection, polyline
-//! resampling, padding and masks; also the frame helpers that build training samples.
+//! resampling, padding and masks; also the frame helpers that build training samples (the
+//! `dataset` crate cuts them).
 //!
 //! The service binary, the in-process reference path, the benchmark and the dataset builder
 //! all call [`Tensorizer::tensorize`], so serving and training cannot disagree. Ground-truth
@@ -19,9 +20,7 @@
 //! # Ok::<(), tensorizer::TensorizeError>(())
 //! ```
 
-pub mod augment;
 mod config;
-pub mod dataset;
 mod error;
 mod frames;
 mod future;

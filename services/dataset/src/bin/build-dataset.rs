@@ -1,13 +1,13 @@
 //! Cuts training samples from scenarios with the service's own frame builder and tensorizer
-//! and writes safetensors shards plus `manifest.json` (see `tensorizer::dataset`).
+//! and writes safetensors shards plus `manifest.json` (see the `dataset` crate).
 //!
-//! `cargo run --release -p tensorizer --bin build-dataset -- --out DIR [--config FILE.json]
+//! `cargo run --release -p dataset --bin build-dataset -- --out DIR [--config FILE.json]
 //!  [--stride N] [--max-per-scene N] [--force-split test] INPUT...`
 
 use anyhow::Context;
 use clap::Parser;
+use dataset::{DatasetConfig, Split, build_dataset};
 use std::path::PathBuf;
-use tensorizer::dataset::{DatasetConfig, Split, build_dataset};
 
 #[derive(Parser, Debug)]
 #[command(about = "Build EMoE training shards from scenario files")]

@@ -1,7 +1,7 @@
 //! One DAgger round's data: drives a model in closed loop over scenario files (the most
 //! probable candidate unchecked, `emoe_top1`, unless told otherwise), records the states it
 //! reaches every N steps and labels them with the privileged `expert` planner. Writes JSON
-//! lines of `tensorizer::dataset::VisitedState` for `build-dataset` (`"visited": [FILE]`).
+//! lines of `dataset::VisitedState` for `build-dataset` (`"visited": [FILE]`).
 //!
 //! `dagger-collect --scenarios DIR --model models/build/emoe.onnx --out visited.jsonl [--every 5]`
 

@@ -12,11 +12,11 @@
 //!   the path ahead.
 
 use super::{HORIZON_STEPS, RouteCursor};
-use crate::geometry::{Polyline, wrap_angle};
 use crate::idm::IdmParams;
 use crate::planner::{Plan, PlanError, Planner, PlannerInput};
-use crate::tracker::{Trajectory, TrajectoryPoint};
 use crate::world::World;
+use kinematics::{Polyline, wrap_angle};
+use kinematics::{Trajectory, TrajectoryPoint};
 
 /// Tuning of the expert planner.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -86,7 +86,7 @@ impl ExpertPlanner {
         }
     }
 
-    fn prepare(&mut self, world: &World, params: &crate::vehicle::VehicleParams) {
+    fn prepare(&mut self, world: &World, params: &kinematics::VehicleParams) {
         let mut pts: Vec<[f64; 2]> = Vec::new();
         let mut s_log = Vec::with_capacity(world.num_steps);
         let mut v_log = Vec::with_capacity(world.num_steps);
@@ -98,7 +98,7 @@ impl ExpertPlanner {
                 v_log.push(None);
                 continue;
             };
-            let rear = params.rear_axle_from_center(crate::geometry::Pose2::new(
+            let rear = params.rear_axle_from_center(kinematics::Pose2::new(
                 st.x_m,
                 st.y_m,
                 st.heading_rad,

@@ -2,7 +2,7 @@
 
 use super::HORIZON_STEPS;
 use crate::planner::{Plan, PlanError, Planner, PlannerInput};
-use crate::tracker::{Trajectory, TrajectoryPoint};
+use kinematics::{Trajectory, TrajectoryPoint};
 
 #[derive(Debug, Clone, Copy, Default)]
 pub struct LogReplay;

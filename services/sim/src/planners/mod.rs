@@ -11,10 +11,10 @@ pub use idm_planner::IdmPlanner;
 pub use log_replay::LogReplay;
 pub use pdm::{PdmClosed, PdmConfig};
 
-use crate::geometry::PolylineProjection;
 use crate::planner::Planner;
-use crate::vehicle::{EgoState, VehicleParams};
 use crate::world::World;
+use kinematics::PolylineProjection;
+use kinematics::{EgoState, VehicleParams};
 
 /// Planning horizon of the baselines: the model's T_F.
 pub const HORIZON_STEPS: usize = 80;
@@ -56,7 +56,7 @@ impl RouteCursor {
     /// its place on: the route, the expert's logged path).
     pub fn locate_on(
         &mut self,
-        line: &crate::geometry::Polyline,
+        line: &kinematics::Polyline,
         ego: &EgoState,
     ) -> Option<PolylineProjection> {
         let p = [ego.pose.x_m, ego.pose.y_m];

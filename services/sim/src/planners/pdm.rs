@@ -4,13 +4,13 @@
 //! nuPlan-like rules against constant-velocity forecasts, the best one driven.
 
 use super::{HORIZON_STEPS, RouteCursor, target_speed_mps};
-use crate::geometry::OrientedBox;
 use crate::idm::{Forecast, IdmParams, idm_trajectory, leader_on_path_predictive};
 use crate::metrics::{CollisionType, MetricConfig, classify_collision};
 use crate::planner::{Plan, PlanError, Planner, PlannerInput};
-use crate::tracker::{Controller, LqrTracker, Trajectory};
-use crate::vehicle::{EgoState, VehicleParams};
 use crate::world::{TrackedObject, World};
+use kinematics::OrientedBox;
+use kinematics::{Controller, LqrTracker, Trajectory};
+use kinematics::{EgoState, VehicleParams};
 use scenario::AgentType;
 use serde::{Deserialize, Serialize};
 
