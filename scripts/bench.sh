@@ -13,5 +13,5 @@ cargo build --release -p perception-adapter -p tensorizer -p inference -p safety
 scenario=${1:-$(ls "$root"/../shared/data/real/*.json | sed -n 3p)}
 frames=()
 [ -n "${2:-}" ] && frames=(--frames "$2")
-exec "$root/target/release/emoe-bench" --config "$root/config/planner.toml" \
+exec "${CARGO_TARGET_DIR:-$root/target}/release/emoe-bench" --config "$root/config/planner.toml" \
   --scenario "$scenario" "${frames[@]}" --out "$root/docs/results"

@@ -20,5 +20,5 @@ mode=${2:-realtime}
 echo "demo: replaying $scenario ($mode)"
 deadline=()
 [ -n "${EMOE_DEADLINE_MS:-}" ] && deadline=(--deadline-ms "$EMOE_DEADLINE_MS")
-exec "$root/target/release/launcher" run --config "$root/config/planner.toml" \
+exec "${CARGO_TARGET_DIR:-$root/target}/release/launcher" run --config "$root/config/planner.toml" \
   --scenario "$scenario" --mode "$mode" "${deadline[@]}"
