@@ -6,6 +6,12 @@ root=$(cd "$(dirname "$0")/.." && pwd)
 cd "$root"
 bash scripts/setup.sh
 source scripts/env.sh
+echo "== cargo fmt --check"
+cargo fmt --all -- --check
+# clippy with warnings as errors on the crates that are clean (issue 16); the others join as
+# they are cleaned
+echo "== cargo clippy (kinematics, dataset, tensorizer, safety)"
+cargo clippy --release -p kinematics -p dataset -p tensorizer -p safety --all-targets -- -D warnings
 echo "== cargo test (workspace)"
 cargo test --workspace --release --no-fail-fast
 echo "== pytest (models)"

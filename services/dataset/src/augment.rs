@@ -272,7 +272,7 @@ pub fn refit_start(
     start: [f64; 3],
 ) -> bool {
     let k = refit_steps;
-    if k < 2 || k + 1 >= T_F || mask[..=k + 1].iter().any(|&m| m == 0) {
+    if k < 2 || k + 1 >= T_F || mask[..=k + 1].contains(&0) {
         return false;
     }
     // target sample j (0-based) is at time (j + 1) dt; the join is at index k - 1

@@ -35,6 +35,9 @@ use tensorizer::{
     ego_future_in_ego_frame,
 };
 
+/// One scenario's samples, its frame errors and its augmentation counts (or why it failed).
+type ScenarioResult = Result<(Vec<Sample>, usize, Augmented), DatasetError>;
+
 /// A dataset split.
 #[derive(
     Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize, serde::Deserialize,
@@ -1107,7 +1110,7 @@ pub fn build_dataset(
     let chunk = rayon::current_num_threads().max(1) * 2;
     let order: Vec<usize> = (0..files.len()).collect();
     for group in order.chunks(chunk) {
-        let built: Vec<Result<(Vec<Sample>, usize, Augmented), DatasetError>> = group
+        let built: Vec<ScenarioResult> = group
             .par_iter()
             .map(|&si| build_scenario(&files[si], &per_scenario[si], config, &visited))
             .collect();

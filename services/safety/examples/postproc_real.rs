@@ -92,6 +92,16 @@ fn block_the_path(frames: &mut common::RealFrames) {
     f.static_count += 1;
 }
 
+/// (label, post-processor, blocked, per-frame times in µs, candidates chosen, reason counts)
+type Tally = (
+    &'static str,
+    &'static str,
+    bool,
+    Vec<f64>,
+    usize,
+    [usize; 12],
+);
+
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let out_dir = std::env::args().nth(1).map_or_else(
         || std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../docs/results"),
@@ -101,14 +111,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // (label, post-processor, blocked): "blocked" puts a parked car on the logged ego path 3 s
     // ahead, so that every candidate is checked and refused (the default's worst case: 24
     // candidates through every check, then the emergency-brake test and the fallback)
-    let mut all: Vec<(
-        &'static str,
-        &'static str,
-        bool,
-        Vec<f64>,
-        usize,
-        [usize; 12],
-    )> = vec![
+    let mut all: Vec<Tally> = vec![
         ("basic", "basic", false, Vec::new(), 0, [0; 12]),
         ("scoring", "scoring", false, Vec::new(), 0, [0; 12]),
         ("basic, blocked", "basic", true, Vec::new(), 0, [0; 12]),
@@ -201,10 +204,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             r.max_us,
             r.reasons
         )?;
-        write!(
+        writeln!(
             json,
             "  {{\"scenario\": \"{}\", \"post_processor\": \"{}\", \"frames\": {}, \"chosen\": {}, \
-             \"p50_us\": {:.1}, \"p99_us\": {:.1}, \"max_us\": {:.1}, \"reasons\": \"{}\"}}{}\n",
+             \"p50_us\": {:.1}, \"p99_us\": {:.1}, \"max_us\": {:.1}, \"reasons\": \"{}\"}}{}",
             r.scenario,
             r.post_processor,
             r.frames,

@@ -728,9 +728,7 @@ mod tests {
         assert_eq!(o.first_collision(&ego, &pts, 40), Some(15));
         assert_eq!(o.first_collision(&ego, &pts, 15), None);
         // standing still on top of it: not at fault
-        for p in &mut pts {
-            *p = [18.0, 0.0, 0.0, 0.0];
-        }
+        pts.fill([18.0, 0.0, 0.0, 0.0]);
         assert_eq!(o.first_collision(&ego, &pts, 40), None);
         // driving away from a box behind: the contact is the other's fault
         for (t, p) in pts.iter_mut().enumerate() {
