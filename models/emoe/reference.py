@@ -78,22 +78,7 @@ def decode(ref: Tensor, u: Tensor, w: Tensor, spacing_m: float, origin_index: in
 def to_frenet(ref: Tensor, pts: Tensor, spacing_m: float, origin_index: int) -> Tensor:
     """``pts [B, N, 2]`` (ego frame) as ``(u, w)`` [B, N, 2] on the line: the nearest segment's
     foot point's arc position from the origin point, and the signed distance to the left."""
-    a, bb = ref[:, :-1, 0:2], ref[:, 1:, 0:2]  # [B, R-1, 2]
-    d = bb - a
-    len2 = (d * d).sum(-1).clamp(min=1e-9)  # [B, R-1]
-    rel = pts.unsqueeze(2) - a.unsqueeze(1)  # [B, N, R-1, 2]
-    t = ((rel * d.unsqueeze(1)).sum(-1) / len2.unsqueeze(1)).clamp(0.0, 1.0)
-    foot = a.unsqueeze(1) + t.unsqueeze(-1) * d.unsqueeze(1)
-    dist2 = ((pts.unsqueeze(2) - foot) ** 2).sum(-1)
-    j = dist2.argmin(-1)  # [B, N]
-    tj = torch.gather(t, 2, j.unsqueeze(-1)).squeeze(-1)
-    dj = torch.gather(d, 1, j.unsqueeze(-1).expand(-1, -1, 2))
-    fj = torch.gather(foot, 2, j[..., None, None].expand(-1, -1, 1, 2)).squeeze(2)
-    dj = dj / dj.norm(dim=-1, keepdim=True).clamp(min=1e-6)
-    off = pts - fj
-    w = dj[..., 0] * off[..., 1] - dj[..., 1] * off[..., 0]
-    u = (j.to(pts.dtype) + tj - origin_index) * spacing_m
-    return torch.stack([u, w], dim=-1)
+    return to_frenet_with_direction(ref, pts, spacing_m, origin_index)[0]
 
 
 def to_frenet_np(ref: np.ndarray, pts: np.ndarray, spacing_m: float, origin_index: int, chunk: int = 4096) -> np.ndarray:
@@ -201,21 +186,21 @@ def yield_stop(ref: Tensor, knots: Tensor, w_plan: Tensor, u_start: Tensor, boxe
     ego's front now (``u_start [B]``). The stop is that gap short of the first such meeting."""
     b, k, t = knots.shape
     steps = [i for i in range(every - 1, t, every) if (i + 1) * dt_s <= horizon_s + 1e-6]
-    times = torch.tensor([(i + 1) * dt_s for i in steps], dtype=boxes.dtype, device=boxes.device)
     n_t = len(steps)
     m = boxes.shape[1]
-    pts = boxes[:, :, None, 0:2] + velocity[:, :, None, :] * times[None, None, :, None]  # [B, M, S, 2]
-    # one projection for the others now (m points) and at the sample times (m * S)
-    uw_all, d_all = to_frenet_with_direction(ref, torch.cat([boxes[..., 0:2], pts.reshape(b, m * n_t, 2)], dim=1),
-                                             spacing_m, origin_index)
-    now, d_now = uw_all[:, :m], d_all[:, :m]  # [B, M, 2]
-    uw, d = uw_all[:, m:].reshape(b, m, n_t, 2), d_all[:, m:].reshape(b, m, n_t, 2)
+    # the others now (time 0, for "ahead") and at the sample times, projected in one call
+    times = torch.tensor([0.0] + [(i + 1) * dt_s for i in steps], dtype=boxes.dtype, device=boxes.device)
+    pts = boxes[:, :, None, 0:2] + velocity[:, :, None, :] * times[None, None, :, None]  # [B, M, 1 + S, 2]
+    uw, d = to_frenet_with_direction(ref, pts.reshape(b, m * (n_t + 1), 2), spacing_m, origin_index)
+    uw, d = uw.reshape(b, m, n_t + 1, 2), d.reshape(b, m, n_t + 1, 2)
     hc, hs = boxes[:, :, None, 2], boxes[:, :, None, 3]
     cos_rel = (hc * d[..., 0] + hs * d[..., 1]).abs()
     sin_rel = (d[..., 0] * hs - d[..., 1] * hc).abs()
     length, width = boxes[:, :, None, 4], boxes[:, :, None, 5]
-    along = 0.5 * (cos_rel * length + sin_rel * width)  # [B, M, S]
-    beside = 0.5 * (sin_rel * length + cos_rel * width)
+    along_all = 0.5 * (cos_rel * length + sin_rel * width)  # [B, M, 1 + S]
+    beside = 0.5 * (sin_rel * length + cos_rel * width)[..., 1:]
+    near_now = uw[..., 0, 0] - along_all[..., 0]  # [B, M]: the other's near end now
+    uw, along = uw[:, :, 1:], along_all[..., 1:]
     ua, wa = uw[..., 0], uw[..., 1]
     half_len = 0.5 * ego_size[:, 0][:, None, None, None]
     half_wid = 0.5 * ego_size[:, 1][:, None, None, None]
@@ -228,9 +213,7 @@ def yield_stop(ref: Tensor, knots: Tensor, w_plan: Tensor, u_start: Tensor, boxe
     not_past = x - half_len < ua_ + along_
     # ahead of the ego's front *now*: a faster follower that constant velocity carries through
     # the ego and past it is not a road user to stand short of (it would be met from behind)
-    along_now = 0.5 * ((hc[..., 0] * d_now[..., 0] + hs[..., 0] * d_now[..., 1]).abs() * length[..., 0]
-                       + (d_now[..., 0] * hs[..., 0] - d_now[..., 1] * hc[..., 0]).abs() * width[..., 0])
-    ahead = (now[..., 0] - along_now)[:, None, :, None] > u_start[:, None, None, None] + half_len
+    ahead = near_now[:, None, :, None] > u_start[:, None, None, None] + half_len
     meet = lateral & reaches & not_past & ahead & valid[:, None, :, None]
     stop = ua_ - along_ - half_len - gap  # [B, 1, M, S] -> [B, K, M, S]
     big = torch.full_like(stop.expand_as(meet), 1.0e4)

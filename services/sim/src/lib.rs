@@ -1,8 +1,8 @@
 //! Closed-loop simulation to nuPlan's rules: kinematic bicycle, LQR tracker, CLS-NR metrics,
 //! the planner interface and rule-based baselines, the evaluation CLI.
 //!
-//! - **Ego model** (from the `kinematics` crate, re-exported): [`EgoState`] at the rear axle, [`KinematicBicycle`] with nuPlan's Pacifica
-//!   [`VehicleParams`] and actuator lags, [`LqrTracker`] (nuPlan's two-stage LQR) and
+//! - **Ego model** (the `kinematics` crate, re-exported): [`EgoState`] at the rear axle,
+//!   [`KinematicBicycle`] with nuPlan's Pacifica [`VehicleParams`] and actuator lags, [`LqrTracker`] (nuPlan's two-stage LQR) and
 //!   [`Controller`] = tracker + bicycle. Trajectories ([`Trajectory`]) are rear-axle states in
 //!   the map frame at 0.1 s, the current state not included.
 //! - **Metrics**: [`evaluate`] computes nuPlan's CLS-NR on a [`SimHistory`] of a [`World`]
@@ -16,19 +16,7 @@
 //!   (PDM-style: at-fault collisions against constant-velocity forecasts, drivable area, TTC,
 //!   comfort) or the full [`evaluate`] on a [`SimHistory`].
 //!
-//! ```
-//! use sim::{Controller, EgoState, Pose2, Trajectory, TrajectoryPoint};
-//! let ego = EgoState::at(Pose2::new(0.0, 0.0, 0.0), 5.0);
-//! let plan = Trajectory {
-//!     dt_s: 0.1,
-//!     points: (1..=80)
-//!         .map(|k| TrajectoryPoint { x_m: 0.5 * k as f64, y_m: 0.0, heading_rad: 0.0, speed_mps: 5.0 })
-//!         .collect(),
-//! };
-//! let states = Controller::default().simulate(&ego, &plan, 40, 0.1)?;
-//! assert!((states[39].pose.x_m - 20.0).abs() < 1.0);
-//! # Ok::<(), sim::TrackError>(())
-//! ```
+//! The forward-simulation example is in `kinematics`' crate docs.
 
 mod agents;
 mod eval;
