@@ -76,6 +76,11 @@ class ModelConfig:
     # U-turns, up to 4.6 m on straight roads and merges, where it changes lanes. No weights, so
     # it can be set for a trained model at export (``--lateral-limit``)
     lateral_limit_m: dict[str, float] = field(default_factory=dict)
+    # with lateral_limit_m: the ego's own offset, where it is beyond the scene's bound, allowed
+    # only as it was now and shrinking at this rate (m/s) over the horizon, so that every mode
+    # comes back inside the bound; 0 keeps the offset now for the whole horizon (which lets an
+    # offset ratchet outwards replan by replan: each plan may hold what the last one reached)
+    lateral_return_mps: float = 0.0
     # with speed_envelope: every mode also stands short of the first other road user it would
     # meet on its path (``reference.yield_stop``: the agents and static objects now, moved on at
     # constant velocity up to yield_horizon_s, a meeting within yield_lateral_margin_m beside
@@ -185,6 +190,11 @@ class ModelConfig:
                 raise ConfigError(f"config lateral_limit_m names scene {k!r}; the contract's scenes are {', '.join(scenes)}")
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 < v < 20.0:
                 raise ConfigError(f"config lateral_limit_m[{k!r}] must be a number of metres in (0, 20), got {v!r}")
+        r = cfg.lateral_return_mps
+        if isinstance(r, bool) or not isinstance(r, (int, float)) or not 0.0 <= r <= 5.0:
+            raise ConfigError(f"config lateral_return_mps must be a number of m/s in [0, 5], got {r!r}")
+        if r > 0.0 and not lim:
+            raise ConfigError("config lateral_return_mps needs lateral_limit_m (the offset returns inside the scene's bound)")
         for name in ("use_emoe", "use_scene_query", "use_interaction", "score_trajectory_features", "reference_decode", "speed_envelope", "yield_to_agents"):
             if not isinstance(getattr(cfg, name), bool):
                 raise ConfigError(f"config {name} must be true or false, got {getattr(cfg, name)!r}")

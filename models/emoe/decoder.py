@@ -302,10 +302,23 @@ class PlanningDecoder(nn.Module):
                 # held within the scene's bound beside the line (or the ego's own offset now),
                 # parallel to the line where held; the score head reads the mode as regressed
                 score_traj = traj
-                bound = torch.maximum(self.lateral_limit.index_select(0, scene), w0.abs())[:, None, None]
+                limit = self.lateral_limit.index_select(0, scene)[:, None, None]
+                if self.cfg.lateral_return_mps > 0.0:
+                    # the offset now, where beyond the bound, shrinking back to it over the horizon
+                    t_s = torch.arange(1, w.shape[-1] + 1, dtype=w.dtype, device=w.device) * self.dt_s
+                    own = (w0.abs()[:, None, None] - self.cfg.lateral_return_mps * t_s[None, None, :])
+                    bound = torch.maximum(limit, own)
+                else:
+                    bound = torch.maximum(limit, w0.abs()[:, None, None])
                 inside = w.abs() <= bound
                 w = torch.minimum(torch.maximum(w, -bound), bound)
-                a = torch.where(inside, a, torch.zeros_like(a))
+                # parallel to the line: the heading change that turns the ego's heading into the
+                # line's direction at the ego (``a`` is a change since now; the line's own turning
+                # is added in _along_line), not 0, which would keep the ego's heading now and
+                # drive a held mode off at the angle the ego has to the line
+                a_par = torch.where(c0 >= 0.0, torch.asin(s0.clamp(-1.0, 1.0)),
+                                    torch.sign(s0) * math.pi - torch.asin(s0.clamp(-1.0, 1.0)))
+                a = torch.where(inside, a, a_par[:, None, None].expand_as(a))
                 traj = self._along_line(reference, u, w, a, speed, c0, s0)
             if reference_mask is not None and self.cfg.speed_envelope:
                 # the same path, re-timed inside the envelope; the score head reads the mode as

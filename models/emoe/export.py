@@ -45,7 +45,7 @@ class ExportError(RuntimeError):
 
 
 DECODING_FIELDS = ("speed_envelope", "envelope_lat_accel_mps2", "envelope_decel_mps2", "route_end_margin_m",
-                   "lateral_limit_m", "yield_to_agents", "yield_horizon_s", "yield_gap_m",
+                   "lateral_limit_m", "lateral_return_mps", "yield_to_agents", "yield_horizon_s", "yield_gap_m",
                    "yield_headway_s", "yield_lateral_margin_m", "yield_decel_mps2", "yield_scenes")
 
 
@@ -61,6 +61,11 @@ def decoding_options(cfg: ModelConfig) -> dict[str, Any]:
     return out
 
 
+# bumped when the graph of the decoding options changes with the same options, so that two
+# different files never carry one version
+DECODING_GRAPH_REVISION = 2
+
+
 def weights_digest(model: EMoEPlanner) -> str:
     h = hashlib.sha256()
     for name, t in sorted(model.state_dict().items()):
@@ -70,6 +75,11 @@ def weights_digest(model: EMoEPlanner) -> str:
     opts = decoding_options(model.cfg)
     if opts:
         h.update(("decoding " + json.dumps(opts, sort_keys=True)).encode())
+    if opts:
+        # the decoding graph changed with the same options (session 11: the others' projection
+        # onto the line from matrix products; a held mode parallel to the line): a new file
+        # gets a new version
+        h.update(f"decoding graph {DECODING_GRAPH_REVISION}".encode())
     return h.hexdigest()
 
 
@@ -300,6 +310,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--lateral-limit", metavar="SCENE=M,...",
                     help="the largest offset beside the reference line a mode may take, per scene name (ModelConfig.lateral_limit_m; no weights; "
                          "e.g. left_turn_junction=2,right_turn_junction=2)")
+    ap.add_argument("--lateral-return", dest="lateral_return_mps", type=float, metavar="M/S",
+                    help="with --lateral-limit: the ego's offset beyond the bound shrinks back to it at this rate over the horizon "
+                         "(ModelConfig.lateral_return_mps; default 0: held as it is now)")
     ap.add_argument("--yield", dest="yield_to_agents", action="store_true",
                     help="with --speed-envelope: every mode stands short of the first other road user it would meet on its path "
                          "(ModelConfig.yield_to_agents; no weights)")
@@ -324,7 +337,7 @@ def main(argv: list[str] | None = None) -> int:
             changes["speed_envelope"] = True
         if args.yield_to_agents:
             changes["yield_to_agents"] = True
-        for name in ("yield_decel_mps2", "yield_horizon_s", "yield_headway_s"):
+        for name in ("yield_decel_mps2", "yield_horizon_s", "yield_headway_s", "lateral_return_mps"):
             if getattr(args, name) is not None:
                 changes[name] = getattr(args, name)
         if args.yield_scenes is not None:

@@ -151,18 +151,45 @@ def stop_speed(u_stop: Tensor, r: int, spacing_m: float, origin_index: int, dece
 
 
 def to_frenet_with_direction(ref: Tensor, pts: Tensor, spacing_m: float, origin_index: int) -> tuple[Tensor, Tensor]:
-    """:func:`to_frenet` and the line's unit direction at each foot point ``[B, N, 2]``."""
+    """:func:`to_frenet` and the line's unit direction at each foot point ``[B, N, 2]``.
+
+    The nearest segment is chosen on ``[B, N, R-1]`` distances written out from two matrix
+    products (``|p - a - t d|^2 = |p - a|^2 - 2 t (p - a).d + t^2 |d|^2`` with ``(p - a).d =
+    p.d - a.d``), not on ``[B, N, R-1, 2]`` differences: a broadcast over the point pairs'
+    coordinates is the slow part of the graph in ONNX Runtime. The choice is then made again
+    with the differences written out among its neighbours (the products round where ``p`` is
+    far from the ego and near the line), and the foot point, ``u`` and ``w`` are computed on
+    the chosen segment alone."""
     a, bb = ref[:, :-1, 0:2], ref[:, 1:, 0:2]
     d = bb - a
-    len2 = (d * d).sum(-1).clamp(min=1e-9)
-    rel = pts.unsqueeze(2) - a.unsqueeze(1)
-    t = ((rel * d.unsqueeze(1)).sum(-1) / len2.unsqueeze(1)).clamp(0.0, 1.0)
-    foot = a.unsqueeze(1) + t.unsqueeze(-1) * d.unsqueeze(1)
-    j = ((pts.unsqueeze(2) - foot) ** 2).sum(-1).argmin(-1)
-    tj = torch.gather(t, 2, j.unsqueeze(-1)).squeeze(-1)
-    dj = torch.gather(d, 1, j.unsqueeze(-1).expand(-1, -1, 2))
-    fj = torch.gather(foot, 2, j[..., None, None].expand(-1, -1, 1, 2)).squeeze(2)
-    dj = dj / dj.norm(dim=-1, keepdim=True).clamp(min=1e-6)
+    len2 = (d * d).sum(-1).clamp(min=1e-9)  # [B, R-1]
+    pa = torch.matmul(pts, a.transpose(1, 2))  # [B, N, R-1]: p.a
+    pd = torch.matmul(pts, d.transpose(1, 2))  # p.d
+    ad = (a * d).sum(-1)  # [B, R-1]
+    aa = (a * a).sum(-1)
+    pp = (pts * pts).sum(-1, keepdim=True)  # [B, N, 1]
+    rel_d = pd - ad.unsqueeze(1)  # (p - a).d
+    t = (rel_d / len2.unsqueeze(1)).clamp(0.0, 1.0)
+    dist2 = pp - 2.0 * pa + aa.unsqueeze(1) - t * (2.0 * rel_d - t * len2.unsqueeze(1))
+    # the products' rounding (|p|^2 and p.a are large where |p - a|^2 is small) is repaired by
+    # choosing again, with the differences written out, among the chosen segment's neighbours
+    offs = torch.arange(-2, 3, device=pts.device)
+    jw = (dist2.argmin(-1).unsqueeze(-1) + offs).clamp(0, a.shape[1] - 1)  # [B, N, 5]
+    b_, n_ = jw.shape[0], jw.shape[1]
+    flat = jw.reshape(b_, n_ * 5)
+    aw = torch.gather(a, 1, flat.unsqueeze(-1).expand(-1, -1, 2)).reshape(b_, n_, 5, 2)
+    dw = torch.gather(d, 1, flat.unsqueeze(-1).expand(-1, -1, 2)).reshape(b_, n_, 5, 2)
+    lw = torch.gather(len2, 1, flat).reshape(b_, n_, 5)
+    relw = pts.unsqueeze(2) - aw
+    tw = ((relw * dw).sum(-1) / lw).clamp(0.0, 1.0)
+    ew = relw - tw.unsqueeze(-1) * dw
+    pick = (ew * ew).sum(-1).argmin(-1, keepdim=True)  # [B, N, 1]
+    j = torch.gather(jw, 2, pick).squeeze(-1)
+    tj = torch.gather(tw, 2, pick).squeeze(-1)
+    dj_raw = torch.gather(dw, 2, pick.unsqueeze(-1).expand(-1, -1, 1, 2)).squeeze(2)
+    aj = torch.gather(aw, 2, pick.unsqueeze(-1).expand(-1, -1, 1, 2)).squeeze(2)
+    fj = aj + tj.unsqueeze(-1) * dj_raw
+    dj = dj_raw / dj_raw.norm(dim=-1, keepdim=True).clamp(min=1e-6)
     off = pts - fj
     w = dj[..., 0] * off[..., 1] - dj[..., 1] * off[..., 0]
     u = (j.to(pts.dtype) + tj - origin_index) * spacing_m

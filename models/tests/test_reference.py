@@ -59,6 +59,105 @@ def test_frenet_round_trip(contract):
     assert torch.allclose(back, uw, atol=0.05), (back - uw).abs().max()
 
 
+def _frenet_brute_force(ref: torch.Tensor, pts: torch.Tensor, spacing: float, origin: int) -> torch.Tensor:
+    """The nearest segment by its point-pair differences, in float64: the definition."""
+    ref, pts = ref.double(), pts.double()
+    a, b = ref[:, :-1, 0:2], ref[:, 1:, 0:2]
+    d = b - a
+    rel = pts.unsqueeze(2) - a.unsqueeze(1)
+    t = ((rel * d.unsqueeze(1)).sum(-1) / (d * d).sum(-1).unsqueeze(1)).clamp(0.0, 1.0)
+    foot = a.unsqueeze(1) + t.unsqueeze(-1) * d.unsqueeze(1)
+    j = ((pts.unsqueeze(2) - foot) ** 2).sum(-1).argmin(-1)
+    tj = torch.gather(t, 2, j.unsqueeze(-1)).squeeze(-1)
+    dj = torch.gather(d, 1, j.unsqueeze(-1).expand(-1, -1, 2))
+    fj = torch.gather(foot, 2, j[..., None, None].expand(-1, -1, 1, 2)).squeeze(2)
+    dj = dj / dj.norm(dim=-1, keepdim=True)
+    off = pts - fj
+    w = dj[..., 0] * off[..., 1] - dj[..., 1] * off[..., 0]
+    return torch.stack([(j.double() + tj - origin) * spacing, w], -1)
+
+
+def test_frenet_projection_is_the_nearest_segment(contract):
+    # the projection written out from matrix products (fast in ONNX Runtime) and repaired among
+    # the chosen segment's neighbours agrees with the definition near the line, where yielding
+    # and the metrics look, on winding lines far from the ego
+    spacing, origin = refline.reference_geometry(contract)
+    n = contract.cap("N_R")
+    g = torch.Generator().manual_seed(0)
+    h = torch.cumsum(torch.randn(32, n, generator=g) * 0.08, 1) + torch.rand(32, 1, generator=g) * 6
+    xy = torch.cumsum(torch.stack([h.cos(), h.sin()], -1) * spacing, 1)
+    ref = torch.cat([xy - xy[:, origin : origin + 1], h.cos().unsqueeze(-1), h.sin().unsqueeze(-1)], -1)
+    pts = torch.randn(32, 256, 2, generator=g) * 40
+    truth = _frenet_brute_force(ref, pts, spacing, origin)
+    got = refline.to_frenet(ref, pts, spacing, origin).double()
+    near = truth[..., 1].abs() < 4.0
+    assert int(near.sum()) > 300, "too few points near the lines to test"
+    err = (got - truth).abs()[near].amax(-1)
+    assert float((err > 1e-3).double().mean()) < 1e-3, float(err.max())
+    assert float(err.max()) < 0.05
+
+
+def test_lateral_return_brings_the_offset_back_inside_the_bound(small_cfg, contract):
+    from emoe.config import Config
+
+    base = dataclasses.replace(small_cfg.model, trajectory_basis_degree=9, reference_decode=True)
+    scenes = list(contract.raw["scenes"])
+    held_cfg = dataclasses.replace(base, lateral_limit_m={s: 0.5 for s in scenes})
+    back_cfg = dataclasses.replace(held_cfg, lateral_return_mps=0.5)
+    spacing, origin = refline.reference_geometry(contract)
+    n = contract.cap("N_R")
+    x = random_inputs(batch=1, seed=3)
+    x["reference_line"] = _arc(0.0, 0.0, 2.0, spacing, origin, n).numpy()  # the ego 2 m right of the line
+    held = build_model(held_cfg, seed=5, contract=contract).eval()
+    back = build_model(back_cfg, seed=5, contract=contract).eval()
+    back.load_state_dict(held.state_dict())
+    with torch.no_grad():
+        a, b = held(**as_torch(x)), back(**as_torch(x))
+    ref = torch.from_numpy(x["reference_line"])
+    wa = refline.to_frenet(ref, a["trajectories"][..., 0:2].reshape(1, -1, 2), spacing, origin)[..., 1].reshape(-1, 80)
+    wb = refline.to_frenet(ref, b["trajectories"][..., 0:2].reshape(1, -1, 2), spacing, origin)[..., 1].reshape(-1, 80)
+    # held: the offset now (2 m) allowed the whole horizon; returning: 2 - 0.5 t, at least 0.5
+    assert float(wa.abs().amax()) <= 2.0 + 0.02
+    t = torch.arange(1, 81) * 0.1
+    assert bool((wb.abs() <= torch.clamp(2.0 - 0.5 * t, min=0.5) + 0.05).all()), float((wb.abs() - torch.clamp(2.0 - 0.5 * t, min=0.5)).max())
+    assert float(wb[:, -1].abs().amax()) <= 0.55
+    assert torch.allclose(a["probabilities"], b["probabilities"]), "the return changes no mode's score"
+    try:
+        Config(model=dataclasses.replace(base, lateral_return_mps=0.5)).resolved(contract)
+    except ConfigError as e:
+        assert "lateral_return_mps needs lateral_limit_m" in str(e)
+    else:
+        raise AssertionError("a return without a bound was accepted")
+
+
+def test_a_held_mode_runs_parallel_to_the_line_whatever_the_ego_heading(small_cfg, contract):
+    # the line runs at 0.3 rad to the ego's heading (the ego leaving a turn); a mode held at the
+    # bound heads along the line, not along the ego's heading now (the heading change that the
+    # bound once set to 0 kept the ego's heading, and a tracker following it drove off the road
+    # at that angle)
+    base = dataclasses.replace(small_cfg.model, trajectory_basis_degree=9, reference_decode=True)
+    scenes = list(contract.raw["scenes"])
+    cfg = dataclasses.replace(base, lateral_limit_m={s: 0.05 for s in scenes}, lateral_return_mps=5.0)
+    spacing, origin = refline.reference_geometry(contract)
+    n = contract.cap("N_R")
+    x = random_inputs(batch=2, seed=3)
+    x["reference_line"] = np.concatenate([_arc(0.0, 0.3, 0.0, spacing, origin, n).numpy(),
+                                          _arc(0.01, -0.4, 0.5, spacing, origin, n).numpy()])
+    model = build_model(cfg, seed=5, contract=contract).eval()
+    with torch.no_grad():
+        out = model(**as_torch(x))
+    traj = out["trajectories"]  # [2, K, T, C]: x, y, cos h, sin h, v
+    ref = torch.from_numpy(x["reference_line"])
+    _, d = refline.to_frenet_with_direction(ref, traj[..., 0:2].reshape(2, -1, 2), spacing, origin)
+    heading = traj[..., 2:4].reshape(2, -1, 2)
+    heading = heading / heading.norm(dim=-1, keepdim=True)
+    # past the first second (the return to the line is over): the plan's heading is the line's
+    late = torch.zeros(traj.shape[1], traj.shape[2], dtype=torch.bool)
+    late[:, 10:] = True
+    cos_err = (heading * d).sum(-1)[:, late.reshape(-1)]
+    assert float(cos_err.min()) > math.cos(0.02), math.degrees(math.acos(float(cos_err.min())))
+
+
 def test_beyond_the_line_it_goes_on_straight(contract):
     spacing, origin = refline.reference_geometry(contract)
     n = contract.cap("N_R")

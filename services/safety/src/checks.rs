@@ -407,8 +407,27 @@ pub(crate) fn on_a_lane(p: [f64; 2], f: &PerceptionFrame) -> bool {
 
 /// The lane whose centreline is nearest to `p` (within 5 m) and its direction there.
 pub(crate) fn nearest_lane(p: [f64; 2], f: &PerceptionFrame) -> Option<(&FrameLane, [f64; 2])> {
+    nearest_lane_where(p, f, 5.0, |_| true)
+}
+
+/// The direction of the route's lane nearest to `p`, when one (`on_route`) has its centreline
+/// within `max_m`: the direction progress along the route is measured in.
+pub(crate) fn route_direction(p: [f64; 2], f: &PerceptionFrame, max_m: f64) -> Option<[f64; 2]> {
+    nearest_lane_where(p, f, max_m, |l| l.on_route == 1).map(|(_, d)| d)
+}
+
+/// [`nearest_lane`] among the lanes `keep` accepts, within `max_m`.
+fn nearest_lane_where(
+    p: [f64; 2],
+    f: &PerceptionFrame,
+    max_m: f64,
+    keep: impl Fn(&FrameLane) -> bool,
+) -> Option<(&FrameLane, [f64; 2])> {
     let mut best: Option<(f64, &FrameLane, [f64; 2])> = None;
-    for lane in &f.lanes[..(f.lane_count as usize).min(FRAME_LANES)] {
+    for lane in f.lanes[..(f.lane_count as usize).min(FRAME_LANES)]
+        .iter()
+        .filter(|l| keep(l))
+    {
         let c = &lane.centerline;
         let n = (c.count as usize).min(LANE_POINTS);
         for w in c.points[..n].windows(2) {
@@ -418,7 +437,7 @@ pub(crate) fn nearest_lane(p: [f64; 2], f: &PerceptionFrame) -> Option<(&FrameLa
                 continue;
             }
             let d2 = segment_distance2(p, a, b);
-            if d2 <= 5.0 * 5.0 && best.is_none_or(|(bd2, _, _)| d2 < bd2) {
+            if d2 <= max_m * max_m && best.is_none_or(|(bd2, _, _)| d2 < bd2) {
                 best = Some((d2, lane, [ux, uy]));
             }
         }

@@ -6,10 +6,16 @@
 //! Score of a rollout = multipliers (no at-fault collision, stays on the drivable area, driving
 //! direction) x
 //! weighted mean (progress 5, time to collision 5, speed limit 4, comfort 2), as nuPlan's
-//! closed-loop score, then `+ probability_weight * p / p_max`. Agents are checked twice: at the
+//! closed-loop score, then `+ probability_weight * p / p_max`. The most probable candidate is
+//! kept whenever its own rollout is safe (`keep_most_probable_when_safe`): the score picks
+//! among the others only when the network's choice would collide, leave the road, drive
+//! against the lane or come within the time-to-collision bound. Agents are checked twice: at the
 //! model's own predictions (with the frame's box sizes) and at constant-velocity extrapolations
 //! of the frame's tracks; static objects stand still. Driving direction is a third multiplier
 //! (1 / 0.5 / 0 by the metres driven against the nearest lane's direction within 1 s).
+//! Progress is along the route, as nuPlan's: each step's displacement along the nearest route
+//! lane (`on_route`), so a mode that leaves the route (straight on where the route turns back,
+//! out of a roundabout early) does not win on distance.
 //!
 //! Reference points: candidates, the frame's ego pose and the published trajectory are about
 //! the ego's box centre (the contract's reference point); the tracker and the bicycle work at
@@ -22,7 +28,7 @@
 //! (`tests/no_alloc.rs` counts it).
 
 use crate::basic::{ego_speed_mps, rank_by_probability};
-use crate::checks::{AgentFutures, Obstacles, nearest_lane, on_a_lane};
+use crate::checks::{AgentFutures, Obstacles, nearest_lane, on_a_lane, route_direction};
 use crate::limits::{KinematicLimits, check_candidate};
 use crate::stop::{StartState, StopProfile, comfortable_stop};
 use crate::transform::{ego_to_map, wrap_angle};
@@ -51,6 +57,12 @@ pub struct ScoringConfig {
     pub ttc_bound_s: f64,
     /// nuPlan's speed-limit tolerance: the score falls to 0 at this overspeed (2.23 m/s).
     pub max_overspeed_mps: f64,
+    /// Take the most probable candidate whenever its own rollout is safe (no at-fault
+    /// collision, on the drivable area, with the lane's direction, time to collision kept) and
+    /// score the others only when it is not (default true). The rule score ranks safe modes by
+    /// progress and comfort it measures on 4 s of a tracked rollout, which is blind to what
+    /// the network learned beyond it (where a U-turn or a roundabout exit leads).
+    pub keep_most_probable_when_safe: bool,
 }
 
 impl Default for ScoringConfig {
@@ -63,6 +75,7 @@ impl Default for ScoringConfig {
             emergency_decel_mps2: 7.0,
             ttc_bound_s: 0.95,
             max_overspeed_mps: 2.23,
+            keep_most_probable_when_safe: true,
         }
     }
 }
@@ -74,6 +87,9 @@ const MAX_LAT_ACCEL: f64 = 4.89;
 const MAX_YAW_RATE: f64 = 0.95;
 const MAX_YAW_ACCEL: f64 = 1.93;
 const MAX_LON_JERK: f64 = 4.13;
+/// How far from the route's nearest lane centreline a rollout's step still counts as progress
+/// along the route (about a lane and a half: a plan in the lane beside the route progresses).
+const ROUTE_PROGRESS_RADIUS_M: f64 = 6.0;
 /// nuPlan's driving-direction window: 1 s of steps.
 const DIRECTION_WINDOW: usize = 10;
 const _: () = assert!((DIRECTION_WINDOW as f64 * DT_S - 1.0).abs() < 1e-9);
@@ -248,10 +264,23 @@ impl Settings {
         let mut prev_center = start.center(&self.params);
         let mut prev_accel = start.accel_mps2;
         let mut worst_overspeed: f64 = 0.0;
+        // progress along the route (nuPlan's ego progress is along the route, not the path):
+        // each step's displacement along the nearest route lane's direction, nothing where no
+        // route lane is near; a frame without route lanes counts the path's length
+        let routed = frame.filter(|f| {
+            f.lanes[..(f.lane_count as usize).min(FRAME_LANES)]
+                .iter()
+                .any(|l| l.on_route == 1)
+        });
         for (t, s) in states.iter().enumerate() {
             let ego = s.footprint(&self.params);
             let center = [ego.center.x_m, ego.center.y_m];
-            r.progress_m += (center[0] - prev_center[0]).hypot(center[1] - prev_center[1]);
+            let step = [center[0] - prev_center[0], center[1] - prev_center[1]];
+            r.progress_m += match routed {
+                Some(f) => route_direction(center, f, ROUTE_PROGRESS_RADIUS_M)
+                    .map_or(0.0, |d| step[0] * d[0] + step[1] * d[1]),
+                None => step[0].hypot(step[1]),
+            };
             let moving = s.speed_mps > 0.05;
             for b in obstacles.at(t) {
                 if r.collision_step.is_none() && moving && ego.intersects(b) {
@@ -416,10 +445,10 @@ fn choose(
         let multiplier = if r.collision_step.is_some() || r.off_road {
             0.0
         } else {
-            1.0
+            r.direction_multiplier
         };
         let progress = if max_progress > 5.0 {
-            r.progress_m / max_progress
+            (r.progress_m / max_progress).max(0.0)
         } else {
             1.0
         };
@@ -435,6 +464,12 @@ fn choose(
         };
         multiplier * weighted + config.probability_weight * p
     };
+    let safe = |r: &Rollout| {
+        r.collision_step.is_none() && !r.off_road && r.direction_multiplier == 1.0 && r.ttc_ok
+    };
+    // `scored` is in probability order: its first entry is the most probable candidate that
+    // passed the kinematic check
+    let keep_first = config.keep_most_probable_when_safe && safe(&scored[0].rollout);
     let mut best = 0;
     let mut best_score = f64::NEG_INFINITY;
     for (i, s) in scored.iter().enumerate() {
@@ -452,6 +487,9 @@ fn choose(
         if value > best_score {
             (best, best_score) = (i, value);
         }
+    }
+    if keep_first {
+        best = 0;
     }
     let chosen = &scored[best];
     let r = &chosen.rollout;
@@ -562,6 +600,32 @@ mod tests {
         // braking hard: slower than the comfortable 3 m/s^2 stop after 1 s
         assert!(out.points[9][3] < 10.0 - 3.0, "{}", out.points[9][3]);
         assert_eq!(out.points[T_F - 1][3], 0.0);
+    }
+
+    #[test]
+    fn a_safe_most_probable_candidate_is_kept_over_a_better_rule_score() {
+        // the braking candidate 1 made the most probable: its rollout is safe (nothing on the
+        // road), so it is kept, although the rule score ranks the cruise (more progress, no
+        // jerk into the braking) higher; with the policy off the rule score decides
+        let mut c = candidates();
+        c.probabilities[0] = 0.3;
+        c.probabilities[1] = 0.6;
+        let (r, _) = run(&c, &frame());
+        let choice = r.expect("a candidate");
+        assert_eq!(
+            (choice.status, choice.candidate_index),
+            (plan_status::CANDIDATE, 1)
+        );
+        let config = ScoringConfig {
+            keep_most_probable_when_safe: false,
+            ..ScoringConfig::default()
+        };
+        let mut p = ScoringPostProcessor::new(KinematicLimits::default(), config);
+        let mut out = SafeTrajectory::boxed_zeroed();
+        let choice = p
+            .process(&c, Some(&frame()), &mut out)
+            .expect("a candidate");
+        assert_eq!(choice.candidate_index, 0);
     }
 
     #[test]
@@ -707,6 +771,47 @@ mod tests {
         // what is left is the bicycle's forward-Euler step and the tracker's lag (0.15 m after
         // 4 s); the box centre taken for the rear axle was 1.46 m off
         assert!(worst < 0.3, "box centre up to {worst} m off the candidate");
+    }
+
+    /// Route progress of candidate 0 (10 m/s straight along +x for the 4 s scored).
+    fn progress_of_candidate_0(f: &PerceptionFrame) -> f64 {
+        let c = candidates();
+        let mut p = ScoringPostProcessor::new(KinematicLimits::default(), ScoringConfig::default());
+        let start = p.settings.initial_state(&c, Some(f));
+        let mut points = [[0.0f64; TRAJ_CH]; T_F];
+        for (dst, src) in points.iter_mut().zip(&c.trajectories[0]) {
+            *dst = ego_to_map(c.map_from_ego, *src);
+        }
+        let states = p.simulate(&points, &start).expect("tracked").to_vec();
+        let mut obstacles = Obstacles::with_capacity(40);
+        obstacles.fill(&c, Some(f), 40, AgentFutures::PredictedAndConstantVelocity);
+        p.settings
+            .rollout(&states, &start, &obstacles, Some(f))
+            .progress_m
+    }
+
+    #[test]
+    fn progress_is_counted_along_the_route() {
+        // no lane on the route: the path's length (40 m in 4 s)
+        let f = frame();
+        let path = progress_of_candidate_0(&f);
+        assert!((path - 40.0).abs() < 0.5, "{path}");
+        // the lane driven is the route: the same
+        let mut on = frame();
+        on.lanes[0].on_route = 1;
+        let along = progress_of_candidate_0(&on);
+        assert!((along - path).abs() < 1e-9, "{along} vs {path}");
+        // the route crosses the road at x = 0 (a lane along +y, the road's lane off the
+        // route): driving straight on makes no progress along it
+        let mut off = frame();
+        off.lane_count = 2;
+        off.lanes[1] = off.lanes[0];
+        off.lanes[1].on_route = 1;
+        off.lanes[1].centerline.points[..2].copy_from_slice(&[[0.0, -50.0], [0.0, 50.0]]);
+        off.lanes[1].left_boundary.points[..2].copy_from_slice(&[[-1.75, -50.0], [-1.75, 50.0]]);
+        off.lanes[1].right_boundary.points[..2].copy_from_slice(&[[1.75, -50.0], [1.75, 50.0]]);
+        let across = progress_of_candidate_0(&off);
+        assert!(across.abs() < 0.5, "{across}");
     }
 
     #[test]
