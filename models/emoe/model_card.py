@@ -176,8 +176,11 @@ def card(
                  + ")")
     if exported.get("lateral_limit_m"):
         lim = ", ".join(f"{k} {v:g} m" for k, v in sorted(exported["lateral_limit_m"].items()))
+        ret = exported.get("lateral_return_mps") or 0.0
+        own = (f"or the ego's own offset now when larger, shrinking back at {ret:g} m/s over the horizon (`lateral_return_mps`)"
+               if ret else "or the ego's own offset now when larger")
         head += (f"; every mode held within a bound beside the line in the scene the router chose (`lateral_limit_m`, "
-                 f"no weights: {lim}; or the ego's own offset now when larger), running parallel to the line where held")
+                 f"no weights: {lim}; {own}), running parallel to the line where held")
     out: list[str] = []
     w = out.append
     w(f"# Model card: `{version}` ({onnx_path.name})\n")
