@@ -74,11 +74,10 @@ def weights_digest(model: EMoEPlanner) -> str:
     # the weight-free decoding options change the outputs: the same weights make another model
     opts = decoding_options(model.cfg)
     if opts:
+        # with the graph's revision: the graph changed with the same options (session 11: the
+        # others' projection from matrix products; a held mode parallel to the line), and a
+        # new file gets a new version
         h.update(("decoding " + json.dumps(opts, sort_keys=True)).encode())
-    if opts:
-        # the decoding graph changed with the same options (session 11: the others' projection
-        # onto the line from matrix products; a held mode parallel to the line): a new file
-        # gets a new version
         h.update(f"decoding graph {DECODING_GRAPH_REVISION}".encode())
     return h.hexdigest()
 

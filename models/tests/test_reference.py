@@ -59,6 +59,16 @@ def test_frenet_round_trip(contract):
     assert torch.allclose(back, uw, atol=0.05), (back - uw).abs().max()
 
 
+def _same_weights(cfg_a, cfg_b, x, contract):
+    """The outputs on ``x`` of two models of configs ``cfg_a`` and ``cfg_b`` with the same weights
+    (``cfg_a``'s seed-5 initialisation): decoding options change no weights."""
+    a = build_model(cfg_a, seed=5, contract=contract).eval()
+    b = build_model(cfg_b, seed=5, contract=contract).eval()
+    b.load_state_dict(a.state_dict())
+    with torch.no_grad():
+        return a(**as_torch(x)), b(**as_torch(x)), b
+
+
 def _frenet_brute_force(ref: torch.Tensor, pts: torch.Tensor, spacing: float, origin: int) -> torch.Tensor:
     """The nearest segment by its point-pair differences, in float64: the definition."""
     ref, pts = ref.double(), pts.double()
@@ -108,11 +118,7 @@ def test_lateral_return_brings_the_offset_back_inside_the_bound(small_cfg, contr
     n = contract.cap("N_R")
     x = random_inputs(batch=1, seed=3)
     x["reference_line"] = _arc(0.0, 0.0, 2.0, spacing, origin, n).numpy()  # the ego 2 m right of the line
-    held = build_model(held_cfg, seed=5, contract=contract).eval()
-    back = build_model(back_cfg, seed=5, contract=contract).eval()
-    back.load_state_dict(held.state_dict())
-    with torch.no_grad():
-        a, b = held(**as_torch(x)), back(**as_torch(x))
+    a, b, _ = _same_weights(held_cfg, back_cfg, x, contract)
     ref = torch.from_numpy(x["reference_line"])
     wa = refline.to_frenet(ref, a["trajectories"][..., 0:2].reshape(1, -1, 2), spacing, origin)[..., 1].reshape(-1, 80)
     wb = refline.to_frenet(ref, b["trajectories"][..., 0:2].reshape(1, -1, 2), spacing, origin)[..., 1].reshape(-1, 80)
@@ -347,11 +353,7 @@ def test_lateral_limit_holds_modes_beside_the_line_and_keeps_scores(small_cfg, c
     x = random_inputs(batch=2, seed=3)
     x["reference_line"] = np.concatenate([_arc(0.0, 0.0, 0.2, spacing, origin, n).numpy(),
                                           _arc(-0.01, 0.0, -0.3, spacing, origin, n).numpy()])
-    free = build_model(base, seed=5, contract=contract).eval()
-    held = build_model(limited, seed=5, contract=contract).eval()
-    held.load_state_dict(free.state_dict())
-    with torch.no_grad():
-        a, b = free(**as_torch(x)), held(**as_torch(x))
+    a, b, held = _same_weights(base, limited, x, contract)
     ref = torch.from_numpy(x["reference_line"])
     for out, scene in ((a, None), (b, b["scene_index"])):
         traj = out["trajectories"]

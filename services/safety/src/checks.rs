@@ -405,29 +405,20 @@ pub(crate) fn on_a_lane(p: [f64; 2], f: &PerceptionFrame) -> bool {
         .any(|l| lane_polygon_contains(p, l))
 }
 
-/// The lane whose centreline is nearest to `p` (within 5 m) and its direction there.
-pub(crate) fn nearest_lane(p: [f64; 2], f: &PerceptionFrame) -> Option<(&FrameLane, [f64; 2])> {
-    nearest_lane_where(p, f, 5.0, |_| true)
-}
+/// A lane and the unit direction of its centreline's segment nearest to a point.
+pub(crate) type LaneAt<'a> = (&'a FrameLane, [f64; 2]);
 
-/// The direction of the route's lane nearest to `p`, when one (`on_route`) has its centreline
-/// within `max_m`: the direction progress along the route is measured in.
-pub(crate) fn route_direction(p: [f64; 2], f: &PerceptionFrame, max_m: f64) -> Option<[f64; 2]> {
-    nearest_lane_where(p, f, max_m, |l| l.on_route == 1).map(|(_, d)| d)
-}
-
-/// [`nearest_lane`] among the lanes `keep` accepts, within `max_m`.
-fn nearest_lane_where(
+/// In one pass over the frame's centrelines: the lane nearest to `p` (within 5 m) and the
+/// route's lane (`on_route`) nearest to it (within `route_max_m`), each with its direction
+/// there. The scoring post-processor needs both at every simulated step.
+pub(crate) fn nearest_lane_and_route(
     p: [f64; 2],
     f: &PerceptionFrame,
-    max_m: f64,
-    keep: impl Fn(&FrameLane) -> bool,
-) -> Option<(&FrameLane, [f64; 2])> {
-    let mut best: Option<(f64, &FrameLane, [f64; 2])> = None;
-    for lane in f.lanes[..(f.lane_count as usize).min(FRAME_LANES)]
-        .iter()
-        .filter(|l| keep(l))
-    {
+    route_max_m: f64,
+) -> (Option<LaneAt<'_>>, Option<LaneAt<'_>>) {
+    let mut any: Option<(f64, &FrameLane, [f64; 2])> = None;
+    let mut route: Option<(f64, &FrameLane, [f64; 2])> = None;
+    for lane in &f.lanes[..(f.lane_count as usize).min(FRAME_LANES)] {
         let c = &lane.centerline;
         let n = (c.count as usize).min(LANE_POINTS);
         for w in c.points[..n].windows(2) {
@@ -437,16 +428,31 @@ fn nearest_lane_where(
                 continue;
             }
             let d2 = segment_distance2(p, a, b);
-            if d2 <= max_m * max_m && best.is_none_or(|(bd2, _, _)| d2 < bd2) {
-                best = Some((d2, lane, [ux, uy]));
+            if d2 <= 5.0 * 5.0 && any.is_none_or(|(bd2, _, _)| d2 < bd2) {
+                any = Some((d2, lane, [ux, uy]));
+            }
+            if lane.on_route == 1
+                && d2 <= route_max_m * route_max_m
+                && route.is_none_or(|(bd2, _, _)| d2 < bd2)
+            {
+                route = Some((d2, lane, [ux, uy]));
             }
         }
     }
-    // one root, for the segment chosen
-    best.map(|(_, l, [ux, uy])| {
-        let len = (ux * ux + uy * uy).sqrt();
-        (l, [ux / len, uy / len])
-    })
+    (any.map(unit_direction), route.map(unit_direction))
+}
+
+/// The lane and its segment's direction made unit (one root, for the segment chosen).
+fn unit_direction((_, l, [ux, uy]): (f64, &FrameLane, [f64; 2])) -> LaneAt<'_> {
+    let len = (ux * ux + uy * uy).sqrt();
+    (l, [ux / len, uy / len])
+}
+
+/// Whether the frame has any lane on the route.
+pub(crate) fn has_route_lanes(f: &PerceptionFrame) -> bool {
+    f.lanes[..(f.lane_count as usize).min(FRAME_LANES)]
+        .iter()
+        .any(|l| l.on_route == 1)
 }
 
 /// Whether the segments a-b and c-d meet (touching counts).

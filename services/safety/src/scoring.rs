@@ -28,7 +28,7 @@
 //! (`tests/no_alloc.rs` counts it).
 
 use crate::basic::{ego_speed_mps, rank_by_probability};
-use crate::checks::{AgentFutures, Obstacles, nearest_lane, on_a_lane, route_direction};
+use crate::checks::{AgentFutures, Obstacles, has_route_lanes, nearest_lane_and_route, on_a_lane};
 use crate::limits::{KinematicLimits, check_candidate};
 use crate::stop::{StartState, StopProfile, comfortable_stop};
 use crate::transform::{ego_to_map, wrap_angle};
@@ -247,6 +247,7 @@ impl Settings {
         start: &EgoState,
         obstacles: &Obstacles,
         frame: Option<&PerceptionFrame>,
+        routed: bool,
     ) -> Rollout {
         let mut r = Rollout {
             collision_step: None,
@@ -264,22 +265,22 @@ impl Settings {
         let mut prev_center = start.center(&self.params);
         let mut prev_accel = start.accel_mps2;
         let mut worst_overspeed: f64 = 0.0;
-        // progress along the route (nuPlan's ego progress is along the route, not the path):
-        // each step's displacement along the nearest route lane's direction, nothing where no
-        // route lane is near; a frame without route lanes counts the path's length
-        let routed = frame.filter(|f| {
-            f.lanes[..(f.lane_count as usize).min(FRAME_LANES)]
-                .iter()
-                .any(|l| l.on_route == 1)
-        });
         for (t, s) in states.iter().enumerate() {
             let ego = s.footprint(&self.params);
             let center = [ego.center.x_m, ego.center.y_m];
+            let (near, route) = match frame {
+                Some(f) => nearest_lane_and_route(center, f, ROUTE_PROGRESS_RADIUS_M),
+                None => (None, None),
+            };
+            // progress along the route (nuPlan's ego progress is along the route, not the
+            // path): each step's displacement along the nearest route lane's direction, nothing
+            // where no route lane is near; a frame without route lanes (`routed` false) counts
+            // the path's length
             let step = [center[0] - prev_center[0], center[1] - prev_center[1]];
-            r.progress_m += match routed {
-                Some(f) => route_direction(center, f, ROUTE_PROGRESS_RADIUS_M)
-                    .map_or(0.0, |d| step[0] * d[0] + step[1] * d[1]),
-                None => step[0].hypot(step[1]),
+            r.progress_m += if routed {
+                route.map_or(0.0, |(_, d)| step[0] * d[0] + step[1] * d[1])
+            } else {
+                step[0].hypot(step[1])
             };
             let moving = s.speed_mps > 0.05;
             for b in obstacles.at(t) {
@@ -318,13 +319,12 @@ impl Settings {
                 {
                     r.off_road = true;
                 }
-                if let Some((lane, dir)) = nearest_lane(center, f) {
+                if let Some((lane, dir)) = near {
                     if lane.has_speed_limit == 1 {
                         worst_overspeed =
                             worst_overspeed.max(s.speed_mps - f64::from(lane.speed_limit_mps));
                     }
-                    let along = (center[0] - prev_center[0]) * dir[0]
-                        + (center[1] - prev_center[1]) * dir[1];
+                    let along = step[0] * dir[0] + step[1] * dir[1];
                     against[t % DIRECTION_WINDOW] = (-along).max(0.0);
                     let from = (t + 1).saturating_sub(DIRECTION_WINDOW);
                     let in_window: f64 = (from..=t).map(|i| against[i % DIRECTION_WINDOW]).sum();
@@ -374,6 +374,8 @@ impl PostProcessor for ScoringPostProcessor {
         let top_k = settings.config.top_k.min(K_A);
         let v0 = frame.map(ego_speed_mps);
         let start = settings.initial_state(candidates, frame);
+        // once per frame: whether progress is measured along the route
+        let routed = frame.is_some_and(has_route_lanes);
         // the buffers are taken out for the frame so that `simulate` can borrow `self`
         let mut obstacles = std::mem::take(&mut self.buffers.obstacles);
         let mut scored = std::mem::take(&mut self.buffers.scored);
@@ -401,7 +403,7 @@ impl PostProcessor for ScoringPostProcessor {
                 reasons |= reason::KINEMATIC_LIMIT;
                 continue;
             };
-            let rollout = settings.rollout(states, &start, &obstacles, frame);
+            let rollout = settings.rollout(states, &start, &obstacles, frame, routed);
             scored.push(Scored {
                 index: k,
                 rollout,
@@ -786,7 +788,7 @@ mod tests {
         let mut obstacles = Obstacles::with_capacity(40);
         obstacles.fill(&c, Some(f), 40, AgentFutures::PredictedAndConstantVelocity);
         p.settings
-            .rollout(&states, &start, &obstacles, Some(f))
+            .rollout(&states, &start, &obstacles, Some(f), has_route_lanes(f))
             .progress_m
     }
 
