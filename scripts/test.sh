@@ -16,3 +16,8 @@ echo "== cargo test (workspace)"
 cargo test --workspace --release --no-fail-fast
 echo "== pytest (models)"
 python -m pytest -q models/tests
+# the soak's smoke: the four processes at 100 Hz on a looping replay for 2 minutes; fails on a
+# restart, a lost or repeated answer, open files or /dev/shm entries that grew, RSS beyond its
+# slack (the hour-long run: python3 scripts/soak.py --minutes 60 --out docs/results/soak)
+echo "== soak smoke (2 min)"
+python3 scripts/soak.py --smoke --out "${CARGO_TARGET_DIR:-target}/soak-smoke"

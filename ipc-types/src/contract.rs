@@ -159,6 +159,12 @@ fn description_without_hash() -> Value {
             "DEADLINE_MISSED": flags::DEADLINE_MISSED, "ROUTE_DERIVED": flags::ROUTE_DERIVED,
             "INFERENCE_SKIPPED": flags::INFERENCE_SKIPPED, "STALE_INPUT": flags::STALE_INPUT,
         },
+        // SafeTrajectory.status and .reasons, name -> value, from the tables the Rust side
+        // prints with (plan_status::NAMES, reason::NAMES)
+        "plan_status": plan_status::NAMES.iter().map(|(v, n)| (n.to_string(), Value::from(*v))).collect::<serde_json::Map<_, _>>(),
+        // Header.stamps index -> stage
+        "stages": Stage::ALL.iter().map(|s| (s.name().to_string(), Value::from(*s as u32))).collect::<serde_json::Map<_, _>>(),
+        "reasons": reason::NAMES.iter().map(|(v, n)| (n.to_string(), Value::from(*v))).collect::<serde_json::Map<_, _>>(),
     })
 }
 

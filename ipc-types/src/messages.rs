@@ -389,6 +389,23 @@ pub mod plan_status {
     /// An emergency stop (imminent collision).
     pub const EMERGENCY_STOP: u8 = 3;
     pub const MAX: u8 = EMERGENCY_STOP;
+
+    /// Every status with its name: the one table the run files, the reports and (through
+    /// `contract.json`) the Python side read.
+    pub const NAMES: [(u8, &str); 4] = [
+        (CANDIDATE, "candidate"),
+        (LAST_VALID, "last_valid"),
+        (STOP, "stop"),
+        (EMERGENCY_STOP, "emergency_stop"),
+    ];
+
+    /// The name of one status (`"unknown"` for a code the table does not have).
+    pub fn name(status: u8) -> &'static str {
+        NAMES
+            .iter()
+            .find(|(s, _)| *s == status)
+            .map_or("unknown", |(_, n)| n)
+    }
 }
 
 /// Reason bits (`SafeTrajectory::reasons`): why the published plan is what it is.
@@ -411,7 +428,7 @@ pub mod reason {
     pub const INFERENCE_SKIPPED: u32 = 1 << 11;
 
     /// Every reason bit with its name: the one table the run files, the learned planner's
-    /// counters and the reports print from.
+    /// counters, the reports and (through `contract.json`) the Python side read.
     pub const NAMES: [(u32, &str); 12] = [
         (NON_FINITE, "non_finite"),
         (KINEMATIC_LIMIT, "kinematic_limit"),

@@ -49,6 +49,14 @@ pub enum ValidationError {
     FrameIdNotForward { frame_id: u64, previous: u64 },
     #[error("the current ego state (last history step) is not valid")]
     NoCurrentEgoState,
+    /// A finite f64 the model's f32 tensors cannot hold (found by fuzzing: such a frame passed
+    /// and the tensorizer's output check refused it).
+    #[error("{field}[{index}]: {value:e} is finite but beyond the f32 range the model reads")]
+    BeyondF32 {
+        field: &'static str,
+        index: u32,
+        value: f64,
+    },
     #[error("{field}: {value} is outside [{min}, {max}]")]
     OutOfRange {
         field: &'static str,
@@ -75,14 +83,25 @@ fn finite_all(field: &'static str, values: &[f32]) -> Result {
     }
 }
 
+/// Finite, and within what an f32 holds: every f64 of a message ends up in the model's f32
+/// tensors (directly or as a difference of two of them).
 fn finite_all64(field: &'static str, values: &[f64]) -> Result {
-    match values.iter().position(|v| !v.is_finite()) {
-        None => Ok(()),
-        Some(i) => Err(ValidationError::NonFinite {
-            field,
-            index: i as u32,
-        }),
+    for (i, &v) in values.iter().enumerate() {
+        if !v.is_finite() {
+            return Err(ValidationError::NonFinite {
+                field,
+                index: i as u32,
+            });
+        }
+        if v.abs() > f32::MAX as f64 {
+            return Err(ValidationError::BeyondF32 {
+                field,
+                index: i as u32,
+                value: v,
+            });
+        }
     }
+    Ok(())
 }
 
 fn mask_all(field: &'static str, values: &[u8]) -> Result {

@@ -81,3 +81,38 @@ def test_a_training_config_file_loads_as_its_network_and_losses():
     cfg = Config.load(Path(__file__).resolve().parents[1] / "configs" / "cpu-curve-anchor.json")
     assert cfg.model.d_model == 64 and cfg.model.trajectory_basis_degree == 9
     assert cfg.loss.mode_assignment == "anchor"
+
+
+def _emoe_ipc():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "services" / "safety" / "python" / "emoe_ipc.py"
+    spec = importlib.util.spec_from_file_location("emoe_ipc", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_python_side_reads_status_reason_flag_and_stage_codes_from_the_contract():
+    ipc = _emoe_ipc()
+    c = ipc.Contract()
+    bits = list(c.raw["reasons"].values())
+    # one bit each, none shared
+    assert all(b > 0 and b & (b - 1) == 0 for b in bits) and len(set(bits)) == len(bits)
+    # the names the Rust side prints, including the two a hand copy had missed
+    for name in ("non_finite", "deadline_missed", "collision_risk", "wrong_way", "inference_skipped"):
+        assert c.reason_names(c.reason(name)) == [name]
+    both = c.reason("off_road") | c.reason("no_candidates")
+    assert set(c.reason_names(both)) == {"off_road", "no_candidates"}
+    assert [c.status_name(c.status(n)) for n in ("candidate", "last_valid", "stop", "emergency_stop")] == [
+        "candidate",
+        "last_valid",
+        "stop",
+        "emergency_stop",
+    ]
+    assert c.status_name(250) == "unknown"
+    assert c.flag("FALLBACK") == 1 << 3
+    assert c.stage("perception-adapter") == 0 and c.stage("safety") == 3
+    with pytest.raises(ipc.ContractError, match="no 'not_a_reason' in 'reasons'"):
+        c.reason("not_a_reason")

@@ -122,6 +122,82 @@ fn corrupt(id: u64, frame: &mut PerceptionFrame, previous_time_us: i64) -> Optio
     }
 }
 
+/// Waits (bounded) until the three stages of an `--external-feed` pipeline have attached.
+fn wait_for_chain(
+    ipc: &Ipc,
+    names: &ipc_link::ServiceNames,
+    plans: &ipc_link::LinkSubscriber<SafeTrajectory>,
+) {
+    let give_up_ns = monotonic_ns() + 120_000_000_000;
+    let ready = || {
+        ipc.subscriber_count::<PerceptionFrame>(&names.perception_frame) >= 2
+            && ipc.subscriber_count::<FeatureTensors>(&names.feature_tensors) >= 1
+            && ipc.subscriber_count::<PlanCandidates>(&names.plan_candidates) >= 1
+            && plans.publisher_count() >= 1
+    };
+    run_event_loop(
+        &[plans],
+        || Some((monotonic_ns() + 20_000_000).min(give_up_ns)),
+        |_| {
+            Ok(if ready() || monotonic_ns() >= give_up_ns {
+                LoopControl::Stop
+            } else {
+                LoopControl::Continue
+            })
+        },
+    )
+    .expect("wait for the stages");
+    assert!(ready(), "the stages did not come up");
+    plans.connect().expect("connect");
+}
+
+/// Waits (bounded) until `answers` holds `n` plans.
+fn wait_for_answers(
+    plans: &ipc_link::LinkSubscriber<SafeTrajectory>,
+    answers: &mut Vec<SafeTrajectory>,
+    n: usize,
+) {
+    let give_up_ns = monotonic_ns() + 120_000_000_000;
+    run_event_loop(
+        &[plans],
+        || Some(give_up_ns),
+        |wake| {
+            plans.drain(|p| {
+                answers.push(*p);
+                Ok(())
+            })?;
+            Ok(if answers.len() >= n || wake.deadline_passed {
+                LoopControl::Stop
+            } else {
+                LoopControl::Continue
+            })
+        },
+    )
+    .expect("wait for the answer");
+    assert_eq!(answers.len(), n, "frame {n} was not answered");
+}
+
+/// Frame `id` of the scenario, stamped and sent with a long deadline; `corrupt` may change it.
+fn send_frame(
+    frames: &ipc_link::LinkPublisher<PerceptionFrame>,
+    builder: &mut FrameBuilder<'_>,
+    id: u64,
+    corrupt: impl FnOnce(&mut PerceptionFrame),
+) -> i64 {
+    let step = 19 + id as usize;
+    let mut frame = frames.loan_for_overwrite().expect("loan");
+    builder
+        .build_logged(step, id, &mut frame)
+        .expect("build frame");
+    corrupt(&mut frame);
+    let time_us = frame.header.scenario_time_us;
+    let now = monotonic_ns();
+    frame.header.stamp_mut(Stage::Adapter).published_ns = now;
+    frame.header.deadline_ns = now + 60_000_000_000;
+    frame.send().expect("send");
+    time_us
+}
+
 #[test]
 fn bad_frames_are_rejected_with_their_reason_counted_and_still_answered() {
     require_model_and_ort();
@@ -145,63 +221,16 @@ fn bad_frames_are_rejected_with_their_reason_counted_and_still_answered() {
         let plans = ipc
             .subscriber::<SafeTrajectory>(&names.safe_trajectory)
             .expect("plans");
-        // wait (bounded) for the three stages to attach
-        let give_up_ns = monotonic_ns() + 120_000_000_000;
-        let ready = || {
-            ipc.subscriber_count::<PerceptionFrame>(&names.perception_frame) >= 2
-                && ipc.subscriber_count::<FeatureTensors>(&names.feature_tensors) >= 1
-                && ipc.subscriber_count::<PlanCandidates>(&names.plan_candidates) >= 1
-                && plans.publisher_count() >= 1
-        };
-        run_event_loop(
-            &[&plans],
-            || Some((monotonic_ns() + 20_000_000).min(give_up_ns)),
-            |_| {
-                Ok(if ready() || monotonic_ns() >= give_up_ns {
-                    LoopControl::Stop
-                } else {
-                    LoopControl::Continue
-                })
-            },
-        )
-        .expect("wait for the stages");
-        assert!(ready(), "the stages did not come up");
-        plans.connect().expect("connect");
-
+        wait_for_chain(&ipc, names, &plans);
         let mut previous_time_us = 0;
         for id in 1..=FRAMES {
-            let step = 19 + id as usize;
-            let mut frame = frames.loan_for_overwrite().expect("loan");
-            builder
-                .build_logged(step, id, &mut frame)
-                .expect("build frame");
-            if let Some(text) = corrupt(id, &mut frame, previous_time_us) {
-                expected_reject_texts.push((id, text));
-            }
-            previous_time_us = frame.header.scenario_time_us;
-            let now = monotonic_ns();
-            frame.header.stamp_mut(Stage::Adapter).published_ns = now;
-            frame.header.deadline_ns = now + 60_000_000_000;
-            frame.send().expect("send");
+            previous_time_us = send_frame(&frames, &mut builder, id, |frame| {
+                if let Some(text) = corrupt(id, frame, previous_time_us) {
+                    expected_reject_texts.push((id, text));
+                }
+            });
             // back-pressure: wait (bounded) for this frame's answer
-            let give_up_ns = monotonic_ns() + 120_000_000_000;
-            run_event_loop(
-                &[&plans],
-                || Some(give_up_ns),
-                |wake| {
-                    plans.drain(|p| {
-                        answers.push(*p);
-                        Ok(())
-                    })?;
-                    Ok(if answers.len() as u64 >= id || wake.deadline_passed {
-                        LoopControl::Stop
-                    } else {
-                        LoopControl::Continue
-                    })
-                },
-            )
-            .expect("wait for the answer");
-            assert_eq!(answers.len() as u64, id, "frame {id} was not answered");
+            wait_for_answers(&plans, &mut answers, id as usize);
         }
     }
     launcher_process.signal(libc::SIGTERM);
@@ -243,5 +272,93 @@ fn bad_frames_are_rejected_with_their_reason_counted_and_still_answered() {
     assert_eq!(
         rejected_3, 2,
         "tensorizer and safety count 3 rejections:\n{output}"
+    );
+}
+
+/// Candidates nobody's frame asked for, published into the chain by a second publisher (a
+/// misbehaving neighbour): one under another contract, one for a frame id far beyond any the
+/// feed sent. The safety stage refuses both, counted and logged, and publishes neither: every
+/// frame is still answered exactly once, in order, by the model (found by fuzzing the safety
+/// stage's logic: such candidates used to go out under their own header, and an id far ahead
+/// made every later frame look answered already).
+#[test]
+fn candidates_for_no_frame_of_the_run_are_refused_and_the_chain_goes_on() {
+    require_model_and_ort();
+    const FRAMES: u64 = 6;
+    let prefix = unique_prefix("badcand");
+    let config = TestConfig::new(&prefix, 60_000.0, "afap");
+    let planner = PlannerConfig::load(&config.path).expect("config");
+    let names = &planner.services;
+    let scenario = scenario::Scenario::load(&real_scenarios()[0]).expect("scenario");
+    let mut builder =
+        FrameBuilder::new(&scenario, FrameBuilderConfig::default()).expect("frame builder");
+
+    let launcher_process = LauncherProcess::start(&config, &["--external-feed"]);
+    let mut answers: Vec<SafeTrajectory> = Vec::new();
+    {
+        let ipc = Ipc::open(&config.settings, "feed").expect("feed node");
+        let frames = ipc
+            .publisher::<PerceptionFrame>(&names.perception_frame)
+            .expect("frames");
+        let plans = ipc
+            .subscriber::<SafeTrajectory>(&names.safe_trajectory)
+            .expect("plans");
+        let rogue = ipc
+            .publisher::<PlanCandidates>(&names.plan_candidates)
+            .expect("a second publisher of candidates");
+        wait_for_chain(&ipc, names, &plans);
+        for id in 1..=FRAMES {
+            if id == 3 {
+                // after frame 2 is answered, before frame 3 exists
+                let template = answers[1].header;
+                let mut c = rogue.loan_zeroed().expect("loan");
+                c.header = template;
+                c.header.frame_id = 1_000_000;
+                c.candidate_count = 0;
+                c.send().expect("send");
+                let mut c = rogue.loan_zeroed().expect("loan");
+                c.header = template;
+                c.header.frame_id = 3;
+                c.header.contract_hash ^= 1;
+                c.send().expect("send");
+            }
+            send_frame(&frames, &mut builder, id, |_| {});
+            wait_for_answers(&plans, &mut answers, id as usize);
+        }
+    }
+    launcher_process.signal(libc::SIGTERM);
+    let (status, output) = launcher_process.wait(Duration::from_secs(60));
+    assert!(status.success(), "launcher:\n{output}");
+    assert_domain_clean(&config.settings);
+    let ids: Vec<u64> = answers.iter().map(|a| a.header.frame_id).collect();
+    assert_eq!(
+        ids,
+        (1..=FRAMES).collect::<Vec<_>>(),
+        "each frame answered once, in order, none of the rogue candidates"
+    );
+    for a in &answers {
+        assert_eq!(
+            a.header.contract_hash,
+            ipc_types::contract_hash(),
+            "frame {}: answered under this build's contract",
+            a.header.frame_id
+        );
+    }
+    for a in &answers {
+        assert_eq!(
+            a.reasons & (reason::INVALID_MESSAGE | reason::FRAME_MISMATCH),
+            0,
+            "frame {}: refused because of the rogue messages (reasons {:#x})",
+            a.header.frame_id,
+            a.reasons
+        );
+    }
+    assert!(
+        output.contains("beyond the newest frame taken"),
+        "the far-ahead candidates are refused with their reason:\n{output}"
+    );
+    assert!(
+        output.contains("contract hash"),
+        "the foreign-contract candidates are refused with their reason:\n{output}"
     );
 }

@@ -1,20 +1,34 @@
 //! Hot-swap in the running pipeline: while a real scenario is replayed at 20 Hz through the four
-//! processes, the serving model file is replaced again and again by atomic rename, alternating
-//! two valid models and slipping in bad files (truncated, not ONNX). No frame is dropped, every
-//! frame is answered by its deadline (counted, at a deadline this machine meets), every answer
-//! names a valid model's version (never a refused file's), and both models served. The latency
-//! distribution is printed, not asserted.
+//! processes (several passes back to back, `--repeat`), the serving model file is replaced 100
+//! times by atomic rename, alternating two valid models with bad files between them (truncated,
+//! not ONNX). After each rename the driver waits, over the inference stage's control service
+//! (`status`), until the stage has handled that file: so every one of the 100 is counted, each
+//! good one as exactly one swap to its version, each bad one as exactly one refusal with the
+//! old model serving on. No frame is dropped, every frame is answered by its deadline (at a
+//! deadline this machine meets), every answer names a valid model's version (never a refused
+//! file's). The latency distribution is printed, not asserted.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use ipc_link::{PlannerConfig, read_run_file};
+use ipc_link::{
+    ControlClient, Ipc, IpcSettings, LoopControl, PlannerConfig, read_run_file, run_event_loop,
+};
+use ipc_types::{ControlRequest, ControlResponse, monotonic_ns};
 use process_tests::{
     LauncherProcess, TestConfig, assert_domain_clean, real_scenario, replayed_steps, two_models,
     unique_prefix,
 };
+
+/// Renames over the serving model in one replay.
+const RENAMES: usize = 100;
+/// Passes of the scenario (`--repeat`): about 6 s each at 20 Hz, enough for 100 loads on this
+/// machine with room to spare (the test says so when they did not fit).
+const PASSES: usize = 10;
+
+type Client = ControlClient<ControlRequest, ControlResponse>;
 
 /// Writes `bytes` next to `target` and renames it over `target` (what a deployment does).
 fn rename_into(dir: &Path, target: &Path, n: usize, bytes: &[u8]) {
@@ -23,19 +37,107 @@ fn rename_into(dir: &Path, target: &Path, n: usize, bytes: &[u8]) {
     std::fs::rename(&staging, target).expect("atomic rename over the serving model");
 }
 
+/// The stage's status over its control service, waiting on the reply event (None: the stage
+/// went away, or `stop` was set).
+fn status(client: &Client, stop: &AtomicBool) -> Option<ControlResponse> {
+    let pending = client.send(|r| *r = ControlRequest::status()).ok()?;
+    let mut reply = None;
+    run_event_loop(
+        &[client],
+        || Some(monotonic_ns() + 100_000_000),
+        |_| {
+            client.consume_events()?;
+            reply = pending.try_take()?;
+            let gone = !pending.server_connected() || stop.load(Ordering::Relaxed);
+            Ok(if reply.is_some() || gone {
+                LoopControl::Stop
+            } else {
+                LoopControl::Continue
+            })
+        },
+    )
+    .ok()?;
+    reply
+}
+
+/// What one rename led to, as the stage's counters tell it.
+#[derive(Debug)]
+struct Handled {
+    bad: bool,
+    swaps: u64,
+    refusals: u64,
+    version: String,
+}
+
+/// Renames the 100 files one after the other, each once the stage has handled the last.
+fn drive(
+    settings: &IpcSettings,
+    service: &str,
+    dir: &Path,
+    serving: &Path,
+    files: [(&[u8], bool); 4],
+    run_file: &Path,
+    stop: &AtomicBool,
+) -> Vec<Handled> {
+    let ipc = Ipc::open(settings, "swap_driver").expect("driver node");
+    let client: Client = ipc.control_client(service).expect("control client");
+    // start once frames flow and the stage's server is up, so every rename falls inside the
+    // replay and the stage counts it
+    loop {
+        if stop.load(Ordering::Relaxed) {
+            return Vec::new();
+        }
+        let flowing = std::fs::read_to_string(run_file).map_or(0, |t| t.lines().count()) >= 5;
+        if flowing && client.server_count() == 1 {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let Some(mut last) = status(&client, stop) else {
+        return Vec::new();
+    };
+    let mut handled = Vec::new();
+    for n in 0..RENAMES {
+        let (bytes, bad) = files[n % 4];
+        rename_into(dir, serving, n, bytes);
+        // the stage takes a file once it has been stable for two polls, loads it on its side
+        // thread and counts the outcome between two frames: ask until one of the counters moved
+        let now = loop {
+            let Some(s) = status(&client, stop) else {
+                return handled;
+            };
+            if s.swaps + s.refusals > last.swaps + last.refusals {
+                break s;
+            }
+            // the stage answers at once; ask again about once per frame, not in a busy loop
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        handled.push(Handled {
+            bad,
+            swaps: now.swaps - last.swaps,
+            refusals: now.refusals - last.refusals,
+            version: now.model_version_str().unwrap_or("?").to_string(),
+        });
+        last = now;
+    }
+    handled
+}
+
 #[test]
-fn models_swap_between_frames_during_a_20hz_replay_and_bad_files_are_refused() {
+fn a_hundred_model_files_renamed_in_during_a_20hz_replay_each_swapped_or_refused_no_frame_lost() {
     let ((model_a, version_a), (model_b, version_b)) = two_models();
     let bytes_a = std::fs::read(&model_a).expect("model a");
     let bytes_b = std::fs::read(&model_b).expect("model b");
+    let truncated = bytes_a[..bytes_a.len() / 2].to_vec();
+    let not_onnx = b"this is not an ONNX model".to_vec();
 
     let prefix = unique_prefix("swap");
     let config = TestConfig::new(&prefix, 5_000.0, "2x");
-    // look at the model file often, so many swaps fit into one replay
+    // look at the model file often, so the 100 fit into the replay
     let text = std::fs::read_to_string(&config.path).expect("config");
     std::fs::write(
         &config.path,
-        text.replace("[inference]\n", "[inference]\nmodel_poll_ms = 40\n"),
+        text.replace("[inference]\n", "[inference]\nmodel_poll_ms = 20\n"),
     )
     .expect("config");
     let planner = PlannerConfig::load(&config.path).expect("config loads");
@@ -44,60 +146,81 @@ fn models_swap_between_frames_during_a_20hz_replay_and_bad_files_are_refused() {
 
     let scenario_path = real_scenario("3bffdcff");
     let scenario = scenario::Scenario::load(&scenario_path).expect("scenario");
-    let expected = replayed_steps(&scenario, planner.adapter.start_step).len();
+    let expected = replayed_steps(&scenario, planner.adapter.start_step).len() * PASSES;
     let run_file = config.dir.join("swap.jsonl");
     let _ = std::fs::remove_file(&run_file);
 
     let stop = Arc::new(AtomicBool::new(false));
-    let renames = Arc::new(AtomicUsize::new(0));
-    let bad_files = Arc::new(AtomicUsize::new(0));
     let swapper = {
-        let (stop, renames, bad_files) = (stop.clone(), renames.clone(), bad_files.clone());
-        let (dir, serving) = (config.dir.clone(), serving.clone());
-        let run_file = run_file.clone();
+        let stop = stop.clone();
+        let (dir, serving, run_file) = (config.dir.clone(), serving.clone(), run_file.clone());
+        let (settings, service) = (
+            config.settings.clone(),
+            planner.services.inference_control.clone(),
+        );
         std::thread::spawn(move || {
-            // start deploying once frames flow (the first answers are in the run file), so the
-            // swaps fall inside the replay whatever the machine's speed
-            while !stop.load(Ordering::Relaxed)
-                && std::fs::read_to_string(&run_file).map_or(0, |t| t.lines().count()) < 5
-            {
-                std::thread::sleep(Duration::from_millis(20));
-            }
-            let mut n = 0usize;
-            while !stop.load(Ordering::Relaxed) && n < 50 {
-                // b, truncated, a, not ONNX, b, ...: valid models alternate, a bad one between
-                let (bytes, bad): (Vec<u8>, bool) = match n % 4 {
-                    0 => (bytes_b.clone(), false),
-                    1 => (bytes_a[..bytes_a.len() / 2].to_vec(), true),
-                    2 => (bytes_a.clone(), false),
-                    _ => (b"this is not an ONNX model".to_vec(), true),
-                };
-                if bad {
-                    bad_files.fetch_add(1, Ordering::Relaxed);
-                }
-                rename_into(&dir, &serving, n, &bytes);
-                renames.fetch_add(1, Ordering::Relaxed);
-                n += 1;
-                // a bad file stays longer: the loader may still be validating the model before
-                // it (a pause in the test driver only, not in the code under test)
-                std::thread::sleep(Duration::from_millis(if bad { 600 } else { 300 }));
-            }
+            // b, truncated, a, not ONNX, b, ...: each good file differs from the one serving
+            let files: [(&[u8], bool); 4] = [
+                (&bytes_b, false),
+                (&truncated, true),
+                (&bytes_a, false),
+                (&not_onnx, true),
+            ];
+            drive(&settings, &service, &dir, &serving, files, &run_file, &stop)
         })
     };
 
     let args = [
         "--scenario".to_string(),
         scenario_path.display().to_string(),
+        "--repeat".to_string(),
+        PASSES.to_string(),
         "--model".to_string(),
         serving.display().to_string(),
         "--run-file".to_string(),
         run_file.display().to_string(),
     ];
     let argv: Vec<&str> = args.iter().map(String::as_str).collect();
-    let (status, output) = LauncherProcess::start(&config, &argv).wait(Duration::from_secs(600));
+    let (status, output) = LauncherProcess::start(&config, &argv).wait(Duration::from_secs(900));
     stop.store(true, Ordering::Relaxed);
-    swapper.join().expect("swapper thread");
+    let handled = swapper.join().expect("swapper thread");
     assert!(status.success(), "the run failed:\n{output}");
+
+    assert_eq!(
+        handled.len(),
+        RENAMES,
+        "the replay ({PASSES} passes) ended after {} of {RENAMES} renames were handled: this \
+         machine loads models slower than the test assumes; raise PASSES",
+        handled.len()
+    );
+    let mut swaps = 0;
+    let mut refusals = 0;
+    let mut serving_version = version_a.clone();
+    for (n, h) in handled.iter().enumerate() {
+        if h.bad {
+            assert_eq!(
+                (h.swaps, h.refusals),
+                (0, 1),
+                "rename {n} (a bad file): exactly one refusal, no swap ({h:?})"
+            );
+            assert_eq!(
+                h.version, serving_version,
+                "rename {n}: the old model keeps serving"
+            );
+            refusals += 1;
+        } else {
+            let want = if n % 4 == 0 { &version_b } else { &version_a };
+            assert_eq!(
+                (h.swaps, h.refusals),
+                (1, 0),
+                "rename {n} (a good file): exactly one swap, no refusal ({h:?})"
+            );
+            assert_eq!(&h.version, want, "rename {n}: the new file's model serves");
+            serving_version = want.clone();
+            swaps += 1;
+        }
+    }
+    assert_eq!((swaps, refusals), (RENAMES / 2, RENAMES / 2));
 
     let run = read_run_file(&run_file).expect("run file");
     assert_eq!(run.len(), expected, "no frame dropped");
@@ -125,16 +248,16 @@ fn models_swap_between_frames_during_a_20hz_replay_and_bad_files_are_refused() {
     }
     assert!(
         served_a > 0 && served_b > 0,
-        "both models served ({served_a} / {served_b} frames): swaps happened"
+        "both models served ({served_a} / {served_b} frames)"
     );
     let swaps_logged = output.matches("model swapped between frames").count();
     let refusals_logged = output
-        .matches("refused; the old model keeps serving")
+        .matches("new model file refused; the old model keeps serving")
         .count();
-    assert!(swaps_logged >= 1, "the stage logs its swaps:\n{output}");
-    assert!(
-        refusals_logged >= 1,
-        "bad files are refused with a logged reason:\n{output}"
+    assert_eq!(swaps_logged, swaps, "every swap logged by the stage");
+    assert_eq!(
+        refusals_logged, refusals,
+        "every refusal logged with its reason"
     );
     let mut e2e_ms: Vec<f64> = run
         .iter()
@@ -143,11 +266,10 @@ fn models_swap_between_frames_during_a_20hz_replay_and_bad_files_are_refused() {
     e2e_ms.sort_by(f64::total_cmp);
     let pct = |q: f64| e2e_ms[((e2e_ms.len() - 1) as f64 * q).round() as usize];
     println!(
-        "hot swap: {} frames, {} renames ({} bad), {swaps_logged} swaps and {refusals_logged} refusals logged, \
-         frames by model a/b/none {served_a}/{served_b}/{}; end to end ms p50 {:.1} p99 {:.1} max {:.1}",
+        "hot swap: {} frames in {PASSES} passes, {RENAMES} renames: {swaps} swaps, {refusals} \
+         refusals; frames by model a/b/none {served_a}/{served_b}/{}; end to end ms p50 {:.1} \
+         p99 {:.1} max {:.1}",
         run.len(),
-        renames.load(Ordering::Relaxed),
-        bad_files.load(Ordering::Relaxed),
         run.len() - served_a - served_b,
         pct(0.5),
         pct(0.99),

@@ -41,13 +41,7 @@ pub struct RunRecord {
 
 /// Name of a `plan_status` code.
 pub fn status_name(status: u8) -> &'static str {
-    match status {
-        plan_status::CANDIDATE => "candidate",
-        plan_status::LAST_VALID => "last_valid",
-        plan_status::STOP => "stop",
-        plan_status::EMERGENCY_STOP => "emergency_stop",
-        _ => "unknown",
-    }
+    plan_status::name(status)
 }
 
 /// Names of the bits set in a `reason` bit set.

@@ -63,6 +63,10 @@ enum Command {
         extra_subscribers: usize,
         #[arg(long)]
         max_frames: Option<usize>,
+        /// Replay the scenario this many times back to back (a soak; frame ids and scenario
+        /// time go on counting).
+        #[arg(long, default_value_t = 1, requires = "scenario", value_parser = clap::value_parser!(u64).range(1..))]
+        repeat: u64,
         /// Per-frame deadline, overriding [pipeline].deadline_ms.
         #[arg(long)]
         deadline_ms: Option<f64>,
@@ -107,6 +111,7 @@ fn main() -> anyhow::Result<()> {
             model,
             extra_subscribers,
             max_frames,
+            repeat,
             deadline_ms,
             bin_dir,
             safety_cmd,
@@ -133,6 +138,7 @@ fn main() -> anyhow::Result<()> {
             options.model = model;
             options.extra_subscribers = extra_subscribers;
             options.max_frames = max_frames;
+            options.repeat = repeat;
             options.deadline_ms = deadline_ms;
             if let Some(cmd) = safety_cmd {
                 let words: Vec<String> = cmd.split_whitespace().map(str::to_string).collect();

@@ -58,6 +58,8 @@ pub struct LaunchOptions {
     /// Observers the adapter waits for before the first frame (tests).
     pub extra_subscribers: usize,
     pub max_frames: Option<usize>,
+    /// Replay passes over the scenario (a soak; 1 = once).
+    pub repeat: u64,
     /// Model file for the inference stage, overriding the config.
     pub model: Option<PathBuf>,
     /// Per-frame deadline for the replay, overriding [pipeline].deadline_ms.
@@ -79,6 +81,7 @@ impl LaunchOptions {
             run_file: None,
             extra_subscribers: 0,
             max_frames: None,
+            repeat: 1,
             model: None,
             deadline_ms: None,
             stop_timeout: Duration::from_secs(5),
@@ -229,6 +232,9 @@ pub fn launch(bins: &StageBinaries, options: &LaunchOptions) -> anyhow::Result<L
         }
         if let Some(n) = options.max_frames {
             adapter.arg("--max-frames").arg(n.to_string());
+        }
+        if options.repeat > 1 {
+            adapter.arg("--repeat").arg(options.repeat.to_string());
         }
         if let Some(ms) = options.deadline_ms {
             adapter.arg("--deadline-ms").arg(ms.to_string());

@@ -64,6 +64,11 @@ struct Args {
     /// Replay at most this many frames.
     #[arg(long)]
     max_frames: Option<usize>,
+    /// Replay the scenario this many times back to back (a soak): frame ids go on counting,
+    /// and each pass's scenario time goes on from the last pass's end, so time never runs
+    /// backwards for the stages; the scene itself starts over.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    repeat: u64,
     /// Per-frame deadline, overriding [pipeline].deadline_ms (the adapter stamps it into
     /// each frame's header; the safety stage answers by it).
     #[arg(long)]
@@ -111,11 +116,15 @@ fn main() -> anyhow::Result<()> {
             config.adapter.start_step
         );
     }
-    let total = steps.len() as u64;
+    let pass_len = steps.len() as u64;
+    let total = pass_len.saturating_mul(args.repeat);
+    // one pass's span of scenario time: the next pass starts one step after this one's end
+    let pass_span_us = (scenario.num_steps as f64 * scenario.dt_s * 1e6).round() as i64;
     tracing::info!(
         stage = STAGE,
         scenario = %scenario.id,
         frames = total,
+        passes = args.repeat,
         mode = %mode_text,
         route_derived = builder.route_derived(),
         "replaying"
@@ -219,7 +228,8 @@ fn main() -> anyhow::Result<()> {
                 let now = monotonic_ns();
                 match schedule.decide(now, published, completed) {
                     ReplayDecision::Publish => {
-                        let step = steps[published as usize];
+                        let pass = published / pass_len;
+                        let step = steps[(published % pass_len) as usize];
                         let frame_id = published + 1;
                         let started_ns = monotonic_ns();
                         // the builder clears every byte of the frame before filling it
@@ -228,6 +238,7 @@ fn main() -> anyhow::Result<()> {
                             problems.push(format!("step {step}: {e}"));
                             return Ok(LoopControl::Stop);
                         }
+                        frame.header.scenario_time_us += pass as i64 * pass_span_us;
                         let stamp = frame.header.stamp_mut(Stage::Adapter);
                         stamp.received_ns = started_ns;
                         let published_ns = monotonic_ns();

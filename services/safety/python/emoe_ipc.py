@@ -90,6 +90,42 @@ class Contract:
             return structs[name]
         raise AttributeError(name)
 
+    # --- the named codes of the contract (ipc_types' tables; no copy on this side) ----------
+
+    def _code(self, section: str, name: str) -> int:
+        table = self.raw.get(section)
+        if not isinstance(table, dict):
+            raise ContractError(f"{self.path}: no '{section}' section (regenerate it with gen-contract)")
+        if name not in table:
+            raise ContractError(f"{self.path}: no {name!r} in '{section}' (it has {sorted(table)})")
+        return int(table[name])
+
+    def reason(self, name: str) -> int:
+        """The bit of a ``SafeTrajectory.reasons`` reason, by its name (``"no_candidates"``)."""
+        return self._code("reasons", name)
+
+    def reason_names(self, bits: int) -> list[str]:
+        """The names of the reason bits set in ``bits``, in the table's order."""
+        return [n for n, b in sorted(self.raw["reasons"].items(), key=lambda kv: kv[1]) if bits & b]
+
+    def status(self, name: str) -> int:
+        """A ``SafeTrajectory.status`` code, by its name (``"candidate"``, ``"stop"``, ...)."""
+        return self._code("plan_status", name)
+
+    def status_name(self, code: int) -> str:
+        for n, c in self.raw["plan_status"].items():
+            if c == code:
+                return n
+        return "unknown"
+
+    def flag(self, name: str) -> int:
+        """A header flag bit, by its name (``"FALLBACK"``)."""
+        return self._code("header_flags", name)
+
+    def stage(self, name: str) -> int:
+        """The index of a stage in ``Header.stamps`` (``"safety"``)."""
+        return self._code("stages", name)
+
     def channel(self, table: str, name: str) -> int:
         for i, ch in enumerate(self.raw["channels"][table]):
             if ch["name"] == name:
@@ -97,14 +133,3 @@ class Contract:
         raise ContractError(f"{self.path}: no channel {name!r} in table {table!r}")
 
 
-# stage indices into Header.stamps (ipc_types::Stage)
-STAGE_ADAPTER, STAGE_TENSORIZER, STAGE_INFERENCE, STAGE_SAFETY = 0, 1, 2, 3
-
-# ipc_types::plan_status and ipc_types::reason
-STATUS_CANDIDATE, STATUS_LAST_VALID, STATUS_STOP, STATUS_EMERGENCY_STOP = 0, 1, 2, 3
-REASON_NON_FINITE = 1 << 0
-REASON_KINEMATIC_LIMIT = 1 << 1
-REASON_NO_CANDIDATES = 1 << 2
-REASON_FRAME_MISMATCH = 1 << 4
-REASON_INVALID_MESSAGE = 1 << 6
-FLAG_FALLBACK = 1 << 3

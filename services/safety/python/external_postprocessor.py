@@ -141,7 +141,7 @@ class PostProcessor:
             fid = p.header.frame_id
             # answer older frames that can no longer get candidates (the chain is in order)
             for old in [k for k in self.pending if k < fid]:
-                self.answer(self.pending.pop(old), None, ipc.REASON_NO_CANDIDATES)
+                self.answer(self.pending.pop(old), None, self.c.reason("no_candidates"))
             pend = self.pending.pop(fid, None)
             if pend is not None:
                 self.answer(pend, p, 0)
@@ -152,7 +152,7 @@ class PostProcessor:
     def expire(self) -> None:
         t = now_ns()
         for fid in [k for k, v in self.pending.items() if v.deadline_ns and v.deadline_ns <= t]:
-            self.answer(self.pending.pop(fid), None, 1 << 3)  # reason::DEADLINE_MISSED
+            self.answer(self.pending.pop(fid), None, self.c.reason("deadline_missed"))
 
     # --- choosing --------------------------------------------------------------------------
 
@@ -181,7 +181,11 @@ class PostProcessor:
                     chosen, prob = k, float(cand.probabilities[k])
                     break
             if chosen < 0:
-                reasons |= ipc.REASON_NON_FINITE | ipc.REASON_KINEMATIC_LIMIT if cand.candidate_count else ipc.REASON_NO_CANDIDATES
+                reasons |= (
+                    self.c.reason("non_finite") | self.c.reason("kinematic_limit")
+                    if cand.candidate_count
+                    else self.c.reason("no_candidates")
+                )
         if chosen >= 0:
             ex, ey, eh = cand.map_from_ego[0], cand.map_from_ego[1], cand.map_from_ego[2]
             c, s = math.cos(eh), math.sin(eh)
@@ -192,7 +196,7 @@ class PostProcessor:
                 out.points[t][1] = ey + s * x + c * y
                 out.points[t][2] = math.atan2(math.sin(eh + h), math.cos(eh + h))
                 out.points[t][3] = v
-            out.status, out.candidate_index, out.probability = ipc.STATUS_CANDIDATE, chosen, prob
+            out.status, out.candidate_index, out.probability = self.c.status("candidate"), chosen, prob
         else:
             x, y, h, v = pend.ego
             for t in range(self.t_f):
@@ -200,11 +204,11 @@ class PostProcessor:
                 x += v * 0.1 * math.cos(h)
                 y += v * 0.1 * math.sin(h)
                 out.points[t][0], out.points[t][1], out.points[t][2], out.points[t][3] = x, y, h, v
-            out.status, out.candidate_index, out.probability = ipc.STATUS_STOP, -1, 0.0
-            out.header.flags |= ipc.FLAG_FALLBACK
+            out.status, out.candidate_index, out.probability = self.c.status("stop"), -1, 0.0
+            out.header.flags |= self.c.flag("FALLBACK")
         out.reasons = reasons
-        out.header.stamps[ipc.STAGE_SAFETY].received_ns = pend.received_ns
-        out.header.stamps[ipc.STAGE_SAFETY].published_ns = now_ns()
+        out.header.stamps[self.c.stage("safety")].received_ns = pend.received_ns
+        out.header.stamps[self.c.stage("safety")].published_ns = now_ns()
         record = self.record(out)
         loan.assume_init().send()
         self.notifier.notify()
@@ -215,14 +219,13 @@ class PostProcessor:
 
     def record(self, out) -> dict:
         h = out.header
-        names = [(1 << 0, "non_finite"), (1 << 1, "kinematic_limit"), (1 << 2, "no_candidates"), (1 << 3, "deadline_missed")]
         return {
             "frame_id": h.frame_id,
             "scenario_time_us": h.scenario_time_us,
             "deadline_ns": h.deadline_ns,
             "stamps_ns": [[h.stamps[i].received_ns, h.stamps[i].published_ns] for i in range(4)],
-            "status": {0: "candidate", 1: "last_valid", 2: "stop", 3: "emergency_stop"}[out.status],
-            "reasons": [n for b, n in names if out.reasons & b],
+            "status": self.c.status_name(out.status),
+            "reasons": self.c.reason_names(out.reasons),
             "candidate_index": out.candidate_index,
             "probability": out.probability,
             "routed_scene": None,

@@ -19,7 +19,7 @@ use ipc_link::{
 };
 use ipc_types::{
     Header, PerceptionFrame, PlanCandidates, SafeTrajectory, Stage, flags, monotonic_ns, reason,
-    validate_perception_frame,
+    validate_header, validate_perception_frame,
 };
 use safety::Supervisor;
 
@@ -88,6 +88,9 @@ fn main() -> anyhow::Result<()> {
     let mut late_candidates: u64 = 0;
     let mut previous: Option<Header> = None;
     let mut pending: VecDeque<Pending> = VecDeque::new();
+    // Frames the feed may have sent that this stage has not taken yet: its queue, and the
+    // link's history a restarted stage is handed.
+    let queue_capacity = (ipc_settings.subscriber_buffer + ipc_settings.frame_history) as u64;
     // The last frame id answered: answers go out in frame order, each exactly once. A stage
     // restarted after a crash goes on after the last answer its run file holds (the frames
     // still in flight then come from the PerceptionFrame link's history).
@@ -95,6 +98,8 @@ fn main() -> anyhow::Result<()> {
         Some(p) => ipc_link::last_answered_frame_id(p)?.unwrap_or(0),
         None => 0,
     };
+    // the newest frame id taken from the link (a restarted stage starts from its last answer)
+    let mut newest_taken = answered;
     if answered > 0 {
         tracing::warn!(
             stage = STAGE,
@@ -143,6 +148,7 @@ fn main() -> anyhow::Result<()> {
                     };
                     counters.received += 1;
                     let header = frame.header;
+                    newest_taken = newest_taken.max(header.frame_id);
                     if header.frame_id <= answered {
                         continue; // answered already (its candidates came first)
                     }
@@ -170,6 +176,27 @@ fn main() -> anyhow::Result<()> {
                 candidates.drain(|c| {
                     let received_ns = monotonic_ns();
                     let id = c.header.frame_id;
+                    // Candidates that can answer no frame of this run are refused, not
+                    // published: a header of another contract, or an id beyond every frame the
+                    // feed can have sent by now (the newest frame taken plus those the queue
+                    // holds). Their frame, where it exists, is answered at its deadline. (Found
+                    // by fuzzing the stage's logic: such candidates went out under their own
+                    // header, and an id far ahead made every later frame look answered.)
+                    if let Err(e) = validate_header(&c.header, None) {
+                        counters.reject(STAGE, id, &e);
+                        return Ok(());
+                    }
+                    if id > newest_taken + queue_capacity {
+                        counters.reject(
+                            STAGE,
+                            id,
+                            &format_args!(
+                                "candidates for frame {id}, beyond the newest frame taken \
+                                 ({newest_taken}) and the {queue_capacity} the queue holds"
+                            ),
+                        );
+                        return Ok(());
+                    }
                     if id <= answered {
                         // answered at its deadline already: recorded (not published) so the
                         // report still shows where the time went

@@ -179,7 +179,9 @@ impl Supervisor {
         }
         match validate_plan_candidates(candidates, None) {
             Ok(()) => {}
-            Err(ValidationError::NonFinite { .. }) => reasons |= reason::NON_FINITE,
+            Err(ValidationError::NonFinite { .. } | ValidationError::BeyondF32 { .. }) => {
+                reasons |= reason::NON_FINITE
+            }
             Err(_) => reasons |= reason::INVALID_MESSAGE,
         }
         if candidates.candidate_count == 0 {
@@ -314,6 +316,10 @@ impl Supervisor {
     ) {
         let now_us = header.scenario_time_us;
         out.header = *header;
+        // this stage's message, whatever contract the refused input claimed (found by fuzzing:
+        // candidates with a foreign hash were answered under that hash, and the controller
+        // would refuse the answer)
+        out.header.contract_hash = ipc_types::contract_hash();
         out.header.flags |= flags::FALLBACK;
         out._pad = [0; 3];
         out.candidate_index = -1;
@@ -450,6 +456,22 @@ mod tests {
         let o = s.on_candidates(c, f, 0, &mut out);
         assert_eq!(validate_safe_trajectory(&out, None), Ok(()), "{o:?}");
         (o, out)
+    }
+
+    #[test]
+    fn candidates_of_another_contract_get_a_fallback_under_this_builds_contract() {
+        // found by fuzzing: the fallback copied the refused candidates' header, foreign hash
+        // included, and the controller would have refused the answer
+        let mut s = supervisor();
+        let mut c = candidates(1, T0_US);
+        c.header.contract_hash ^= 0xff;
+        let f = frame(1, T0_US);
+        let (o, out) = answer(&mut s, &c, Some(&f));
+        assert_ne!(o.status, plan_status::CANDIDATE);
+        assert_ne!(o.reasons & reason::INVALID_MESSAGE, 0);
+        assert_eq!(out.header.contract_hash, contract_hash());
+        assert_eq!(out.header.frame_id, 1);
+        assert_ne!(out.header.flags & flags::FALLBACK, 0);
     }
 
     #[test]

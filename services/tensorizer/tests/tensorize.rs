@@ -364,22 +364,43 @@ fn invalid_frames_are_refused_and_out_left_empty() {
 }
 
 #[test]
-fn values_beyond_f32_are_refused_not_published() {
+fn values_beyond_f32_are_refused_at_the_input_with_their_reason() {
+    // the model reads f32: a finite f64 it cannot hold is refused by the frame's validation,
+    // naming the field (found by fuzzing: an ego steering of 1e300 passed validation and only
+    // the tensorizer's output check caught the infinity it became)
     let config = TensorizerConfig {
         agent_radius_m: f64::INFINITY,
         ..TensorizerConfig::default()
     };
     let mut t = Tensorizer::new(config);
+    let mut out = FeatureTensors::boxed_zeroed();
     let mut f = frame_with_ego(0.0, 0.0, 0.0, 0.0, 0.0);
     push_agent(&mut f, 1, 1e39, 0.0, 0.0);
-    let mut out = FeatureTensors::boxed_zeroed();
     assert!(matches!(
         t.tensorize(&f, &mut out),
-        Err(TensorizeError::InvalidOutput(
-            ValidationError::NonFinite { .. }
-        ))
+        Err(TensorizeError::InvalidFrame(ValidationError::BeyondF32 {
+            field: "agents.history",
+            ..
+        }))
     ));
     assert_eq!(out.agent_count, 0);
+    for set in [
+        |f: &mut PerceptionFrame| f.ego.steering_rad = 1e300,
+        |f: &mut PerceptionFrame| f.ego.width_m = -4e38,
+        |f: &mut PerceptionFrame| f.ego.history[T_H - 1].vx = 1e39,
+    ] {
+        let mut g = frame_with_ego(0.0, 0.0, 0.0, 0.0, 0.0);
+        set(&mut g);
+        let err = t.tensorize(&g, &mut out).expect_err("refused");
+        assert!(
+            matches!(
+                err,
+                TensorizeError::InvalidFrame(ValidationError::BeyondF32 { .. })
+            ),
+            "{err:?}"
+        );
+        assert!(err.to_string().contains("beyond the f32 range"), "{err}");
+    }
 }
 
 #[test]
