@@ -81,6 +81,17 @@ class ModelConfig:
     # comes back inside the bound; 0 keeps the offset now for the whole horizon (which lets an
     # offset ratchet outwards replan by replan: each plan may hold what the last one reached)
     lateral_return_mps: float = 0.0
+    # with lateral_limit_m: every point of a mode parallel to the line, also where the mode is
+    # inside its bound (false: there it keeps the network's own heading change)
+    held_heading_parallel: bool = False
+    # with speed_envelope: for an ego slower than this (m/s), a mode's progress along the line is
+    # never less than a start from rest at start_floor_accel_mps2, up to the mode's own 8-s
+    # progress (so a mode that goes 10 m in 8 s moves at once, 2 m in 2 s at 1 m/s^2, instead of
+    # standing 4 s first and standing again at the next replan); a mode that does not go (0 m)
+    # still stands, and the envelope and the yield stops apply after it. 0 = off. No weights
+    # (``--start-floor``, ``--start-accel``)
+    start_floor_below_mps: float = 0.0
+    start_floor_accel_mps2: float = 1.0
     # with speed_envelope: every mode also stands short of the first other road user it would
     # meet on its path (``reference.yield_stop``: the agents and static objects now, moved on at
     # constant velocity up to yield_horizon_s, a meeting within yield_lateral_margin_m beside
@@ -191,11 +202,22 @@ class ModelConfig:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 < v < 20.0:
                 raise ConfigError(f"config lateral_limit_m[{k!r}] must be a number of metres in (0, 20), got {v!r}")
         r = cfg.lateral_return_mps
-        if isinstance(r, bool) or not isinstance(r, (int, float)) or not 0.0 <= r <= 5.0:
-            raise ConfigError(f"config lateral_return_mps must be a number of m/s in [0, 5], got {r!r}")
+        if isinstance(r, bool) or not isinstance(r, (int, float)) or not 0.0 <= r <= 100.0:
+            raise ConfigError(f"config lateral_return_mps must be a number of m/s in [0, 100], got {r!r}")
         if r > 0.0 and not lim:
             raise ConfigError("config lateral_return_mps needs lateral_limit_m (the offset returns inside the scene's bound)")
-        for name in ("use_emoe", "use_scene_query", "use_interaction", "score_trajectory_features", "reference_decode", "speed_envelope", "yield_to_agents"):
+        if cfg.held_heading_parallel is True and not lim:
+            raise ConfigError("config held_heading_parallel needs lateral_limit_m (the heading is held parallel where the offset is bounded)")
+        f = cfg.start_floor_below_mps
+        if isinstance(f, bool) or not isinstance(f, (int, float)) or not 0.0 <= f <= 10.0:
+            raise ConfigError(f"config start_floor_below_mps must be a number of m/s in [0, 10], got {f!r}")
+        a = cfg.start_floor_accel_mps2
+        if isinstance(a, bool) or not isinstance(a, (int, float)) or not 0.0 < a <= 4.0:
+            raise ConfigError(f"config start_floor_accel_mps2 must be a number of m/s^2 in (0, 4], got {a!r}")
+        if f > 0.0 and not cfg.speed_envelope:
+            raise ConfigError("config start_floor_below_mps needs speed_envelope (the floor is a progress along the line)")
+        for name in ("use_emoe", "use_scene_query", "use_interaction", "score_trajectory_features", "reference_decode", "speed_envelope", "yield_to_agents",
+                     "held_heading_parallel"):
             if not isinstance(getattr(cfg, name), bool):
                 raise ConfigError(f"config {name} must be true or false, got {getattr(cfg, name)!r}")
         kept = set(range(c.num_channels("ego"))) - set(c.ego_dropout_channels)

@@ -318,12 +318,30 @@ class PlanningDecoder(nn.Module):
                 # drive a held mode off at the angle the ego has to the line
                 a_par = torch.where(c0 >= 0.0, torch.asin(s0.clamp(-1.0, 1.0)),
                                     torch.sign(s0) * math.pi - torch.asin(s0.clamp(-1.0, 1.0)))
-                a = torch.where(inside, a, a_par[:, None, None].expand_as(a))
+                if self.cfg.held_heading_parallel:
+                    # every point of a bounded mode parallel to the line, inside the bound too: a
+                    # mode within 5 cm of the line kept the network's heading change, up to
+                    # 0.1 rad off the line in turns, and the tracker's rear-axle point (the box
+                    # centre moved back along that heading) then lay 0.15 m beside the line
+                    a = a_par[:, None, None].expand_as(a)
+                else:
+                    a = torch.where(inside, a, a_par[:, None, None].expand_as(a))
                 traj = self._along_line(reference, u, w, a, speed, c0, s0)
             if reference_mask is not None and self.cfg.speed_envelope:
                 # the same path, re-timed inside the envelope; the score head reads the mode as
                 # regressed (it was trained on those), so the envelope changes no mode's score
                 c = self.cfg
+                if c.start_floor_below_mps > 0.0:
+                    # a slow ego: each mode at least as far as a start at start_floor_accel_mps2
+                    # from rest, up to its own 8-s progress (the network's modes from a
+                    # standstill stand for seconds before they go, and stand again at the next
+                    # replan)
+                    ego_v = start_velocity.norm(dim=-1) if start_velocity is not None else torch.zeros_like(u0)
+                    t_s = torch.arange(1, u.shape[-1] + 1, dtype=u.dtype, device=u.device)[None, None, :] * self.dt_s
+                    go = (refline.monotone_progress(u, u0)[..., -1:] - u0[:, None, None]).clamp(min=0.0)
+                    floor = u0[:, None, None] + torch.minimum(go, 0.5 * c.start_floor_accel_mps2 * t_s * t_s)
+                    slow = (ego_v < c.start_floor_below_mps)[:, None, None]
+                    u = torch.where(slow, torch.maximum(u, floor), u)
                 v_allowed, u_stop = refline.speed_envelope(reference, reference_mask, self.ref_spacing_m, self.ref_origin,
                                                            c.envelope_lat_accel_mps2, c.envelope_decel_mps2, c.route_end_margin_m)
                 if others is not None and c.yield_to_agents:

@@ -45,7 +45,7 @@ class ExportError(RuntimeError):
 
 
 DECODING_FIELDS = ("speed_envelope", "envelope_lat_accel_mps2", "envelope_decel_mps2", "route_end_margin_m",
-                   "lateral_limit_m", "lateral_return_mps", "yield_to_agents", "yield_horizon_s", "yield_gap_m",
+                   "lateral_limit_m", "lateral_return_mps", "held_heading_parallel", "start_floor_below_mps", "start_floor_accel_mps2", "yield_to_agents", "yield_horizon_s", "yield_gap_m",
                    "yield_headway_s", "yield_lateral_margin_m", "yield_decel_mps2", "yield_scenes")
 
 
@@ -312,6 +312,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--lateral-return", dest="lateral_return_mps", type=float, metavar="M/S",
                     help="with --lateral-limit: the ego's offset beyond the bound shrinks back to it at this rate over the horizon "
                          "(ModelConfig.lateral_return_mps; default 0: held as it is now)")
+    ap.add_argument("--parallel-heading", dest="held_heading_parallel", action="store_true",
+                    help="with --lateral-limit: every point of a mode parallel to the line, inside its bound too "
+                         "(ModelConfig.held_heading_parallel; default: inside the bound the network's heading change is kept)")
+    ap.add_argument("--start-floor", dest="start_floor_below_mps", type=float, metavar="M/S",
+                    help="with --speed-envelope: for an ego slower than this, every mode that goes moves at once (at least a constant "
+                         "acceleration from rest to its own 8-s progress; ModelConfig.start_floor_below_mps; default 0: off)")
+    ap.add_argument("--start-accel", dest="start_floor_accel_mps2", type=float, metavar="M/S2",
+                    help="with --start-floor: the start's acceleration from rest (ModelConfig.start_floor_accel_mps2; default 1)")
     ap.add_argument("--yield", dest="yield_to_agents", action="store_true",
                     help="with --speed-envelope: every mode stands short of the first other road user it would meet on its path "
                          "(ModelConfig.yield_to_agents; no weights)")
@@ -336,7 +344,10 @@ def main(argv: list[str] | None = None) -> int:
             changes["speed_envelope"] = True
         if args.yield_to_agents:
             changes["yield_to_agents"] = True
-        for name in ("yield_decel_mps2", "yield_horizon_s", "yield_headway_s", "lateral_return_mps"):
+        if args.held_heading_parallel:
+            changes["held_heading_parallel"] = True
+        for name in ("yield_decel_mps2", "yield_horizon_s", "yield_headway_s", "lateral_return_mps", "start_floor_below_mps",
+                     "start_floor_accel_mps2"):
             if getattr(args, name) is not None:
                 changes[name] = getattr(args, name)
         if args.yield_scenes is not None:

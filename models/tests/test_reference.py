@@ -453,3 +453,61 @@ def test_yield_stops_short_of_a_road_user_on_the_path_only(small_cfg, contract, 
         dataclasses.replace(cfg, yield_scenes=["motorway"]).resolved(contract)
     with pytest.raises(ConfigError, match="yield_scenes needs yield_to_agents"):
         dataclasses.replace(cfg, yield_to_agents=False, yield_scenes=[scenes[0]]).resolved(contract)
+
+
+def _held_cfg(small_cfg, contract, **extra):
+    base = dataclasses.replace(small_cfg.model, trajectory_basis_degree=9, reference_decode=True, speed_envelope=True)
+    scenes = list(contract.raw["scenes"])
+    return dataclasses.replace(base, lateral_limit_m={s: 0.05 for s in scenes}, **extra)
+
+
+def test_an_instant_return_puts_the_first_point_back_on_the_line(small_cfg, contract):
+    # the ego 0.8 m beside the line (a right turn's exit): returning at 5 m/s the plan's first
+    # point is still 0.3 m off and the tracker never closes the gap (session 12: DAC 88 % on the
+    # right turns); at 50 m/s every point is within the bound
+    spacing, origin = refline.reference_geometry(contract)
+    n = contract.cap("N_R")
+    x = random_inputs(batch=2, seed=3)
+    x["reference_line"] = np.concatenate([_arc(0.0, 0.0, 0.8, spacing, origin, n).numpy(),
+                                          _arc(-0.05, 0.1, -0.8, spacing, origin, n).numpy()])
+    x["reference_mask"] = np.ones_like(x["reference_mask"])
+    first_offsets = {}
+    slow, fast, _ = _same_weights(_held_cfg(small_cfg, contract, lateral_return_mps=5.0),
+                                  _held_cfg(small_cfg, contract, lateral_return_mps=50.0), x, contract)
+    for rate, o in ((5.0, slow), (50.0, fast)):
+        traj = o["trajectories"]
+        ref = torch.from_numpy(x["reference_line"])
+        w = refline.to_frenet(ref, traj[..., 0:2].reshape(2, -1, 2), spacing, origin)[..., 1]
+        first_offsets[rate] = float(w.reshape(2, traj.shape[1], traj.shape[2])[:, :, 0].abs().max())
+    assert first_offsets[5.0] > 0.2, first_offsets
+    assert first_offsets[50.0] < 0.06, first_offsets
+
+
+def test_the_start_floor_moves_a_stopped_ego_and_leaves_a_moving_one_alone(small_cfg, contract):
+    spacing, origin = refline.reference_geometry(contract)
+    n = contract.cap("N_R")
+    x = random_inputs(batch=2, seed=4)
+    x["reference_line"] = np.concatenate([_arc(0.0, 0.0, 0.0, spacing, origin, n).numpy()] * 2)
+    x["reference_mask"] = np.ones_like(x["reference_mask"])
+    x["ego_state"][0, :2] = [0.0, 0.0]  # stopped
+    x["ego_state"][1, :2] = [8.0, 0.0]  # moving: above the floor's 1 m/s
+    a, b, _ = _same_weights(_held_cfg(small_cfg, contract, lateral_return_mps=50.0),
+                            _held_cfg(small_cfg, contract, lateral_return_mps=50.0, start_floor_below_mps=1.0), x, contract)
+    out = {0.0: a["trajectories"], 1.0: b["trajectories"]}
+    # the moving ego: the same plans bit for bit
+    assert torch.equal(out[0.0][1], out[1.0][1])
+    # the stopped ego: each mode at least as far along as a 1 m/s^2 start, up to its own 8-s
+    # progress (x is the progress on this straight line)
+    s = out[1.0][0, :, :, 0]
+    t = torch.arange(1, s.shape[-1] + 1, dtype=s.dtype) * 0.1
+    go = out[0.0][0, :, -1, 0].clamp(min=0.0)
+    want = torch.minimum(go[:, None], 0.5 * 1.0 * t * t)
+    assert bool((s >= want - 0.05).all()), float((want - s).max())
+    assert torch.allclose(a["probabilities"], b["probabilities"]), "the floor changes no mode's score"
+
+
+def test_decoding_options_out_of_range_are_refused(small_cfg, contract):
+    for bad in ({"lateral_return_mps": 101.0}, {"start_floor_below_mps": -1.0},
+                {"start_floor_accel_mps2": 0.0}, {"held_heading_parallel": "yes"}):
+        with pytest.raises(ConfigError):
+            _held_cfg(small_cfg, contract, **bad).resolved(contract)

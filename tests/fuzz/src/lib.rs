@@ -242,7 +242,7 @@ impl Fuzzer {
             Target::ScenarioBincode => {
                 let bytes = mutate::byte_input(&self.seeds.scenario_bincode, &mut rng);
                 match Scenario::from_bincode_bytes(&bytes) {
-                    Err(e) => Outcome::Refused(format!("bincode {}", json_class(&e))),
+                    Err(e) => Outcome::Refused(format!("bincode {}", reason_class(&e))),
                     Ok(s) => self.scenario_consumer(&s),
                 }
             }
