@@ -376,6 +376,24 @@ impl Ipc {
         })
     }
 
+    /// Publishers of pub-sub service `name` now, all processes (0 when nobody has opened it).
+    /// Each stage creates its subscriber before its publisher, so a stage's output publisher
+    /// says that its input subscriber is attached too, whoever else subscribes to the input.
+    pub fn publisher_count<T: Debug + ZeroCopySend>(&self, name: &str) -> usize {
+        let Ok(service_name) = Self::service_name(name) else {
+            return 0;
+        };
+        match self
+            .node
+            .service_builder(&service_name)
+            .publish_subscribe::<T>()
+            .open()
+        {
+            Ok(service) => service.dynamic_config().number_of_publishers(),
+            Err(_) => 0,
+        }
+    }
+
     /// Subscribers connected to the publish-subscribe service `name` of payload `T` (opened,
     /// not created: 0 when nobody has opened it yet). The feed uses it at start-up to wait
     /// until every stage has attached before the first frame goes out.

@@ -92,6 +92,10 @@ pub fn run_replay_feed(
             && ipc.subscriber_count::<PerceptionFrame>(&names.perception_frame) >= 2 + extra
             && ipc.subscriber_count::<FeatureTensors>(&names.feature_tensors) >= 1
             && ipc.subscriber_count::<PlanCandidates>(&names.plan_candidates) >= 1
+            && ipc.publisher_count::<PerceptionFrame>(&names.perception_frame) >= 1
+            && ipc.publisher_count::<FeatureTensors>(&names.feature_tensors) >= 1
+            && ipc.publisher_count::<PlanCandidates>(&names.plan_candidates) >= 1
+            && answers.publisher_count() >= 1
             && answers.subscriber_count() > extra
     };
     let mut is_ready = ready();

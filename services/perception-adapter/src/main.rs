@@ -144,9 +144,14 @@ fn main() -> anyhow::Result<()> {
         monotonic_ns() + config.adapter.startup_timeout_ms.saturating_mul(1_000_000);
     let ready = || {
         // tensorizer + safety on frames; inference; safety; this feed (+ observers) on plans
+        // and each stage's output publisher, made after its input subscriber: an outside
+        // observer of the frames counts as a subscriber too, and must not stand in for a stage
         ipc.subscriber_count::<PerceptionFrame>(&names.perception_frame) >= 2 + extra
             && ipc.subscriber_count::<FeatureTensors>(&names.feature_tensors) >= 1
             && ipc.subscriber_count::<PlanCandidates>(&names.plan_candidates) >= 1
+            && ipc.publisher_count::<FeatureTensors>(&names.feature_tensors) >= 1
+            && ipc.publisher_count::<PlanCandidates>(&names.plan_candidates) >= 1
+            && answers.publisher_count() >= 1
             && answers.subscriber_count() > extra
     };
     let mut is_ready = ready();
