@@ -184,7 +184,17 @@ fn send_frame(
     id: u64,
     corrupt: impl FnOnce(&mut PerceptionFrame),
 ) -> i64 {
-    let step = 19 + id as usize;
+    send_frame_at(frames, builder, 19 + id as usize, id, corrupt)
+}
+
+/// As [`send_frame`], the frame of scenario step `step`.
+fn send_frame_at(
+    frames: &ipc_link::LinkPublisher<PerceptionFrame>,
+    builder: &mut FrameBuilder<'_>,
+    step: usize,
+    id: u64,
+    corrupt: impl FnOnce(&mut PerceptionFrame),
+) -> i64 {
     let mut frame = frames.loan_for_overwrite().expect("loan");
     builder
         .build_logged(step, id, &mut frame)
@@ -360,5 +370,138 @@ fn candidates_for_no_frame_of_the_run_are_refused_and_the_chain_goes_on() {
     assert!(
         output.contains("contract hash"),
         "the foreign-contract candidates are refused with their reason:\n{output}"
+    );
+}
+
+/// Candidates published for `frame` by a second publisher right after the frame: they reach
+/// the safety stage long before the model's own (the tensorizer and ONNX Runtime take
+/// milliseconds), so the frame is answered from these. Every mode leaves with the ego's speed
+/// and accelerates at `accel`; `curvature` bends it (a circle of radius 1 / curvature, 0:
+/// straight).
+fn rogue_candidates(
+    rogue: &ipc_link::LinkPublisher<PlanCandidates>,
+    frame: &ipc_types::Header,
+    ego: &ipc_types::MapState,
+    accel: f32,
+    curvature: f32,
+) {
+    let mut c = rogue.loan_zeroed().expect("loan");
+    c.header = *frame;
+    c.map_from_ego = [ego.x, ego.y, ego.heading];
+    c.candidate_count = ipc_types::K_A as u32;
+    let v0 = ego.vx.hypot(ego.vy) as f32;
+    for traj in c.trajectories.iter_mut() {
+        for (i, p) in traj.iter_mut().enumerate() {
+            let t = 0.1 * (i + 1) as f32;
+            let v = v0 + accel * t;
+            let s = v0 * t + 0.5 * accel * t * t;
+            let h = curvature * s;
+            let (x, y) = if curvature.abs() < 1e-6 {
+                (s, 0.0)
+            } else {
+                (h.sin() / curvature, (1.0 - h.cos()) / curvature)
+            };
+            *p = [x, y, h, v];
+        }
+    }
+    c.probabilities = [1.0 / ipc_types::K_A as f32; ipc_types::K_A];
+    c.scene_probabilities = [1.0 / ipc_types::N_SCENE as f32; ipc_types::N_SCENE];
+    c.send().expect("send");
+}
+
+/// The default post-processor (`basic`) in the running pipeline: candidates that drive into a
+/// vehicle standing in the ego's path are refused with `collision_risk`, candidates that leave
+/// the road with `off_road`, and the frame gets a fallback stop instead; a frame with clean
+/// candidates is answered by them.
+#[test]
+fn candidates_through_a_stopped_vehicle_or_off_the_road_are_refused_with_their_reason() {
+    require_model_and_ort();
+    let prefix = unique_prefix("refuse");
+    let config = TestConfig::new(&prefix, 60_000.0, "afap");
+    let planner = PlannerConfig::load(&config.path).expect("config");
+    let names = &planner.services;
+    let scenario = scenario::Scenario::load(&real_scenarios()[0]).expect("scenario");
+    let mut builder =
+        FrameBuilder::new(&scenario, FrameBuilderConfig::default()).expect("frame builder");
+
+    let launcher_process = LauncherProcess::start(&config, &["--external-feed"]);
+    let mut answers: Vec<SafeTrajectory> = Vec::new();
+    {
+        let ipc = Ipc::open(&config.settings, "feed").expect("feed node");
+        let frames = ipc
+            .publisher::<PerceptionFrame>(&names.perception_frame)
+            .expect("frames");
+        let plans = ipc
+            .subscriber::<SafeTrajectory>(&names.safe_trajectory)
+            .expect("plans");
+        let rogue = ipc
+            .publisher::<PlanCandidates>(&names.plan_candidates)
+            .expect("a second publisher of candidates");
+        wait_for_chain(&ipc, names, &plans);
+        // 1: a vehicle standing where the modes are at 2.5 s; 2: modes bending off the road
+        // (a 15 m circle at the ego's speed, about 6 m/s: 2.4 m/s^2 sideways, a quarter turn in
+        // 4 s); 3: the next frame, straight modes, nothing in the way
+        for (id, accel, curvature) in [(1u64, 1.0f32, 0.0f32), (2, 0.0, 1.0 / 15.0), (3, 1.0, 0.0)]
+        {
+            let mut header = None;
+            let mut ego = None;
+            send_frame(&frames, &mut builder, id, |frame| {
+                let e = frame.ego.history[T_H - 1];
+                if id == 1 {
+                    let v0 = e.vx.hypot(e.vy);
+                    let d = v0 * 2.5 + 0.5 * 2.5 * 2.5;
+                    let n = frame.agent_count as usize;
+                    let a = &mut frame.agents[n];
+                    frame.agent_count += 1;
+                    a.track_id = 999_999;
+                    a.history_valid = [1; T_H];
+                    a.history = [ipc_types::MapState {
+                        x: e.x + d * e.heading.cos(),
+                        y: e.y + d * e.heading.sin(),
+                        heading: e.heading,
+                        vx: 0.0,
+                        vy: 0.0,
+                    }; T_H];
+                    a.agent_type = ipc_types::agent_type::VEHICLE;
+                    a.length_m = 4.5;
+                    a.width_m = 2.0;
+                }
+                ego = Some(e);
+                header = Some(frame.header);
+            });
+            let (header, ego) = (header.expect("header"), ego.expect("ego"));
+            rogue_candidates(&rogue, &header, &ego, accel, curvature);
+            wait_for_answers(&plans, &mut answers, id as usize);
+        }
+    }
+    launcher_process.signal(libc::SIGTERM);
+    let (status, output) = launcher_process.wait(Duration::from_secs(60));
+    assert!(status.success(), "launcher:\n{output}");
+    assert_domain_clean(&config.settings);
+    let ids: Vec<u64> = answers.iter().map(|a| a.header.frame_id).collect();
+    assert_eq!(ids, vec![1, 2, 3], "each frame answered once, in order");
+    let (through, off, clean) = (&answers[0], &answers[1], &answers[2]);
+    assert_ne!(through.status, plan_status::CANDIDATE, "{through:?}");
+    assert_ne!(
+        through.reasons & reason::COLLISION_RISK,
+        0,
+        "reasons {:#x}",
+        through.reasons
+    );
+    assert_ne!(off.status, plan_status::CANDIDATE, "{off:?}");
+    assert_ne!(
+        off.reasons & reason::OFF_ROAD,
+        0,
+        "reasons {:#x}",
+        off.reasons
+    );
+    assert_eq!(
+        (
+            clean.status,
+            clean.reasons & (reason::COLLISION_RISK | reason::OFF_ROAD)
+        ),
+        (plan_status::CANDIDATE, 0),
+        "clean candidates are published (reasons {:#x})",
+        clean.reasons
     );
 }
