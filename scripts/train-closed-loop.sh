@@ -115,10 +115,11 @@ v5="$data/ds-visited-r5"
   $v3 $v3 $v3 $v3 $v3 $v3 $v3 $v3 $v4 $v4 $v4 $v4 $v4 $v4 $v4 $v4 $v5 $v5 $v5 $v5 $v5 $v5 $v5 $v5)
 # the decoding options (no weights) are switched on at export: the speed envelope (curves, the
 # route's end, never backwards), yielding to the road users on each mode's path (session 10),
-# and every mode held on the line, parallel to it (a 0.05 m bound in every scene, the ego's own
-# offset returning at 5 m/s; session 11). The release (models/release/) is this export:
+# and every mode held on the line, parallel to it (a 0.05 m bound in every scene; session 11),
+# and the ego's own offset back on the line at once (return 50 m/s; session 12). The release
+# (models/release/) is this export:
 #   --out ../models/release/emoe.onnx --save-checkpoint ../models/release/emoe-full.pt
 on_line=left_turn_junction=0.05,straight_junction=0.05,right_turn_junction=0.05,roundabout=0.05,u_turn=0.05,other=0.05,straight=0.05
 [ -f "$runs/ref1-final.onnx" ] || (cd models && python -m emoe.export --checkpoint "$runs/ref1/last.pt" --speed-envelope \
-  --lateral-limit "$on_line" --lateral-return 5 \
+  --lateral-limit "$on_line" --lateral-return 50 \
   --yield --yield-horizon 2.5 --out "$runs/ref1-final.onnx")

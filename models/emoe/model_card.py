@@ -181,6 +181,10 @@ def card(
                if ret else "or the ego's own offset now when larger")
         head += (f"; every mode held within a bound beside the line in the scene the router chose (`lateral_limit_m`, "
                  f"no weights: {lim}; {own}), running parallel to the line where held")
+    if exported.get("start_floor_below_mps"):
+        head += (f"; for an ego slower than {exported['start_floor_below_mps']:g} m/s every mode that goes starts at once: "
+                 f"at least as far along as a start at {exported.get('start_floor_accel_mps2', 1.0):g} m/s² from rest, up to "
+                 "its own 8-s progress (`start_floor_below_mps`, no weights)")
     out: list[str] = []
     w = out.append
     w(f"# Model card: `{version}` ({onnx_path.name})\n")
