@@ -176,19 +176,21 @@ pub const MESSAGE_TYPE_NAMES: [(&str, &str); 8] = [
     ("ObjectList", "emoe::ObjectList"),
 ];
 
+/// Bytes of a primitive field type of the layout table (`"f32"`, `"u64"`, ...); `None` for the
+/// name of a struct.
+pub fn primitive_size(ty: &str) -> Option<usize> {
+    Some(match ty {
+        "u8" | "i8" => 1,
+        "u16" | "i16" => 2,
+        "u32" | "i32" | "f32" => 4,
+        "u64" | "i64" | "f64" => 8,
+        _ => return None,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn primitive_size(ty: &str) -> Option<usize> {
-        Some(match ty {
-            "u8" | "i8" => 1,
-            "u16" | "i16" => 2,
-            "u32" | "i32" | "f32" => 4,
-            "u64" | "i64" | "f64" => 8,
-            _ => return None,
-        })
-    }
 
     #[test]
     fn type_names_are_the_derived_ones() {

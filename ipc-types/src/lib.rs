@@ -26,7 +26,7 @@ pub use contract::{
 };
 pub use control::*;
 pub use inputs::*;
-pub use layout::{FieldLayout, MESSAGE_TYPE_NAMES, StructLayout, layouts};
+pub use layout::{FieldLayout, MESSAGE_TYPE_NAMES, StructLayout, layouts, primitive_size};
 pub use messages::*;
 pub use validate::*;
 

@@ -122,6 +122,38 @@ fn corrupt(id: u64, frame: &mut PerceptionFrame, previous_time_us: i64) -> Optio
     }
 }
 
+/// This test's feed node on an `--external-feed` pipeline: frames out, plans in, once the
+/// three stages have attached. Drop them (and any other port of the node) before
+/// [`stop_external_feed`].
+fn feed_ports(
+    config: &TestConfig,
+    names: &ipc_link::ServiceNames,
+) -> (
+    Ipc,
+    ipc_link::LinkPublisher<PerceptionFrame>,
+    ipc_link::LinkSubscriber<SafeTrajectory>,
+) {
+    let ipc = Ipc::open(&config.settings, "feed").expect("feed node");
+    let frames = ipc
+        .publisher::<PerceptionFrame>(&names.perception_frame)
+        .expect("frames");
+    let plans = ipc
+        .subscriber::<SafeTrajectory>(&names.safe_trajectory)
+        .expect("plans");
+    wait_for_chain(&ipc, names, &plans);
+    (ipc, frames, plans)
+}
+
+/// SIGTERM to the launcher of an `--external-feed` pipeline: it must stop cleanly and leave
+/// nothing in the domain. Returns its output.
+fn stop_external_feed(launcher: LauncherProcess, config: &TestConfig) -> String {
+    launcher.signal(libc::SIGTERM);
+    let (status, output) = launcher.wait(Duration::from_secs(60));
+    assert!(status.success(), "launcher:\n{output}");
+    assert_domain_clean(&config.settings);
+    output
+}
+
 /// Waits (bounded) until the three stages of an `--external-feed` pipeline have attached.
 fn wait_for_chain(
     ipc: &Ipc,
@@ -224,14 +256,7 @@ fn bad_frames_are_rejected_with_their_reason_counted_and_still_answered() {
     let mut answers: Vec<SafeTrajectory> = Vec::new();
     let mut expected_reject_texts = Vec::new();
     {
-        let ipc = Ipc::open(&config.settings, "feed").expect("feed node");
-        let frames = ipc
-            .publisher::<PerceptionFrame>(&names.perception_frame)
-            .expect("frames");
-        let plans = ipc
-            .subscriber::<SafeTrajectory>(&names.safe_trajectory)
-            .expect("plans");
-        wait_for_chain(&ipc, names, &plans);
+        let (_ipc, frames, plans) = feed_ports(&config, names);
         let mut previous_time_us = 0;
         for id in 1..=FRAMES {
             previous_time_us = send_frame(&frames, &mut builder, id, |frame| {
@@ -243,10 +268,7 @@ fn bad_frames_are_rejected_with_their_reason_counted_and_still_answered() {
             wait_for_answers(&plans, &mut answers, id as usize);
         }
     }
-    launcher_process.signal(libc::SIGTERM);
-    let (status, output) = launcher_process.wait(Duration::from_secs(60));
-    assert!(status.success(), "launcher:\n{output}");
-    assert_domain_clean(&config.settings);
+    let output = stop_external_feed(launcher_process, &config);
 
     let ids: Vec<u64> = answers.iter().map(|a| a.header.frame_id).collect();
     assert_eq!(
@@ -306,17 +328,10 @@ fn candidates_for_no_frame_of_the_run_are_refused_and_the_chain_goes_on() {
     let launcher_process = LauncherProcess::start(&config, &["--external-feed"]);
     let mut answers: Vec<SafeTrajectory> = Vec::new();
     {
-        let ipc = Ipc::open(&config.settings, "feed").expect("feed node");
-        let frames = ipc
-            .publisher::<PerceptionFrame>(&names.perception_frame)
-            .expect("frames");
-        let plans = ipc
-            .subscriber::<SafeTrajectory>(&names.safe_trajectory)
-            .expect("plans");
+        let (ipc, frames, plans) = feed_ports(&config, names);
         let rogue = ipc
             .publisher::<PlanCandidates>(&names.plan_candidates)
             .expect("a second publisher of candidates");
-        wait_for_chain(&ipc, names, &plans);
         for id in 1..=FRAMES {
             if id == 3 {
                 // after frame 2 is answered, before frame 3 exists
@@ -336,10 +351,7 @@ fn candidates_for_no_frame_of_the_run_are_refused_and_the_chain_goes_on() {
             wait_for_answers(&plans, &mut answers, id as usize);
         }
     }
-    launcher_process.signal(libc::SIGTERM);
-    let (status, output) = launcher_process.wait(Duration::from_secs(60));
-    assert!(status.success(), "launcher:\n{output}");
-    assert_domain_clean(&config.settings);
+    let output = stop_external_feed(launcher_process, &config);
     let ids: Vec<u64> = answers.iter().map(|a| a.header.frame_id).collect();
     assert_eq!(
         ids,
@@ -427,17 +439,10 @@ fn candidates_through_a_stopped_vehicle_or_off_the_road_are_refused_with_their_r
     let launcher_process = LauncherProcess::start(&config, &["--external-feed"]);
     let mut answers: Vec<SafeTrajectory> = Vec::new();
     {
-        let ipc = Ipc::open(&config.settings, "feed").expect("feed node");
-        let frames = ipc
-            .publisher::<PerceptionFrame>(&names.perception_frame)
-            .expect("frames");
-        let plans = ipc
-            .subscriber::<SafeTrajectory>(&names.safe_trajectory)
-            .expect("plans");
+        let (ipc, frames, plans) = feed_ports(&config, names);
         let rogue = ipc
             .publisher::<PlanCandidates>(&names.plan_candidates)
             .expect("a second publisher of candidates");
-        wait_for_chain(&ipc, names, &plans);
         // 1: a vehicle standing where the modes are at 2.5 s; 2: modes bending off the road
         // (a 15 m circle at the ego's speed, about 6 m/s: 2.4 m/s^2 sideways, a quarter turn in
         // 4 s); 3: the next frame, straight modes, nothing in the way
@@ -479,10 +484,7 @@ fn candidates_through_a_stopped_vehicle_or_off_the_road_are_refused_with_their_r
             wait_for_answers(&plans, &mut answers, id as usize);
         }
     }
-    launcher_process.signal(libc::SIGTERM);
-    let (status, output) = launcher_process.wait(Duration::from_secs(60));
-    assert!(status.success(), "launcher:\n{output}");
-    assert_domain_clean(&config.settings);
+    stop_external_feed(launcher_process, &config);
     let ids: Vec<u64> = answers.iter().map(|a| a.header.frame_id).collect();
     assert_eq!(ids, vec![1, 2, 3], "each frame answered once, in order");
     let (through, off, clean) = (&answers[0], &answers[1], &answers[2]);

@@ -380,26 +380,21 @@ impl Ipc {
     /// Each stage creates its subscriber before its publisher, so a stage's output publisher
     /// says that its input subscriber is attached too, whoever else subscribes to the input.
     pub fn publisher_count<T: Debug + ZeroCopySend>(&self, name: &str) -> usize {
-        let Ok(service_name) = Self::service_name(name) else {
-            return 0;
-        };
-        match self
-            .node
-            .service_builder(&service_name)
-            .publish_subscribe::<T>()
-            .open()
-        {
-            Ok(service) => service.dynamic_config().number_of_publishers(),
-            Err(_) => 0,
-        }
+        self.port_counts::<T>(name).0
     }
 
     /// Subscribers connected to the publish-subscribe service `name` of payload `T` (opened,
     /// not created: 0 when nobody has opened it yet). The feed uses it at start-up to wait
     /// until every stage has attached before the first frame goes out.
     pub fn subscriber_count<T: Debug + ZeroCopySend>(&self, name: &str) -> usize {
+        self.port_counts::<T>(name).1
+    }
+
+    /// (publishers, subscribers) of pub-sub service `name`, opened, not created: (0, 0) when
+    /// nobody has opened it yet.
+    fn port_counts<T: Debug + ZeroCopySend>(&self, name: &str) -> (usize, usize) {
         let Ok(service_name) = Self::service_name(name) else {
-            return 0;
+            return (0, 0);
         };
         match self
             .node
@@ -407,8 +402,11 @@ impl Ipc {
             .publish_subscribe::<T>()
             .open()
         {
-            Ok(service) => service.dynamic_config().number_of_subscribers(),
-            Err(_) => 0,
+            Ok(service) => {
+                let c = service.dynamic_config();
+                (c.number_of_publishers(), c.number_of_subscribers())
+            }
+            Err(_) => (0, 0),
         }
     }
 

@@ -297,25 +297,16 @@ impl Fuzzer {
                     return Outcome::Broken(format!(
                         "the safety stage published an invalid plan (status {}, reasons {:?}): {e}",
                         o.status,
-                        ipc_types::reason::NAMES
-                            .iter()
-                            .filter(|(b, _)| o.reasons & b != 0)
-                            .map(|(_, n)| *n)
-                            .collect::<Vec<_>>()
+                        ipc_link::reason_names(o.reasons)
                     ));
                 }
                 if o.status == ipc_types::plan_status::CANDIDATE {
                     Outcome::Accepted
                 } else {
-                    let names: Vec<&str> = ipc_types::reason::NAMES
-                        .iter()
-                        .filter(|(b, _)| o.reasons & b != 0)
-                        .map(|(_, n)| *n)
-                        .collect();
                     Outcome::Refused(format!(
                         "{} {}",
                         ipc_types::plan_status::name(o.status),
-                        names.join("+")
+                        ipc_link::reason_names(o.reasons).join("+")
                     ))
                 }
             }

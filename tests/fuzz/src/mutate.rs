@@ -307,16 +307,6 @@ struct Leaf {
     count: usize,
 }
 
-fn prim_size(ty: &str) -> Option<usize> {
-    Some(match ty {
-        "u8" | "i8" => 1,
-        "u16" | "i16" => 2,
-        "u32" | "i32" | "f32" => 4,
-        "u64" | "i64" | "f64" => 8,
-        _ => return None,
-    })
-}
-
 /// Picks a leaf of struct `name` the way a field would be hit: a top-level field uniformly,
 /// then one element of an array of structs, down to a primitive.
 fn pick_leaf(layouts: &HashMap<String, StructLayout>, name: &str, rng: &mut Rng) -> Option<Leaf> {
@@ -325,7 +315,7 @@ fn pick_leaf(layouts: &HashMap<String, StructLayout>, name: &str, rng: &mut Rng)
     loop {
         let f = &s.fields[rng.below(s.fields.len())];
         let count: usize = f.shape.iter().product();
-        if prim_size(&f.ty).is_some() {
+        if ipc_types::primitive_size(&f.ty).is_some() {
             return Some(Leaf {
                 offset: base + f.offset,
                 ty: f.ty.clone(),
@@ -372,7 +362,7 @@ pub fn message<T: ipc_types::Zeroable>(
         let Some(leaf) = pick_leaf(layouts, name, rng) else {
             return;
         };
-        let size = prim_size(&leaf.ty).unwrap_or(1);
+        let size = ipc_types::primitive_size(&leaf.ty).unwrap_or(1);
         let elem = rng.below(leaf.count.max(1));
         let at = leaf.offset + elem * size;
         let random = rng.next_u64();
