@@ -475,11 +475,10 @@ fn candidates_through_a_stopped_vehicle_or_off_the_road_are_refused_with_their_r
                 header = Some(frame.header);
             });
             let (header, ego) = (header.expect("header"), ego.expect("ego"));
-            // a moment for the safety stage to take the frame: candidates that overtake their
-            // frame between the stage's two drains are answered without the frame, so without
-            // the map and agent checks (a race this test found; open in issue 13). 3 ms is well
-            // inside the model's own time (tensorizer + ONNX Runtime, > 10 ms here)
-            std::thread::sleep(Duration::from_millis(3));
+            // sent at once, long before the model's own (tensorizer + ONNX Runtime, > 10 ms
+            // here): the candidates overtake their frame in the safety stage, which must take
+            // the frame from its queue first and check them against its map and agents (this
+            // test found that race: they were checked without the frame)
             rogue_candidates(&rogue, &header, &ego, accel, curvature);
             wait_for_answers(&plans, &mut answers, id as usize);
         }
