@@ -8,10 +8,10 @@ bash scripts/setup.sh
 source scripts/env.sh
 echo "== cargo fmt --check"
 cargo fmt --all -- --check
-# clippy with warnings as errors on the crates that are clean (issue 16); the others join as
-# they are cleaned
-echo "== cargo clippy (kinematics, dataset, tensorizer, safety)"
-cargo clippy --release -p kinematics -p dataset -p tensorizer -p safety --all-targets -- -D warnings
+echo "== cargo clippy (workspace, warnings are errors)"
+cargo clippy --release --workspace --all-targets -- -D warnings
+echo "== unused dependencies"
+python3 scripts/unused-deps.py
 echo "== cargo test (workspace)"
 cargo test --workspace --release --no-fail-fast
 echo "== pytest (models)"

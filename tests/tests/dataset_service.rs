@@ -60,8 +60,13 @@ fn published_feature_tensors_equal_the_dataset_samples_bit_for_bit() {
         force_split: Some(Split::Test),
         ..DatasetConfig::default()
     };
-    let manifest =
-        build_dataset(&[scenario_path.clone()], &out, &config, |_, _| {}).expect("dataset builds");
+    let manifest = build_dataset(
+        std::slice::from_ref(&scenario_path),
+        &out,
+        &config,
+        |_, _| {},
+    )
+    .expect("dataset builds");
     let test = &manifest.splits[&Split::Test];
     assert!(test.samples >= 5, "{} samples", test.samples);
 

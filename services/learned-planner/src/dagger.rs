@@ -42,7 +42,7 @@ impl<'p> Recorder<'p> {
     fn record(&mut self, input: &PlannerInput<'_>) {
         let world = input.world;
         // a full 8 s label and the same history window the network sees
-        if input.step % self.every != 0 || input.step + T_F >= world.num_steps {
+        if !input.step.is_multiple_of(self.every) || input.step + T_F >= world.num_steps {
             return;
         }
         let label = match self.expert.plan(input) {

@@ -428,7 +428,7 @@ mod tests {
         let (mut s, mut kept, mut link) = (supervisor(), Kept::default(), Link::of(&[1, 2]));
         let mut book = FrameBook::new(4, 8, 0);
         book.on_candidates(&candidates(2), 0, &mut link.source(), &mut s, &mut kept)
-            .unwrap();
+            .expect("answered");
         assert_eq!(book.counters().frames_taken_for_candidates, 1);
         assert_eq!(book.answered(), 2);
         // frame 1 answered first, without candidates; frame 2 with its candidates, checked
@@ -447,9 +447,13 @@ mod tests {
         // every slot held: the frames before the candidates' are answered to make room
         let (mut s, mut kept, mut link) = (supervisor(), Kept::default(), Link::of(&[1, 2, 3]));
         let mut book = FrameBook::new(2, 8, 0);
-        assert!(!book.take_frames(&mut link.source(), &mut kept).unwrap());
+        assert!(
+            !book
+                .take_frames(&mut link.source(), &mut kept)
+                .expect("answered")
+        );
         book.on_candidates(&candidates(3), 0, &mut link.source(), &mut s, &mut kept)
-            .unwrap();
+            .expect("answered");
         let ids: Vec<u64> = kept.sent.iter().map(|a| a.0).collect();
         assert_eq!(ids, [1, 2, 3]);
         assert_eq!(kept.sent[2].1, plan_status::CANDIDATE);
@@ -461,7 +465,7 @@ mod tests {
         let (mut s, mut kept, mut link) = (supervisor(), Kept::default(), Link::of(&[]));
         let mut book = FrameBook::new(4, 8, 4);
         book.on_candidates(&candidates(5), 0, &mut link.source(), &mut s, &mut kept)
-            .unwrap();
+            .expect("answered");
         assert_eq!(kept.sent.len(), 1);
         let (id, status, reasons, _) = kept.sent[0];
         assert_eq!(id, 5);
@@ -479,7 +483,7 @@ mod tests {
         let mut link = Link(VecDeque::from([bad]));
         let mut book = FrameBook::new(4, 8, 0);
         book.on_candidates(&candidates(1), 0, &mut link.source(), &mut s, &mut kept)
-            .unwrap();
+            .expect("answered");
         assert_eq!(kept.sent.len(), 1);
         assert_ne!(kept.sent[0].1, plan_status::CANDIDATE);
         assert_ne!(kept.sent[0].2 & reason::INVALID_MESSAGE, 0);
@@ -491,29 +495,31 @@ mod tests {
         let (mut s, mut kept, mut link) = (supervisor(), Kept::default(), Link::of(&[1]));
         let mut book = FrameBook::new(4, 8, 0);
         book.on_candidates(&candidates(1000), 0, &mut link.source(), &mut s, &mut kept)
-            .unwrap();
+            .expect("answered");
         assert_eq!(kept.rejected.len(), 1, "{:?}", kept.rejected);
         // refused before anything else: frame 1 is still queued, unanswered
         assert_eq!(book.answered(), 0);
         assert!(kept.sent.is_empty());
         assert_eq!(link.0.len(), 1);
         book.on_candidates(&candidates(1), 0, &mut link.source(), &mut s, &mut kept)
-            .unwrap();
+            .expect("answered");
         assert_eq!(book.answered(), 1);
-        assert_eq!(kept.sent.last().unwrap().1, plan_status::CANDIDATE);
+        assert_eq!(kept.sent.last().expect("sent").1, plan_status::CANDIDATE);
     }
 
     #[test]
     fn late_candidates_are_recorded_not_published() {
         let (mut s, mut kept, mut link) = (supervisor(), Kept::default(), Link::of(&[1]));
         let mut book = FrameBook::new(4, 8, 0);
-        book.take_frames(&mut link.source(), &mut kept).unwrap();
+        book.take_frames(&mut link.source(), &mut kept)
+            .expect("answered");
         assert_eq!(book.next_deadline_ns(), Some(DEADLINE_NS + 1));
-        book.answer_due(DEADLINE_NS + 1, &mut s, &mut kept).unwrap();
+        book.answer_due(DEADLINE_NS + 1, &mut s, &mut kept)
+            .expect("answered");
         assert_eq!(kept.sent.len(), 1);
         assert_ne!(kept.sent[0].2 & reason::DEADLINE_MISSED, 0);
         book.on_candidates(&candidates(1), 0, &mut link.source(), &mut s, &mut kept)
-            .unwrap();
+            .expect("answered");
         assert_eq!(kept.sent.len(), 1);
         assert_eq!(kept.late, [1]);
         assert_eq!(book.counters().deadline_answers, 1);
@@ -524,8 +530,10 @@ mod tests {
     fn frames_not_yet_due_wait_and_a_restarted_book_skips_answered_frames() {
         let (mut s, mut kept, mut link) = (supervisor(), Kept::default(), Link::of(&[3, 4, 5]));
         let mut book = FrameBook::new(4, 8, 4);
-        book.take_frames(&mut link.source(), &mut kept).unwrap();
-        book.answer_due(DEADLINE_NS, &mut s, &mut kept).unwrap();
+        book.take_frames(&mut link.source(), &mut kept)
+            .expect("answered");
+        book.answer_due(DEADLINE_NS, &mut s, &mut kept)
+            .expect("answered");
         assert!(kept.sent.is_empty());
         assert_eq!(book.next_deadline_ns(), Some(DEADLINE_NS + 5));
         assert_eq!(book.counters().received, 3);

@@ -53,7 +53,7 @@ fn side_by_side_lanes_meet_halfway_and_kerb_sides_get_the_default() {
         DEFAULT_HALF_LANE_WIDTH_M,
         "c right (d is 12 m away)",
     );
-    assert!(12.0 > SHARED_BOUNDARY_MAX_SPACING_M);
+    const { assert!(12.0 > SHARED_BOUNDARY_MAX_SPACING_M) };
     let (dl, dr) = graph.boundaries(3);
     assert_all_near(&offsets(&dl, 20.4), DEFAULT_HALF_LANE_WIDTH_M, "d left");
     assert_all_near(&offsets(&dr, 20.4), -DEFAULT_HALF_LANE_WIDTH_M, "d right");
@@ -84,6 +84,6 @@ fn close_lanes_other_kinds_crossing_and_drawn_boundaries_are_left_alone() {
         "a right (halfway to the drawn lane)",
     );
     let (dl, dr) = graph.boundaries(4);
-    assert_eq!(dl, lanes[4].left_boundary.clone().unwrap());
-    assert_eq!(dr, lanes[4].right_boundary.clone().unwrap());
+    assert_eq!(Some(dl), lanes[4].left_boundary.clone());
+    assert_eq!(Some(dr), lanes[4].right_boundary.clone());
 }

@@ -40,20 +40,10 @@ fn check_flags(lanes: &[Lane]) -> usize {
     let graph = LaneGraph::from_lanes(lanes);
     let index = LaneIndex::new(lanes);
     let mut yes = 0;
-    for i in 0..lanes.len() {
+    for (i, lane) in lanes.iter().enumerate() {
         let expected = graph.derive_intersection_brute_force(i);
-        assert_eq!(
-            graph.is_intersection(i),
-            expected,
-            "lane {} ({i})",
-            lanes[i].id
-        );
-        assert_eq!(
-            index.is_intersection(i),
-            expected,
-            "lane {} ({i})",
-            lanes[i].id
-        );
+        assert_eq!(graph.is_intersection(i), expected, "lane {} ({i})", lane.id);
+        assert_eq!(index.is_intersection(i), expected, "lane {} ({i})", lane.id);
         yes += usize::from(expected);
     }
     yes
@@ -157,12 +147,12 @@ fn random_lanes(n: usize, seed: u64) -> Vec<Lane> {
             }
         })
         .collect();
-    for i in 0..n {
+    for (i, lane) in lanes.iter_mut().enumerate() {
         let j = (rng.next() * n as f64) as usize % n;
         match i % 5 {
-            0 => lanes[i].successors.push(format!("r{j}")),
-            1 => lanes[i].predecessors.push(format!("r{j}")),
-            2 => lanes[i].left_neighbors.push(format!("r{j}")),
+            0 => lane.successors.push(format!("r{j}")),
+            1 => lane.predecessors.push(format!("r{j}")),
+            2 => lane.left_neighbors.push(format!("r{j}")),
             _ => {}
         }
     }

@@ -70,8 +70,8 @@ fn main() -> anyhow::Result<()> {
                 .ok_or_else(|| anyhow::anyhow!("--budget {part:?}: expected name=N"))?;
             let t = Target::from_name(name.trim())
                 .ok_or_else(|| anyhow::anyhow!("--budget: unknown target {name:?}"))?;
-            if budget.contains_key(&t) {
-                budget.insert(t, n.trim().parse()?);
+            if let Some(slot) = budget.get_mut(&t) {
+                *slot = n.trim().parse()?;
             }
         }
     }
