@@ -69,12 +69,30 @@ fn a_bad_config_is_refused_naming_the_key() {
             text.replace("provider = \"cpu\"", "provider = \"tpu\""),
             "inference.provider",
         ),
+        // the typed subtables of [safety]: a limit out of range, a misspelt field, a bad
+        // post-processor name; refused by the launcher before any stage starts
+        (
+            text.replace("[safety]", "[safety]\nlimits = { max_speed_mps = 300 }"),
+            "safety.limits: max_speed_mps must be in (0, 70] m/s",
+        ),
+        (
+            text.replace("[safety]", "[safety.stop]\ndecel_mps = 2"),
+            "safety.stop: unknown field `decel_mps`",
+        ),
+        (
+            text.replace("[safety]", "[safety]\npost_processor = \"fancy\""),
+            "unknown post-processor",
+        ),
     ] {
         std::fs::write(&config.path, &broken).expect("write config");
         let (status, output) =
             LauncherProcess::start(&config, &["--external-feed"]).wait(Duration::from_secs(60));
         assert!(!status.success(), "bad config must fail");
         assert!(output.contains(key), "the error names `{key}`:\n{output}");
+        assert!(
+            !output.contains("stage ") && !output.contains("Stack backtrace"),
+            "refused before any stage starts, in one line:\n{output}"
+        );
     }
     assert!(shm_leftovers(&prefix).is_empty());
 }

@@ -85,7 +85,19 @@ enum Command {
     Report { run_file: PathBuf },
 }
 
-fn main() -> anyhow::Result<()> {
+/// Errors end the launcher with one line (the error and its causes), exit status 1: no stack
+/// backtrace for a user's mistake, even where RUST_BACKTRACE is set.
+fn main() -> std::process::ExitCode {
+    match run() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run() -> anyhow::Result<()> {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,ort=warn"));
     tracing_subscriber::fmt()

@@ -154,6 +154,10 @@ pub fn launch(bins: &StageBinaries, options: &LaunchOptions) -> anyhow::Result<L
     let config_path = std::path::absolute(&options.config)
         .with_context(|| format!("config {}", options.config.display()))?;
     let config = PlannerConfig::load(&config_path)?;
+    // [safety] is checked here, before any stage starts: a bad limit is one line naming the key,
+    // not a safety stage that dies at start and is restarted until its budget is spent
+    safety::Supervisor::new(safety::safety_config_from_section(&config.safety)?)
+        .with_context(|| format!("{}: [safety]", config_path.display()))?;
     let ipc = config.ipc_for(options.prefix.as_deref());
     let run_file = match &options.run_file {
         Some(p) => p.clone(),

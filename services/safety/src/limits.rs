@@ -11,7 +11,8 @@ use crate::transform::wrap_angle;
 use ipc_types::{DT_S, T_F};
 
 /// The limits a candidate must stay within. Defaults are documented per field.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct KinematicLimits {
     /// 40 m/s (144 km/h): above any road's limit here.
     pub max_speed_mps: f64,
@@ -57,6 +58,111 @@ impl Default for KinematicLimits {
             max_steering_rate_radps: 2.0,
             wheel_base_m: 3.089,
         }
+    }
+}
+
+impl KinematicLimits {
+    /// Checks every limit lies in a range a car can mean (`[safety.limits]` of planner.toml).
+    pub fn validate(&self) -> Result<(), &'static str> {
+        // (value, low, high, low included, the message)
+        let ranges: [(f64, f64, f64, bool, &'static str); 12] = [
+            (
+                self.max_speed_mps,
+                0.0,
+                70.0,
+                false,
+                "max_speed_mps must be in (0, 70] m/s",
+            ),
+            (
+                self.min_speed_mps,
+                -5.0,
+                0.0,
+                true,
+                "min_speed_mps must be in [-5, 0] m/s",
+            ),
+            (
+                self.max_lon_accel_mps2,
+                0.0,
+                10.0,
+                false,
+                "max_lon_accel_mps2 must be in (0, 10] m/s^2",
+            ),
+            (
+                -self.min_lon_accel_mps2,
+                0.0,
+                15.0,
+                false,
+                "min_lon_accel_mps2 must be in [-15, 0) m/s^2",
+            ),
+            (
+                self.max_lat_accel_mps2,
+                0.0,
+                15.0,
+                false,
+                "max_lat_accel_mps2 must be in (0, 15] m/s^2",
+            ),
+            (
+                self.max_yaw_rate_radps,
+                0.0,
+                5.0,
+                false,
+                "max_yaw_rate_radps must be in (0, 5] rad/s",
+            ),
+            (
+                self.max_curvature_1pm,
+                0.0,
+                2.0,
+                false,
+                "max_curvature_1pm must be in (0, 2] 1/m",
+            ),
+            (
+                self.max_jerk_mps3,
+                0.0,
+                100.0,
+                false,
+                "max_jerk_mps3 must be in (0, 100] m/s^3",
+            ),
+            (
+                self.max_speed_mismatch_mps,
+                0.0,
+                20.0,
+                false,
+                "max_speed_mismatch_mps must be in (0, 20] m/s",
+            ),
+            (
+                self.min_step_for_curvature_m,
+                0.0,
+                5.0,
+                true,
+                "min_step_for_curvature_m must be in [0, 5] m",
+            ),
+            (
+                self.max_steering_rate_radps,
+                0.0,
+                10.0,
+                false,
+                "max_steering_rate_radps must be in (0, 10] rad/s",
+            ),
+            (
+                self.wheel_base_m,
+                0.0,
+                10.0,
+                false,
+                "wheel_base_m must be in (0, 10] m",
+            ),
+        ];
+        for (value, low, high, low_included, problem) in ranges {
+            let above = if low_included {
+                value >= low
+            } else {
+                value > low
+            };
+            // NaN fails both comparisons
+            if !(above && value <= high) {
+                return Err(problem);
+            }
+        }
+        Ok(())
     }
 }
 

@@ -40,7 +40,8 @@ use kinematics::{
 };
 
 /// Tuning of the scoring post-processor.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct ScoringConfig {
     /// Candidates simulated, most probable first (default all K_A = 24: the network's low-
     /// probability modes are often the ones that stay on the road; at most K_A count).
@@ -77,6 +78,35 @@ impl Default for ScoringConfig {
             max_overspeed_mps: 2.23,
             keep_most_probable_when_safe: true,
         }
+    }
+}
+
+impl ScoringConfig {
+    /// Checks the tuning is usable (`[safety.scoring]` of planner.toml).
+    pub fn validate(&self) -> Result<(), &'static str> {
+        if !(1..=K_A).contains(&self.top_k) {
+            return Err("scoring top_k must be in [1, 24] (the contract's K_A)");
+        }
+        if !(1..=ipc_types::T_F).contains(&self.horizon_steps) {
+            return Err("scoring horizon_steps must be in [1, 80] steps of 0.1 s");
+        }
+        if !(0.0..=1.0).contains(&self.probability_weight) {
+            return Err("scoring probability_weight must be in [0, 1]");
+        }
+        let positive = |v: f64, hi: f64| v > 0.0 && v <= hi;
+        if !positive(self.emergency_horizon_s, 8.0) {
+            return Err("scoring emergency_horizon_s must be in (0, 8] s");
+        }
+        if !positive(self.emergency_decel_mps2, 10.0) {
+            return Err("scoring emergency_decel_mps2 must be in (0, 10] m/s^2");
+        }
+        if !positive(self.ttc_bound_s, 5.0) {
+            return Err("scoring ttc_bound_s must be in (0, 5] s");
+        }
+        if !positive(self.max_overspeed_mps, 20.0) {
+            return Err("scoring max_overspeed_mps must be in (0, 20] m/s");
+        }
+        Ok(())
     }
 }
 

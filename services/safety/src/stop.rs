@@ -10,7 +10,8 @@ pub const NUPLAN_MAX_DECEL_MPS2: f64 = 4.05;
 pub const NUPLAN_MAX_JERK_MPS3: f64 = 4.13;
 
 /// How hard the comfortable stop brakes.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct StopProfile {
     /// Steady deceleration, m/s^2 (default 3.0: firm, well inside nuPlan's 4.05).
     pub decel_mps2: f64,

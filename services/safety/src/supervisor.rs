@@ -118,7 +118,28 @@ impl Supervisor {
         config: SafetyConfig,
         post: Box<dyn PostProcessor>,
     ) -> Result<Supervisor, SafetyError> {
+        Self::check_config(&config)?;
+        Ok(Supervisor {
+            config,
+            post,
+            last_safe: None,
+            last_published: None,
+            answered_frame_id: None,
+        })
+    }
+
+    /// Checks every value of `config` lies in its range (the stop profile, the kinematic limits,
+    /// the checks, the scoring tuning, the supervisor's own horizons).
+    pub fn check_config(config: &SafetyConfig) -> Result<(), SafetyError> {
         config.stop.validate().map_err(SafetyError::InvalidConfig)?;
+        config
+            .limits
+            .validate()
+            .map_err(SafetyError::InvalidConfig)?;
+        config
+            .scoring
+            .validate()
+            .map_err(SafetyError::InvalidConfig)?;
         config
             .checks
             .validate()
@@ -128,13 +149,12 @@ impl Supervisor {
                 "min_horizon_s must be in (0, 8] s",
             ));
         }
-        Ok(Supervisor {
-            config,
-            post,
-            last_safe: None,
-            last_published: None,
-            answered_frame_id: None,
-        })
+        if !(config.max_plan_deviation_m >= 0.0 && config.max_plan_deviation_m <= 50.0) {
+            return Err(SafetyError::InvalidConfig(
+                "max_plan_deviation_m must be in [0, 50] m",
+            ));
+        }
+        Ok(())
     }
 
     /// The post-processor's name.
