@@ -8,7 +8,8 @@
 //!   forward-simulates a [`Trajectory`] (rear-axle states in the map frame at 0.1 s, the
 //!   current state not included);
 //! - plane geometry: [`wrap_angle`], [`Pose2`], [`OrientedBox`] (collision tests through
-//!   parry2d's cuboids), [`Polyline`] with arc length and windowed projection, polygons.
+//!   parry2d's cuboids), [`Polyline`] with arc length and windowed projection, polygons;
+//! - [`nuplan`]: nuPlan's comfort bounds and metric thresholds, the one copy of them.
 //!
 //! ```
 //! use kinematics::{Controller, EgoState, Pose2, Trajectory, TrajectoryPoint};
@@ -25,6 +26,7 @@
 //! ```
 
 mod geometry;
+pub mod nuplan;
 mod tracker;
 mod vehicle;
 

@@ -23,7 +23,7 @@ pub struct VehicleParams {
 
 impl VehicleParams {
     /// nuPlan's `get_pacifica_parameters()` with the motion model's defaults.
-    pub fn pacifica() -> Self {
+    pub const fn pacifica() -> Self {
         Self {
             width_m: 2.297,
             front_length_m: 4.049,

@@ -56,7 +56,7 @@ impl Default for KinematicLimits {
             max_speed_mismatch_mps: 3.0,
             min_step_for_curvature_m: 0.2,
             max_steering_rate_radps: 2.0,
-            wheel_base_m: 3.089,
+            wheel_base_m: kinematics::VehicleParams::pacifica().wheel_base_m,
         }
     }
 }

@@ -74,8 +74,8 @@ impl Default for ScoringConfig {
             probability_weight: 0.2,
             emergency_horizon_s: 1.0,
             emergency_decel_mps2: 7.0,
-            ttc_bound_s: 0.95,
-            max_overspeed_mps: 2.23,
+            ttc_bound_s: kinematics::nuplan::TTC_LEAST_MIN_S,
+            max_overspeed_mps: kinematics::nuplan::MAX_OVERSPEED_MPS,
             keep_most_probable_when_safe: true,
         }
     }
@@ -111,12 +111,11 @@ impl ScoringConfig {
 }
 
 // nuPlan's comfort thresholds (ego_is_comfortable).
-const MAX_LON_ACCEL: f64 = 2.40;
-const MIN_LON_ACCEL: f64 = -4.05;
-const MAX_LAT_ACCEL: f64 = 4.89;
-const MAX_YAW_RATE: f64 = 0.95;
-const MAX_YAW_ACCEL: f64 = 1.93;
-const MAX_LON_JERK: f64 = 4.13;
+use kinematics::nuplan::{
+    MAX_ABS_LAT_ACCEL_MPS2 as MAX_LAT_ACCEL, MAX_ABS_LON_JERK_MPS3 as MAX_LON_JERK,
+    MAX_ABS_YAW_ACCEL_RADPS2 as MAX_YAW_ACCEL, MAX_ABS_YAW_RATE_RADPS as MAX_YAW_RATE,
+    MAX_LON_ACCEL_MPS2 as MAX_LON_ACCEL, MIN_LON_ACCEL_MPS2 as MIN_LON_ACCEL,
+};
 /// How far from the route's nearest lane centreline a rollout's step still counts as progress
 /// along the route (about a lane and a half: a plan in the lane beside the route progresses).
 const ROUTE_PROGRESS_RADIUS_M: f64 = 6.0;

@@ -6,8 +6,8 @@ use ipc_types::{DT_S, T_F};
 
 /// nuPlan's comfort bounds the stop must respect: longitudinal deceleration 4.05 m/s^2 and
 /// longitudinal jerk 4.13 m/s^3.
-pub const NUPLAN_MAX_DECEL_MPS2: f64 = 4.05;
-pub const NUPLAN_MAX_JERK_MPS3: f64 = 4.13;
+pub const NUPLAN_MAX_DECEL_MPS2: f64 = -kinematics::nuplan::MIN_LON_ACCEL_MPS2;
+pub const NUPLAN_MAX_JERK_MPS3: f64 = kinematics::nuplan::MAX_ABS_LON_JERK_MPS3;
 
 /// How hard the comfortable stop brakes.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]

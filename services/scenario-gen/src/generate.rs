@@ -37,12 +37,13 @@ pub struct Comfort {
 /// nuPlan's comfort bounds (longitudinal acceleration -4.05..2.40, |lateral| 4.89,
 /// |longitudinal jerk| 4.13, |yaw rate| 0.95, |yaw acceleration| 1.93).
 pub fn within_nuplan_comfort(c: &Comfort) -> bool {
-    c.min_lon_accel_mps2 >= -4.05
-        && c.max_lon_accel_mps2 <= 2.40
-        && c.max_abs_lat_accel_mps2 <= 4.89
-        && c.max_abs_lon_jerk_mps3 <= 4.13
-        && c.max_abs_yaw_rate_radps <= 0.95
-        && c.max_abs_yaw_accel_radps2 <= 1.93
+    use kinematics::nuplan;
+    c.min_lon_accel_mps2 >= nuplan::MIN_LON_ACCEL_MPS2
+        && c.max_lon_accel_mps2 <= nuplan::MAX_LON_ACCEL_MPS2
+        && c.max_abs_lat_accel_mps2 <= nuplan::MAX_ABS_LAT_ACCEL_MPS2
+        && c.max_abs_lon_jerk_mps3 <= nuplan::MAX_ABS_LON_JERK_MPS3
+        && c.max_abs_yaw_rate_radps <= nuplan::MAX_ABS_YAW_RATE_RADPS
+        && c.max_abs_yaw_accel_radps2 <= nuplan::MAX_ABS_YAW_ACCEL_RADPS2
 }
 
 /// Comfort of an agent's logged track (valid steps only, central differences).

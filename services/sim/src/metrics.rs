@@ -7,7 +7,7 @@
 
 use crate::world::{TrackedObject, World};
 use kinematics::{EgoState, VehicleParams};
-use kinematics::{Pose2, wrap_angle};
+use kinematics::{Pose2, nuplan, wrap_angle};
 use scenario::AgentType;
 use serde::{Deserialize, Serialize};
 use std::collections::HashSet;
@@ -68,17 +68,17 @@ impl Default for MetricConfig {
             driving_direction_horizon_s: 1.0,
             making_progress_min_ratio: 0.2,
             progress_score_threshold_m: 2.0,
-            ttc_least_min_s: 0.95,
+            ttc_least_min_s: nuplan::TTC_LEAST_MIN_S,
             ttc_time_step_s: 0.1,
             ttc_horizon_s: 3.0,
-            max_overspeed_mps: 2.23,
-            min_lon_accel_mps2: -4.05,
-            max_lon_accel_mps2: 2.40,
-            max_abs_lat_accel_mps2: 4.89,
-            max_abs_jerk_mps3: 8.37,
-            max_abs_lon_jerk_mps3: 4.13,
-            max_abs_yaw_rate_radps: 0.95,
-            max_abs_yaw_accel_radps2: 1.93,
+            max_overspeed_mps: nuplan::MAX_OVERSPEED_MPS,
+            min_lon_accel_mps2: nuplan::MIN_LON_ACCEL_MPS2,
+            max_lon_accel_mps2: nuplan::MAX_LON_ACCEL_MPS2,
+            max_abs_lat_accel_mps2: nuplan::MAX_ABS_LAT_ACCEL_MPS2,
+            max_abs_jerk_mps3: nuplan::MAX_ABS_JERK_MPS3,
+            max_abs_lon_jerk_mps3: nuplan::MAX_ABS_LON_JERK_MPS3,
+            max_abs_yaw_rate_radps: nuplan::MAX_ABS_YAW_RATE_RADPS,
+            max_abs_yaw_accel_radps2: nuplan::MAX_ABS_YAW_ACCEL_RADPS2,
             weight_progress: 5.0,
             weight_ttc: 5.0,
             weight_speed_limit: 4.0,
