@@ -14,6 +14,11 @@ echo "== unused dependencies"
 python3 scripts/unused-deps.py
 echo "== cargo test (workspace)"
 cargo test --workspace --release --no-fail-fast
+# the transport benchmark's smoke: every case of scripts/bench-transport.sh at one rate, a few
+# messages each; fails on a lost, reordered or changed message (timings are not asserted)
+echo "== transport benchmark smoke"
+cargo build --release -p ipc-link --example transport_bench
+"${CARGO_TARGET_DIR:-target}/release/examples/transport_bench" --seconds 0.2 --rates 100 --max-messages 20
 echo "== pytest (models)"
 python -m pytest -q models/tests
 # the soak's smoke: the four processes at 100 Hz on a looping replay for 2 minutes; fails on a

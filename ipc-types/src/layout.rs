@@ -188,9 +188,81 @@ pub fn primitive_size(ty: &str) -> Option<usize> {
     })
 }
 
+/// A run of `count` primitives of type `ty` at byte `offset` of a message.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct PrimitiveRun {
+    pub offset: usize,
+    pub ty: String,
+    pub count: usize,
+}
+
+/// The message `name` of the layout table flattened into runs of primitives, in byte order,
+/// nested structs and arrays of them expanded (adjacent runs of one type merged): what a
+/// field-by-field serialiser walks. `None` for a name the table does not have.
+pub fn primitive_runs(name: &str) -> Option<Vec<PrimitiveRun>> {
+    let table = layouts();
+    let mut runs: Vec<PrimitiveRun> = Vec::new();
+    fn walk(
+        table: &[StructLayout],
+        name: &str,
+        base: usize,
+        runs: &mut Vec<PrimitiveRun>,
+    ) -> Option<()> {
+        let s = table.iter().find(|s| s.name == name)?;
+        for f in &s.fields {
+            let n: usize = f.shape.iter().product();
+            if let Some(size) = primitive_size(&f.ty) {
+                let offset = base + f.offset;
+                match runs.last_mut() {
+                    Some(last) if last.ty == f.ty && last.offset + last.count * size == offset => {
+                        last.count += n;
+                    }
+                    _ => runs.push(PrimitiveRun {
+                        offset,
+                        ty: f.ty.clone(),
+                        count: n,
+                    }),
+                }
+            } else {
+                let inner = table.iter().find(|s| s.name == f.ty)?;
+                for i in 0..n {
+                    walk(table, &f.ty, base + f.offset + i * inner.size, runs)?;
+                }
+            }
+        }
+        Some(())
+    }
+    walk(&table, name, 0, &mut runs)?;
+    Some(runs)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn primitive_runs_cover_every_byte_of_every_message_once() {
+        // no implicit padding inside a message: the runs tile it, up to the trailing bytes that
+        // round its size to its alignment (FeatureTensors has 4)
+        for (name, _) in MESSAGE_TYPE_NAMES {
+            let (size, align) = layouts()
+                .iter()
+                .find(|s| s.name == name)
+                .map(|s| (s.size, s.align))
+                .expect("in the table");
+            let runs = primitive_runs(name).expect("flattens");
+            let mut at = 0;
+            for r in &runs {
+                assert_eq!(r.offset, at, "{name}: gap or overlap at {at}");
+                at += r.count * primitive_size(&r.ty).expect("primitive");
+            }
+            assert!(
+                at <= size && size - at < align,
+                "{name}: {at} of {size} bytes"
+            );
+        }
+        assert!(primitive_runs("NoSuchMessage").is_none());
+    }
 
     #[test]
     fn type_names_are_the_derived_ones() {

@@ -26,7 +26,10 @@ pub use contract::{
 };
 pub use control::*;
 pub use inputs::*;
-pub use layout::{FieldLayout, MESSAGE_TYPE_NAMES, StructLayout, layouts, primitive_size};
+pub use layout::{
+    FieldLayout, MESSAGE_TYPE_NAMES, PrimitiveRun, StructLayout, layouts, primitive_runs,
+    primitive_size,
+};
 pub use messages::*;
 pub use validate::*;
 
