@@ -19,19 +19,7 @@ pub fn repo_root() -> PathBuf {
         .unwrap_or_else(|| PathBuf::from(".."))
 }
 
-/// The real scenarios (`../shared/data/real/*.json`), read in place.
-pub fn real_scenarios() -> Vec<PathBuf> {
-    let dir = repo_root().join("../shared/data/real");
-    let mut v: Vec<PathBuf> = std::fs::read_dir(&dir)
-        .unwrap_or_else(|e| panic!("real scenarios in {}: {e}", dir.display()))
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.extension().is_some_and(|x| x == "json"))
-        .collect();
-    v.sort();
-    assert!(!v.is_empty(), "no scenario in {}", dir.display());
-    v
-}
+pub use test_support::real_scenarios;
 
 /// The real scenario whose file name contains `id` (e.g. `3bffdcff`).
 pub fn real_scenario(id: &str) -> PathBuf {

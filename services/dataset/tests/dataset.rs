@@ -6,12 +6,9 @@ use dataset::{DatasetConfig, Split, build_dataset, sample_tensor_specs};
 use ipc_types::prelude::*;
 use perception_adapter::{FrameBuilder, FrameBuilderConfig};
 use safetensors::SafeTensors;
-use std::path::PathBuf;
 use tensorizer::{Tensorizer, TensorizerConfig};
 
-fn real_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/real")
-}
+use test_support::real_scenario_dir as real_dir;
 
 fn le_f32(bytes: &[u8]) -> Vec<f32> {
     bytes

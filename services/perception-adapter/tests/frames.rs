@@ -6,7 +6,6 @@ use perception_adapter::{
     BuildError, EgoDynamics, EgoInput, FrameBuilder, FrameBuilderConfig, lane_id_of, track_id_of,
 };
 use scenario::{Agent, AgentType, Lane, LaneKind, Scenario};
-use std::path::PathBuf;
 
 const N: usize = 40;
 
@@ -302,19 +301,9 @@ fn ids() {
     assert_eq!(perception_adapter::agent_index_of(0), None);
 }
 
-fn real_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/real")
-}
-
 #[test]
 fn every_frame_of_every_real_scenario_validates() {
-    let mut paths: Vec<PathBuf> = std::fs::read_dir(real_dir())
-        .expect("the real scenarios are in ../shared/data/real")
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|x| x == "json"))
-        .collect();
-    paths.sort();
-    assert_eq!(paths.len(), 5, "five real recordings");
+    let paths = test_support::real_scenarios();
     let mut frame = PerceptionFrame::boxed_zeroed();
     for p in &paths {
         let s = Scenario::load(p).expect("loads");

@@ -9,19 +9,10 @@ use perception_adapter::{
     BuildError, EgoInput, FrameBuilder, FrameBuilderConfig, FrameStats, PreparedMap,
 };
 use scenario::{GridCity, LaneIndex, Scenario};
-use std::path::PathBuf;
 use std::sync::Arc;
 
 fn real_scenarios() -> Vec<Scenario> {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/real");
-    let mut paths: Vec<PathBuf> = std::fs::read_dir(&dir)
-        .unwrap_or_else(|e| panic!("{}: {e} (the real recordings belong there)", dir.display()))
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|e| e == "json"))
-        .collect();
-    paths.sort();
-    assert_eq!(paths.len(), 5, "five real recordings");
-    paths
+    test_support::real_scenarios()
         .iter()
         .map(|p| Scenario::load(p).unwrap_or_else(|e| panic!("{}: {e}", p.display())))
         .collect()

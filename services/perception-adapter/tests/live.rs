@@ -10,7 +10,7 @@ use perception_adapter::{
 };
 use scenario::{Agent, AgentType, Lane, LaneKind, Scenario};
 use std::collections::VecDeque;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 const N: usize = 40;
 
@@ -397,17 +397,7 @@ fn a_map_file_replaced_while_running_is_swapped_in_and_a_bad_one_refused() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-fn real_scenarios() -> Vec<PathBuf> {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/real");
-    let mut paths: Vec<PathBuf> = std::fs::read_dir(&dir)
-        .unwrap_or_else(|e| panic!("{}: {e} (the real recordings belong there)", dir.display()))
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|e| e == "json"))
-        .collect();
-    paths.sort();
-    assert_eq!(paths.len(), 5, "five real recordings");
-    paths
-}
+use test_support::real_scenarios;
 
 fn bytes_of(f: &PerceptionFrame) -> &[u8] {
     // SAFETY: PerceptionFrame is repr(C) plain data; the builder writes every byte (it

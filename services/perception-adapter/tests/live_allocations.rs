@@ -8,7 +8,6 @@ use perception_adapter::{
 };
 use scenario::Scenario;
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 struct Counting;
@@ -47,15 +46,7 @@ fn the_live_feed_allocates_nothing_per_input_or_frame() {
     drop(std::hint::black_box(vec![1u8; 10]));
     COUNTING.store(false, Ordering::Relaxed);
     assert_eq!(ALLOCS.load(Ordering::Relaxed), 1);
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/real");
-    let mut paths: Vec<PathBuf> = std::fs::read_dir(&dir)
-        .unwrap_or_else(|e| panic!("{}: {e} (the real recordings belong there)", dir.display()))
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|e| e == "json"))
-        .collect();
-    paths.sort();
-    assert_eq!(paths.len(), 5, "five real recordings");
-    for path in paths {
+    for path in test_support::real_scenarios() {
         let s = Scenario::load(&path).expect("loads");
         let config = FrameBuilderConfig::default();
         let mut inputs = ReplayInputs::new(&s, config).expect("valid");

@@ -4,24 +4,9 @@
 //! intersection flags removed so that they are derived).
 
 use scenario::{GridCity, Lane, LaneGraph, LaneIndex, LaneKind, Scenario};
-use std::path::PathBuf;
 use std::sync::Arc;
 
-fn real_files() -> Vec<PathBuf> {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/real");
-    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
-        .unwrap_or_else(|e| panic!("{}: {e} (the real recordings belong there)", dir.display()))
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|e| e == "json"))
-        .collect();
-    files.sort();
-    assert_eq!(
-        files.len(),
-        5,
-        "expected five real scenarios, found {files:?}"
-    );
-    files
-}
+use test_support::real_scenarios as real_files;
 
 struct Lcg(u64);
 

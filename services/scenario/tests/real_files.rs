@@ -2,21 +2,8 @@
 //! bincode twin, and get a connected derived route that covers the ego's path.
 
 use scenario::{LaneGraph, Scenario};
-use std::path::PathBuf;
 
-fn real_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/real")
-}
-
-fn real_files() -> Vec<PathBuf> {
-    let mut files: Vec<PathBuf> = std::fs::read_dir(real_dir())
-        .expect("shared/data/real is readable")
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|e| e == "json"))
-        .collect();
-    files.sort();
-    files
-}
+use test_support::real_scenarios as real_files;
 
 #[test]
 fn all_five_real_files_load_and_validate() {

@@ -753,8 +753,7 @@ mod tests {
 
     #[test]
     fn junction_clusters_from_grid_pairs_are_the_all_pairs_clusters() {
-        let real =
-            std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/real");
+        let real = test_support::real_scenario_dir();
         let mut scenarios = vec![scenario::GridCity::with_lanes(1000).build("grid")];
         for f in scenario::scenario_files(&[real]).expect("the real recordings") {
             let mut s = Scenario::load(&f).expect("a real recording");
@@ -788,8 +787,7 @@ mod tests {
     /// human failed DAC by 0.6 m on one of them.
     #[test]
     fn log_replay_passes_drivable_area_on_centreline_only_real_maps() {
-        let real =
-            std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/real");
+        let real = test_support::real_scenario_dir();
         let files = scenario::scenario_files(&[real]).expect("the real recordings");
         assert_eq!(files.len(), 5, "the five real recordings: {files:?}");
         for f in files {

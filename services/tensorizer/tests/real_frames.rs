@@ -5,19 +5,11 @@ mod common;
 
 use ipc_types::prelude::*;
 use perception_adapter::{FrameBuilder, FrameBuilderConfig};
-use std::path::PathBuf;
 use tensorizer::{Tensorizer, TensorizerConfig};
 
 #[test]
 fn every_real_frame_tensorizes_validly_and_deterministically() {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/real");
-    let mut paths: Vec<PathBuf> = std::fs::read_dir(&dir)
-        .expect("the real scenarios are in ../shared/data/real")
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|x| x == "json"))
-        .collect();
-    paths.sort();
-    assert_eq!(paths.len(), 5);
+    let paths = test_support::real_scenarios();
     let mut frame = PerceptionFrame::boxed_zeroed();
     let mut a = FeatureTensors::boxed_zeroed();
     let mut b = FeatureTensors::boxed_zeroed();

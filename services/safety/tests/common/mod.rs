@@ -10,19 +10,9 @@
 use ipc_types::prelude::*;
 use perception_adapter::{FrameBuilder, FrameBuilderConfig, agent_index_of};
 use scenario::{Agent, Scenario};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-/// The real scenarios (`../shared/data/real/`), sorted by name.
-pub fn real_scenarios() -> Vec<PathBuf> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/real");
-    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
-        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|x| x == "json"))
-        .collect();
-    files.sort();
-    files
-}
+pub use test_support::real_scenarios;
 
 pub fn load(path: &Path) -> Scenario {
     Scenario::load(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
