@@ -453,15 +453,17 @@ fn models_swap_over_the_control_service_between_frames_and_bad_requests_are_answ
         .iter()
         .filter(|a| a.reply.status_kind() == Some(ControlStatus::BadRequest))
         .count() as u64;
-    if let Some(st) = &final_status {
-        assert_eq!(st.status_kind(), Some(ControlStatus::Ok));
-        assert_eq!(
-            (st.swaps, st.refusals, st.bad_requests),
-            (swaps.len() as u64, refused, bad_requests),
-            "status counters"
-        );
-        assert_eq!(st.model_version_str(), Some(serving.as_str()));
-    }
+    // the driver asks for a last status once the replay is over: its counters must be there
+    let st = final_status
+        .as_ref()
+        .expect("the control service answered the final status request");
+    assert_eq!(st.status_kind(), Some(ControlStatus::Ok));
+    assert_eq!(
+        (st.swaps, st.refusals, st.bad_requests),
+        (swaps.len() as u64, refused, bad_requests),
+        "status counters"
+    );
+    assert_eq!(st.model_version_str(), Some(serving.as_str()));
     assert!(
         output.matches("control request refused").count() as u64 >= bad_requests,
         "bad requests are logged:\n{output}"
