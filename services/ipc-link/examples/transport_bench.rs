@@ -1,7 +1,8 @@
 //! The transport measured against the alternative (issue 14): the pipeline's four messages sent
 //! between two processes over iceoryx2 (zero-copy, the links the stages use: the publisher
 //! copies the message into the loan, the subscriber reads it in place after the WaitSet wakes
-//! it), over a Unix-domain socket with bincode serialisation (each field encoded, written,
+//! it; `iceoryx2-inplace`: the producer wrote the message into the loan as it built it, as
+//! the stages do, so only the header is written per message), over a Unix-domain socket with bincode serialisation (each field encoded, written,
 //! read, decoded into a message), and over the same socket with the raw bytes (no
 //! serialisation: the floor of any socket design). At 10, 100 and 1000 Hz; per message the
 //! latency from the publisher starting the send to the subscriber holding a usable message, and
@@ -29,7 +30,7 @@ const MESSAGES: [&str; 4] = [
     "PlanCandidates",
     "SafeTrajectory",
 ];
-const TRANSPORTS: [&str; 3] = ["iceoryx2", "uds-bincode", "uds-raw"];
+const TRANSPORTS: [&str; 4] = ["iceoryx2-inplace", "iceoryx2", "uds-bincode", "uds-raw"];
 
 fn usage() -> ! {
     eprintln!(
@@ -213,7 +214,7 @@ fn subscriber<T: Zeroable + core::fmt::Debug + ZeroCopySend + 'static>(
     let mut cpu = 0u64;
     let mut wire = 0usize;
     match transport {
-        "iceoryx2" => {
+        "iceoryx2" | "iceoryx2-inplace" => {
             let cfg = PlannerConfig::load(config).expect("config");
             let settings = cfg.ipc_for(Some(prefix));
             let ipc = Ipc::open(&settings, "bench_sub").expect("node");
@@ -353,7 +354,7 @@ fn publish<T: Zeroable + core::fmt::Debug + ZeroCopySend + 'static>(
     let codec = Bincode::new(case.message);
     let mut buf: Vec<u8> = Vec::with_capacity(2 * size_of::<T>() + 64);
     match case.transport {
-        "iceoryx2" => {
+        "iceoryx2" | "iceoryx2-inplace" => {
             let cfg = PlannerConfig::load(config).expect("config");
             let settings = cfg.ipc_for(Some(prefix));
             let ipc = Ipc::open(&settings, "bench_pub").expect("node");
@@ -373,7 +374,12 @@ fn publish<T: Zeroable + core::fmt::Debug + ZeroCopySend + 'static>(
                 header_mut(&mut *msg, case.message).stamps[0].published_ns = monotonic_ns();
                 header_mut(&mut *msg, case.message).frame_id = k as u64 + 1;
                 let mut loan = publisher.loan_for_overwrite().expect("loan");
-                bytes_of_mut(&mut *loan).copy_from_slice(bytes_of(&*msg));
+                if case.transport == "iceoryx2" || k == 0 {
+                    bytes_of_mut(&mut *loan).copy_from_slice(bytes_of(&*msg));
+                } else {
+                    // built in place: only the header is this message's own
+                    *header_mut(&mut *loan, case.message) = *header_mut(&mut *msg, case.message);
+                }
                 loan.send().expect("send");
                 cpu += thread_cpu_ns() - c0;
             }
@@ -559,13 +565,13 @@ fn main() {
 
 fn table(results: &[CaseResult]) -> String {
     let mut s = String::from(
-        "| message | bytes | rate Hz | n | transport | p50 us | p99 us | max us | CPU us/msg (pub + sub) | p99 vs iceoryx2 |\n\
+        "| message | bytes | rate Hz | n | transport | p50 us | p99 us | max us | CPU us/msg (pub + sub) | p99 / in-place p99 |\n\
          | --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: |\n",
     );
     for r in results {
         let base = results
             .iter()
-            .find(|b| b.transport == "iceoryx2" && b.message == r.message && b.rate_hz == r.rate_hz)
+            .find(|b| b.transport == "iceoryx2-inplace" && b.message == r.message && b.rate_hz == r.rate_hz)
             .map_or(f64::NAN, |b| b.p99_us);
         s.push_str(&format!(
             "| {} | {} | {} | {} | {} | {:.1} | {:.1} | {:.1} | {:.1} + {:.1} | {:.1}x |\n",
