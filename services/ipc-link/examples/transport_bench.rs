@@ -571,7 +571,11 @@ fn table(results: &[CaseResult]) -> String {
     for r in results {
         let base = results
             .iter()
-            .find(|b| b.transport == "iceoryx2-inplace" && b.message == r.message && b.rate_hz == r.rate_hz)
+            .find(|b| {
+                b.transport == "iceoryx2-inplace"
+                    && b.message == r.message
+                    && b.rate_hz == r.rate_hz
+            })
             .map_or(f64::NAN, |b| b.p99_us);
         s.push_str(&format!(
             "| {} | {} | {} | {} | {} | {:.1} | {:.1} | {:.1} | {:.1} + {:.1} | {:.1}x |\n",
