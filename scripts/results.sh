@@ -39,7 +39,7 @@ for v in "${variants[@]}"; do
   [ -f "$runs/cpu-$v/best.pt" ] || { echo "error: $runs/cpu-$v/best.pt missing: run scripts/train-cpu.sh first" >&2; exit 2; }
 done
 if [ -z "${NO_BUILD:-}" ]; then
-  cargo build --release -q -p learned-planner -p scenario-gen
+  cargo build --release -q -p learned-planner -p sil -p scenario-gen
 fi
 if [ ! -d "$data/test-scen" ]; then
   target/release/scenario-gen generate --out "$data/test-scen" --count 700 --seed 5000000 --cap-per-type 100 --bin-only

@@ -6,9 +6,10 @@ set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 cd "$root"
 
-# Debian packages: only what a bare image may lack (pkg-config/ca-certificates for crates).
+# Debian packages: only what a bare image may lack (pkg-config/ca-certificates for crates; gcc
+# and g++ for the C ABI examples the tests compile).
 need=()
-for p in pkg-config ca-certificates; do
+for p in pkg-config ca-certificates gcc g++; do
   dpkg -s "$p" >/dev/null 2>&1 || need+=("$p")
 done
 if [ ${#need[@]} -gt 0 ] && command -v apt-get >/dev/null; then

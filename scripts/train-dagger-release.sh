@@ -18,7 +18,7 @@ runs="${2:-/work/runs}"
 repeat="${REPEAT:-12}"
 cd "$root"
 source scripts/env.sh
-cargo build --release -p scenario-gen -p dataset -p learned-planner --bins
+cargo build --release -p scenario-gen -p dataset -p learned-planner -p sil --bins
 mkdir -p "$data" "$runs"
 [ -d "$data/gen-train" ] || target/release/scenario-gen generate --out "$data/gen-train" --count 2450 --seed 7001 --cap-per-type 350 --bin-only
 [ -f "$data/ds-cl/manifest.json" ] || target/release/build-dataset --out "$data/ds-cl" --config models/configs/dataset-closed-loop.json "$data/gen-train"

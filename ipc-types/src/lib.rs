@@ -9,6 +9,7 @@
 //! assert!(validate_perception_frame(&frame, None).is_ok());
 //! ```
 
+mod c_header;
 mod capacity;
 mod channels;
 mod contract;
@@ -18,6 +19,7 @@ mod layout;
 mod messages;
 mod validate;
 
+pub use c_header::{C_HEADER_PATH, c_header};
 pub use capacity::*;
 pub use channels::*;
 pub use contract::{

@@ -1,7 +1,8 @@
 //! Starts, supervises and stops the pipeline from `config/planner.toml`; reads run stamps into
 //! latency reports; runs the same frames through the libraries in one process (the reference
 //! the process tests and the benchmark compare against); plays a scenario into the live feed
-//! as a vehicle would ([`run_replay_feed`], the `replay-publisher` binary).
+//! as a vehicle would ([`run_replay_feed`], the `replay-publisher` binary), or in lock-step
+//! ([`LiveClient`]: a simulator driving the processes).
 //!
 //! ```no_run
 //! use launcher::{Feed, LaunchOptions, StageBinaries, launch};
@@ -16,6 +17,7 @@
 
 mod bins;
 mod inproc;
+mod live_client;
 mod replay_feed;
 mod report;
 mod restart;
@@ -23,6 +25,7 @@ mod supervise;
 
 pub use bins::{STAGE_BINARIES, StageBinaries};
 pub use inproc::{InProcessChain, InProcessTimes};
+pub use live_client::LiveClient;
 pub use replay_feed::{ReplayFeedOptions, ReplayFeedReport, run_replay_feed};
 pub use report::{
     LatencyRow, LatencyStats, Run, format_plan_summary, format_report, latency_rows, read_run,

@@ -7,12 +7,10 @@
 
 use std::cell::Cell;
 
+use crate::live_client::{live_pipeline_ready, wait_for_live_pipeline};
 use anyhow::{Context, bail};
 use ipc_link::{Ipc, IpcSettings, LoopControl, LoopExit, PlannerConfig, run_event_loop};
-use ipc_types::{
-    EgoStatus, FeatureTensors, ObjectList, PerceptionFrame, PlanCandidates, SafeTrajectory,
-    monotonic_ns,
-};
+use ipc_types::{EgoStatus, ObjectList, SafeTrajectory, monotonic_ns};
 use perception_adapter::{
     FrameBuilderConfig, ReplayDecision, ReplayInputs, ReplayMode, ReplaySchedule,
 };
@@ -84,54 +82,10 @@ pub fn run_replay_feed(
     answers.connect()?;
     let extra = options.extra_subscribers;
 
-    let startup_deadline_ns =
-        monotonic_ns() + config.adapter.startup_timeout_ms.saturating_mul(1_000_000);
-    let ready = || {
-        egos.subscriber_count() >= 1
-            && objects.subscriber_count() >= 1
-            && ipc.subscriber_count::<PerceptionFrame>(&names.perception_frame) >= 2 + extra
-            && ipc.subscriber_count::<FeatureTensors>(&names.feature_tensors) >= 1
-            && ipc.subscriber_count::<PlanCandidates>(&names.plan_candidates) >= 1
-            && ipc.publisher_count::<PerceptionFrame>(&names.perception_frame) >= 1
-            && ipc.publisher_count::<FeatureTensors>(&names.feature_tensors) >= 1
-            && ipc.publisher_count::<PlanCandidates>(&names.plan_candidates) >= 1
-            && answers.publisher_count() >= 1
-            && answers.subscriber_count() > extra
-    };
-    let mut is_ready = ready();
-    if !is_ready {
-        // start-up only: checked on a 20 ms WaitSet tick
-        let exit = run_event_loop(
-            &[&answers],
-            || Some((monotonic_ns() + 20_000_000).min(startup_deadline_ns)),
-            |_| {
-                answers.drain(|_| Ok(()))?;
-                is_ready = ready();
-                Ok(if is_ready || monotonic_ns() >= startup_deadline_ns {
-                    LoopControl::Stop
-                } else {
-                    LoopControl::Continue
-                })
-            },
-        )?;
-        if exit != LoopExit::Stopped {
-            bail!("stopped during start-up ({exit:?})");
-        }
-        if !is_ready {
-            bail!(
-                "the live pipeline did not come up within adapter.startup_timeout_ms = {} \
-                 (is `launcher run --live` running with this prefix, {}?)",
-                config.adapter.startup_timeout_ms,
-                ipc_settings.prefix
-            );
-        }
-    }
+    wait_for_live_pipeline(config, ipc_settings, &egos, &objects, &answers, || {
+        live_pipeline_ready(&ipc, names, &egos, &objects, &answers, extra)
+    })?;
     tracing::info!(scenario = %scenario.id, steps = total, frames_expected, "replay feed ready");
-    // attach to the adapter's ports now, so the first sends wait for a full buffer instead of
-    // dropping (a publisher only blocks on receivers it has attached)
-    egos.refresh_connections()?;
-    objects.refresh_connections()?;
-
     let max_in_flight = match options.mode {
         ReplayMode::AsFastAsPossible => 1,
         _ => (ipc_settings.subscriber_buffer as u64)

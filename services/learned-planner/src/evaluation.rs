@@ -12,9 +12,34 @@ use sim::{
 };
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
+
+/// Makes one planner of a [`PlannerSpec::Custom`] (one per worker thread), or says why not.
+pub type PlannerFactory = dyn Fn() -> Result<Box<dyn Planner>, String> + Send + Sync;
+
+/// A planner built outside this crate (the EMoE pipeline through its processes, in `sil`):
+/// one instance per worker thread from `make`, reused across scenarios like [`PlannerSpec::Emoe`].
+#[derive(Clone)]
+pub struct CustomPlanner {
+    pub name: String,
+    pub make: Arc<PlannerFactory>,
+}
+
+impl core::fmt::Debug for CustomPlanner {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("CustomPlanner")
+            .field("name", &self.name)
+            .finish_non_exhaustive()
+    }
+}
+
+impl PartialEq for CustomPlanner {
+    fn eq(&self, other: &Self) -> bool {
+        self.name == other.name && Arc::ptr_eq(&self.make, &other.make)
+    }
+}
 
 /// A planner to evaluate.
 #[derive(Debug, Clone, PartialEq)]
@@ -23,6 +48,8 @@ pub enum PlannerSpec {
     Baseline(String),
     /// The EMoE network; one instance per worker thread, reused across scenarios.
     Emoe(EmoePlannerConfig),
+    /// Any other planner; one instance per worker thread, reused across scenarios.
+    Custom(CustomPlanner),
 }
 
 impl PlannerSpec {
@@ -30,6 +57,7 @@ impl PlannerSpec {
         match self {
             PlannerSpec::Baseline(n) => n,
             PlannerSpec::Emoe(c) => &c.name,
+            PlannerSpec::Custom(c) => &c.name,
         }
     }
 }
@@ -131,6 +159,8 @@ pub enum EvalError {
         name: String,
         error: EmoePlannerError,
     },
+    #[error("planner {name}: {reason}")]
+    Custom { name: String, reason: String },
     #[error("reading {path}: {reason}")]
     Io { path: String, reason: String },
     #[error("no scenario files in {0}")]
@@ -171,6 +201,7 @@ pub fn safe_name(s: &str) -> String {
 enum Slot {
     Baseline(String),
     Learned(Box<EmoePlanner>),
+    Custom(Box<dyn Planner>),
 }
 
 struct WorkerResult {
@@ -197,6 +228,12 @@ pub fn check_specs(specs: &[PlannerSpec]) -> Result<(), EvalError> {
                     error,
                 })?;
             }
+            PlannerSpec::Custom(c) => {
+                (c.make)().map_err(|reason| EvalError::Custom {
+                    name: c.name.clone(),
+                    reason,
+                })?;
+            }
         }
     }
     Ok(())
@@ -213,6 +250,14 @@ fn build_slots(specs: &[PlannerSpec]) -> Result<Vec<Slot>, EvalError> {
                     name: c.name.clone(),
                     error,
                 }),
+            PlannerSpec::Custom(c) => {
+                (c.make)()
+                    .map(Slot::Custom)
+                    .map_err(|reason| EvalError::Custom {
+                        name: c.name.clone(),
+                        reason,
+                    })
+            }
         })
         .collect()
 }
@@ -363,7 +408,7 @@ pub fn evaluate_set(
                     mean_ort_ms: n.ort_us as f64 / 1000.0 / (n.steps.max(1) as f64),
                 })
             }
-            PlannerSpec::Baseline(_) => None,
+            PlannerSpec::Baseline(_) | PlannerSpec::Custom(_) => None,
         })
         .collect();
     Ok(EvalOutcome {
@@ -402,6 +447,7 @@ fn run_scenario(
                 fresh.as_mut()
             }
             Slot::Learned(p) => p.as_mut(),
+            Slot::Custom(p) => p.as_mut(),
         };
         let name = planner.name().to_string();
         let draw = render

@@ -458,17 +458,7 @@ impl<'a> FrameBuilder<'a> {
         if state_at(ego, t).is_none() {
             return Err(BuildError::NoEgoState { step: t });
         }
-        let mut e = FrameEgo {
-            history: [MapState::default(); T_H],
-            history_valid: [0; T_H],
-            _pad: [0; 4],
-            ax_mps2: 0.0,
-            ay_mps2: 0.0,
-            yaw_rate_radps: 0.0,
-            steering_rad: 0.0,
-            length_m: 0.0,
-            width_m: 0.0,
-        };
+        let mut e = empty_frame_ego();
         fill_logged_history(ego, t, &mut e);
         derive_dynamics(&mut e, self.scenario.dt_s, &self.core.map.config);
         Ok(EgoDynamics {
@@ -507,26 +497,9 @@ impl<'a> FrameBuilder<'a> {
         out: &mut PerceptionFrame,
     ) -> Result<FrameStats, BuildError> {
         self.check_step(t)?;
-        if ego.history.is_empty() {
-            return Err(BuildError::BadEgoHistory("empty"));
-        }
-        let used = &ego.history[ego.history.len().saturating_sub(T_H)..];
-        if used.iter().any(|s| {
-            ![s.x, s.y, s.heading, s.vx, s.vy]
-                .iter()
-                .all(|v| v.is_finite())
-        }) {
-            return Err(BuildError::BadEgoHistory("non-finite state"));
-        }
+        let used = usable_history(ego.history)?;
         clear(out);
-        let first = T_H - used.len();
-        for (k, s) in used.iter().enumerate() {
-            out.ego.history[first + k] = MapState {
-                heading: scenario::wrap_angle(s.heading),
-                ..*s
-            };
-            out.ego.history_valid[first + k] = 1;
-        }
+        fill_closed_loop_history(used, &mut out.ego);
         match ego.dynamics {
             Some(d) => {
                 out.ego.ax_mps2 = d.ax_mps2;
@@ -560,7 +533,7 @@ impl<'a> FrameBuilder<'a> {
         let ego = sc.ego();
         let meta = FrameMeta {
             frame_id,
-            time_us: (t as f64 * sc.dt_s * 1e6).round() as i64,
+            time_us: step_time_us(t, sc.dt_s),
             ego_length_m: ego.length_m,
             ego_width_m: ego.width_m,
             flags: 0,
@@ -833,6 +806,76 @@ fn derive_dynamics(e: &mut FrameEgo, dt: f64, config: &FrameBuilderConfig) {
     } else {
         0.0
     };
+}
+
+/// The scenario time of step `t`, microseconds: what a frame of that step carries in its
+/// header (replay, closed loop, and the live inputs a scenario is played as).
+pub fn step_time_us(t: usize, dt_s: f64) -> i64 {
+    (t as f64 * dt_s * 1e6).round() as i64
+}
+
+/// The last `T_H` states of a closed-loop ego history, refused when empty or not finite.
+fn usable_history(history: &[MapState]) -> Result<&[MapState], BuildError> {
+    if history.is_empty() {
+        return Err(BuildError::BadEgoHistory("empty"));
+    }
+    let used = &history[history.len().saturating_sub(T_H)..];
+    if used.iter().any(|s| {
+        ![s.x, s.y, s.heading, s.vx, s.vy]
+            .iter()
+            .all(|v| v.is_finite())
+    }) {
+        return Err(BuildError::BadEgoHistory("non-finite state"));
+    }
+    Ok(used)
+}
+
+/// A closed-loop history (at most `T_H` states, the last one now) into the last slots of `e`,
+/// headings wrapped; the slots before its first state stay invalid.
+fn fill_closed_loop_history(used: &[MapState], e: &mut FrameEgo) {
+    let first = T_H - used.len();
+    for (k, s) in used.iter().enumerate() {
+        e.history[first + k] = MapState {
+            heading: scenario::wrap_angle(s.heading),
+            ..*s
+        };
+        e.history_valid[first + k] = 1;
+    }
+}
+
+/// The ego's acceleration, yaw rate and steering that [`FrameBuilder::build`] derives from a
+/// closed-loop `history` when the source gives none (`EgoInput::dynamics = None`): what a
+/// closed-loop client of the live feed (the simulator driving the processes) sends as the
+/// measured dynamics, so that the live frame equals the in-process one bit for bit.
+pub fn derive_ego_dynamics(
+    history: &[MapState],
+    dt_s: f64,
+    config: &FrameBuilderConfig,
+) -> Result<EgoDynamics, BuildError> {
+    let used = usable_history(history)?;
+    let mut e = empty_frame_ego();
+    fill_closed_loop_history(used, &mut e);
+    derive_dynamics(&mut e, dt_s, config);
+    Ok(EgoDynamics {
+        ax_mps2: e.ax_mps2,
+        ay_mps2: e.ay_mps2,
+        yaw_rate_radps: e.yaw_rate_radps,
+        steering_rad: e.steering_rad,
+    })
+}
+
+fn empty_frame_ego() -> FrameEgo {
+    FrameEgo {
+        history: [MapState::default(); T_H],
+        history_valid: [0; T_H],
+        _pad: [0; 4],
+        ax_mps2: 0.0,
+        ay_mps2: 0.0,
+        yaw_rate_radps: 0.0,
+        steering_rad: 0.0,
+        length_m: 0.0,
+        width_m: 0.0,
+    }
 }
 
 /// The ego's logged history up to step `t` into `e` (slots before the log's start invalid).

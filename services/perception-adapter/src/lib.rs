@@ -24,14 +24,14 @@ mod replay;
 mod resample;
 
 pub use builder::{
-    EgoDynamics, EgoInput, FrameBuilder, FrameStats, PreparedMap, agent_index_of, lane_id_of,
-    track_id_of,
+    EgoDynamics, EgoInput, FrameBuilder, FrameStats, PreparedMap, agent_index_of,
+    derive_ego_dynamics, lane_id_of, step_time_us, track_id_of,
 };
 pub use config::FrameBuilderConfig;
 pub use error::BuildError;
 pub use live::{
     CycleOutcome, InputRefusal, LiveConfig, LiveCounters, LiveFeed, LiveMap, LiveMapError,
     LiveTrigger, LiveTriggerParseError, MAX_TRACKS, MapWatcher, ReplayInputs, StepMerge,
-    copy_object_list,
+    copy_object_list, logged_object_list,
 };
 pub use replay::{ReplayDecision, ReplayMode, ReplayModeParseError, ReplaySchedule};

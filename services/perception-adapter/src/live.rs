@@ -712,7 +712,7 @@ impl<'a> ReplayInputs<'a> {
 
     /// The scenario time of step `t`, microseconds: what replay puts in the frame's header.
     pub fn time_us(&self, t: usize) -> i64 {
-        (t as f64 * self.scenario().dt_s * 1e6).round() as i64
+        crate::builder::step_time_us(t, self.scenario().dt_s)
     }
 
     /// Writes the inputs of step `t`. Fails where the ego is not observed at `t` (a vehicle
@@ -745,36 +745,52 @@ impl<'a> ReplayInputs<'a> {
             length_m: e.length_m,
             width_m: e.width_m,
         };
-        objects.contract_hash = contract_hash();
-        objects.sequence = self.sequence;
-        objects.timestamp_us = time_us;
-        objects.count = 0;
-        objects.over_capacity = 0;
-        objects._pad = [0; 3];
-        for (i, a) in sc.agents.iter().enumerate() {
-            if i == sc.ego_index || !a.is_valid(t) {
-                continue;
-            }
-            let (x, y, h, vx, vy) = (a.x[t], a.y[t], a.heading[t], a.vx[t], a.vy[t]);
-            // replay treats a valid step with a non-finite value as not observed
-            if ![x, y, h, vx, vy].iter().all(|v| v.is_finite()) {
-                continue;
-            }
-            objects.push(TrackedObject {
-                track_id: crate::track_id_of(i),
-                x_m: x,
-                y_m: y,
-                heading_rad: h,
-                vx_mps: vx,
-                vy_mps: vy,
-                length_m: a.length_m as f32,
-                width_m: a.width_m as f32,
-                object_type: code_of(a.agent_type),
-                size_is_default: u8::from(a.size_is_default),
-                _pad: [0; 6],
-            });
-        }
+        logged_object_list(sc, t, time_us, self.sequence, objects);
         Ok(())
+    }
+}
+
+/// Every agent but the ego observed at step `t` of `scenario` as the tracked objects a vehicle's
+/// perception would report (track id = the replay's, [`crate::track_id_of`]; headings as
+/// logged, the feed wraps them as replay does), into `out` (cleared first; objects beyond its
+/// capacity are dropped and flagged). What [`ReplayInputs`] sends, and what a simulator that
+/// shows the planner the logged agents publishes each step.
+pub fn logged_object_list(
+    scenario: &Scenario,
+    t: usize,
+    time_us: i64,
+    sequence: u64,
+    out: &mut ObjectList,
+) {
+    let sc = scenario;
+    out.contract_hash = contract_hash();
+    out.sequence = sequence;
+    out.timestamp_us = time_us;
+    out.count = 0;
+    out.over_capacity = 0;
+    out._pad = [0; 3];
+    for (i, a) in sc.agents.iter().enumerate() {
+        if i == sc.ego_index || !a.is_valid(t) {
+            continue;
+        }
+        let (x, y, h, vx, vy) = (a.x[t], a.y[t], a.heading[t], a.vx[t], a.vy[t]);
+        // replay treats a valid step with a non-finite value as not observed
+        if ![x, y, h, vx, vy].iter().all(|v| v.is_finite()) {
+            continue;
+        }
+        out.push(TrackedObject {
+            track_id: crate::track_id_of(i),
+            x_m: x,
+            y_m: y,
+            heading_rad: h,
+            vx_mps: vx,
+            vy_mps: vy,
+            length_m: a.length_m as f32,
+            width_m: a.width_m as f32,
+            object_type: code_of(a.agent_type),
+            size_is_default: u8::from(a.size_is_default),
+            _pad: [0; 6],
+        });
     }
 }
 

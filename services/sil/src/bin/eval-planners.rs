@@ -1,16 +1,19 @@
 //! `eval-planners`: closed-loop CLS-NR of the baselines and the EMoE planner over a scenario set,
 //! written as `PREFIX.md` and `PREFIX.json` (sim's tables), with optional PNG renders.
-//! A thin shell over `learned_planner::evaluate_set`.
+//! A thin shell over `learned_planner::evaluate_set`; `emoe_ipc` is the EMoE pipeline through
+//! its four processes (`sil::PipelinePlanner`).
 
 use anyhow::{Context, Result};
 use clap::Parser;
 use learned_planner::{
-    DEFAULT_MODEL_PATH, EmoePlannerConfig, EvalOptions, EvalOutcome, PlannerSpec, evaluate_set,
-    scenario_files,
+    CustomPlanner, DEFAULT_MODEL_PATH, EmoePlannerConfig, EvalOptions, EvalOutcome, PlannerSpec,
+    evaluate_set, scenario_files,
 };
+use sil::{PipelinePlanner, PipelinePlannerConfig, SilStats};
 use sim::{MetricConfig, RenderConfig, summarize, to_markdown};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
 
 #[derive(Parser)]
 #[command(
@@ -20,7 +23,8 @@ use std::path::{Path, PathBuf};
 struct Cli {
     /// Comma-separated planners: log_replay, idm, pdm_closed, emoe (basic post-processor),
     /// emoe_pp (scoring post-processor), emoe_top1 (the most probable candidate unchecked, a
-    /// diagnostic).
+    /// diagnostic), emoe_ipc (the basic post-processor through the four processes: one
+    /// pipeline per scenario, the simulated ego and the logged agents sent as the live feed).
     #[arg(long, default_value = "log_replay,idm,pdm_closed,emoe,emoe_pp")]
     planners: String,
     /// Scenario files or directories of them (.json, .bin).
@@ -32,7 +36,15 @@ struct Cli {
     /// Output prefix: writes PREFIX.md and PREFIX.json.
     #[arg(long)]
     out: PathBuf,
-    /// The ONNX model of emoe / emoe_pp.
+    /// The pipeline config emoe_ipc starts from (its sessions set no adapter warm-up, the
+    /// post-processor and --ort-threads).
+    #[arg(long, default_value = "config/planner.toml")]
+    config: PathBuf,
+    /// emoe_ipc's per-frame deadline, ms (simulated time has none: a missed deadline would
+    /// publish the fallback instead of the model's plan).
+    #[arg(long, default_value_t = 10_000.0)]
+    ipc_deadline_ms: f64,
+    /// The ONNX model of the emoe planners.
     #[arg(long, default_value = DEFAULT_MODEL_PATH)]
     model: PathBuf,
     /// What the table header says about the model (e.g. that it is the untrained export).
@@ -71,7 +83,7 @@ struct Cli {
 }
 
 /// The learned planners' names: post-processor basic, scoring, top1.
-const LEARNED: [&str; 3] = ["emoe", "emoe_pp", "emoe_top1"];
+const LEARNED: [&str; 4] = ["emoe", "emoe_pp", "emoe_top1", "emoe_ipc"];
 
 fn names(list: &str) -> Vec<String> {
     list.split(',')
@@ -80,7 +92,7 @@ fn names(list: &str) -> Vec<String> {
         .collect()
 }
 
-fn spec(name: &str, cli: &Cli) -> PlannerSpec {
+fn spec(name: &str, cli: &Cli, sil: &Arc<Mutex<SilStats>>) -> PlannerSpec {
     let learned = |post: &str| {
         let mut c = EmoePlannerConfig::new(&cli.model);
         c.name = name.to_string();
@@ -93,6 +105,22 @@ fn spec(name: &str, cli: &Cli) -> PlannerSpec {
         "emoe" => learned("basic"),
         "emoe_pp" => learned("scoring"),
         "emoe_top1" => learned("top1"),
+        "emoe_ipc" => {
+            let mut c = PipelinePlannerConfig::new(&cli.model);
+            c.name = name.to_string();
+            c.config_path = cli.config.clone();
+            c.intra_threads = cli.ort_threads;
+            c.deadline_ms = cli.ipc_deadline_ms;
+            let stats = Arc::clone(sil);
+            PlannerSpec::Custom(CustomPlanner {
+                name: name.to_string(),
+                make: Arc::new(move || {
+                    PipelinePlanner::new(c.clone(), Arc::clone(&stats))
+                        .map(|p| Box::new(p) as Box<dyn sim::Planner>)
+                        .map_err(|e| format!("{e:#}"))
+                }),
+            })
+        }
         other => PlannerSpec::Baseline(other.to_string()),
     }
 }
@@ -104,6 +132,56 @@ fn relative_to(file: &Path, dir: &Path) -> String {
     f.strip_prefix(&d)
         .map(|p| p.display().to_string())
         .unwrap_or_else(|_| file.display().to_string())
+}
+
+/// emoe_ipc's section: the pipelines and the per-step round trip against the in-process
+/// planner's step.
+fn sil_markdown(md: &mut String, sil: &SilStats, o: &EvalOutcome) {
+    let step = launcher::LatencyStats::of(&sil.step_ms);
+    let startup = launcher::LatencyStats::of(&sil.startup_ms);
+    let _ = writeln!(
+        md,
+        "\n## Through the processes (emoe_ipc)\n\nOne pipeline per scenario (`launcher run --live \
+         --live-trigger ego_status`, four stage processes over iceoryx2); each step publishes the \
+         simulated ego as an EgoStatus and the logged agents as an ObjectList and waits for the \
+         SafeTrajectory. {} pipelines ({} failed), {} steps answered ({} with a fallback), {} \
+         failed steps.\n\n| quantity | n | p50 ms | p95 ms | p99 ms | max ms |\n| --- | ---: | ---: \
+         | ---: | ---: | ---: |",
+        sil.sessions, sil.failed_sessions, sil.steps, sil.fallback_steps, sil.failed_steps
+    );
+    for (name, s) in [("step round trip", step), ("pipeline start-up", startup)] {
+        if let Some(s) = s {
+            let _ = writeln!(
+                md,
+                "| {name} | {} | {:.2} | {:.2} | {:.2} | {:.2} |",
+                s.n, s.p50_ms, s.p95_ms, s.p99_ms, s.max_ms
+            );
+        }
+    }
+    let per_step = |name: &str| {
+        let steps: u64 = o
+            .learned
+            .iter()
+            .filter(|l| l.planner == name)
+            .map(|l| l.steps)
+            .sum();
+        o.speed
+            .iter()
+            .find(|r| r.planner == name)
+            .filter(|_| steps > 0)
+            .map(|r| r.wall_s * 1e3 / steps as f64)
+    };
+    if let (Some(inproc), Some(s)) = (per_step("emoe"), launcher::LatencyStats::of(&sil.step_ms)) {
+        let mean = sil.step_ms.iter().sum::<f64>() / sil.step_ms.len() as f64;
+        let _ = writeln!(
+            md,
+            "\nPer step: {mean:.2} ms mean through the processes (p50 {:.2}) against {inproc:.2} ms \
+             for the in-process `emoe` (its simulation's wall time per step, tracker and scoring \
+             included): the processes and the hops cost {:.2} ms a step.",
+            s.p50_ms,
+            mean - inproc
+        );
+    }
 }
 
 fn markdown(cli: &Cli, planners: &[String], files: usize, o: &EvalOutcome) -> String {
@@ -266,7 +344,8 @@ fn main() -> Result<()> {
             );
         }
     }
-    let specs: Vec<PlannerSpec> = planners.iter().map(|n| spec(n, &cli)).collect();
+    let sil = Arc::new(Mutex::new(SilStats::default()));
+    let specs: Vec<PlannerSpec> = planners.iter().map(|n| spec(n, &cli, &sil)).collect();
     let mut files = scenario_files(&cli.scenarios)?;
     if cli.limit > 0 {
         files.truncate(cli.limit);
@@ -284,7 +363,11 @@ fn main() -> Result<()> {
         },
     };
     let outcome = evaluate_set(&specs, &files, &options).context("evaluation")?;
-    let md = markdown(&cli, &planners, files.len(), &outcome);
+    let mut md = markdown(&cli, &planners, files.len(), &outcome);
+    let sil = sil.lock().unwrap_or_else(|e| e.into_inner()).clone();
+    if planners.iter().any(|p| p == "emoe_ipc") {
+        sil_markdown(&mut md, &sil, &outcome);
+    }
     let json = serde_json::json!({
         "title": cli.title,
         "model_note": cli.model_note,
@@ -297,6 +380,7 @@ fn main() -> Result<()> {
         "learned": outcome.learned,
         "renders": outcome.renders,
         "wall_s": outcome.wall_s,
+        "through_the_processes": sil,
         "command": std::env::args().collect::<Vec<_>>(),
     });
     if let Some(dir) = cli.out.parent().filter(|p| !p.as_os_str().is_empty()) {
