@@ -82,6 +82,9 @@ pub struct SilStats {
     pub failed_sessions: u64,
     /// Start-up of each pipeline: launcher, four stages, model load and warm-up, ms.
     pub startup_ms: Vec<f64>,
+    /// Stop of each pipeline before the next scenario's: SIGTERM to the launcher until it has
+    /// exited and tidied its domain, ms.
+    pub stop_ms: Vec<f64>,
     /// Steps answered by the pipeline.
     pub steps: u64,
     /// Steps that failed (no session, a timeout, a dead pipeline).
@@ -235,7 +238,11 @@ impl PipelinePlanner {
 
     /// Stops the current scenario's pipeline (if any) and starts one for `world`.
     fn restart(&mut self, world: &World) {
-        self.session = None;
+        if let Some(old) = self.session.take() {
+            let t0 = Instant::now();
+            drop(old);
+            self.stats().stop_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        }
         self.session_error = None;
         self.sequence = 0;
         let started = Session::start(&self.spec, &world.scenario)

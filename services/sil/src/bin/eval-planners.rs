@@ -139,6 +139,7 @@ fn relative_to(file: &Path, dir: &Path) -> String {
 fn sil_markdown(md: &mut String, sil: &SilStats, o: &EvalOutcome) {
     let step = launcher::LatencyStats::of(&sil.step_ms);
     let startup = launcher::LatencyStats::of(&sil.startup_ms);
+    let stop = launcher::LatencyStats::of(&sil.stop_ms);
     let _ = writeln!(
         md,
         "\n## Through the processes (emoe_ipc)\n\nOne pipeline per scenario (`launcher run --live \
@@ -149,7 +150,11 @@ fn sil_markdown(md: &mut String, sil: &SilStats, o: &EvalOutcome) {
          | ---: | ---: | ---: |",
         sil.sessions, sil.failed_sessions, sil.steps, sil.fallback_steps, sil.failed_steps
     );
-    for (name, s) in [("step round trip", step), ("pipeline start-up", startup)] {
+    for (name, s) in [
+        ("step round trip (inputs out, plan back)", step),
+        ("pipeline start-up", startup),
+        ("pipeline stop", stop),
+    ] {
         if let Some(s) = s {
             let _ = writeln!(
                 md,
@@ -158,28 +163,35 @@ fn sil_markdown(md: &mut String, sil: &SilStats, o: &EvalOutcome) {
             );
         }
     }
-    let per_step = |name: &str| {
-        let steps: u64 = o
-            .learned
-            .iter()
-            .filter(|l| l.planner == name)
-            .map(|l| l.steps)
-            .sum();
+    let wall_ms = |name: &str| {
         o.speed
             .iter()
             .find(|r| r.planner == name)
-            .filter(|_| steps > 0)
-            .map(|r| r.wall_s * 1e3 / steps as f64)
+            .map(|r| r.wall_s * 1e3)
     };
-    if let (Some(inproc), Some(s)) = (per_step("emoe"), launcher::LatencyStats::of(&sil.step_ms)) {
-        let mean = sil.step_ms.iter().sum::<f64>() / sil.step_ms.len() as f64;
+    let steps: u64 = o
+        .learned
+        .iter()
+        .filter(|l| l.planner == "emoe")
+        .map(|l| l.steps)
+        .sum();
+    if let (Some(inproc_ms), Some(ipc_ms), true) = (
+        wall_ms("emoe"),
+        wall_ms("emoe_ipc"),
+        steps > 0 && sil.steps > 0,
+    ) {
+        let startups: f64 = sil.startup_ms.iter().sum();
+        let stops: f64 = sil.stop_ms.iter().sum();
+        let inproc = inproc_ms / steps as f64;
+        let ipc = (ipc_ms - startups - stops) / sil.steps as f64;
         let _ = writeln!(
             md,
-            "\nPer step: {mean:.2} ms mean through the processes (p50 {:.2}) against {inproc:.2} ms \
-             for the in-process `emoe` (its simulation's wall time per step, tracker and scoring \
-             included): the processes and the hops cost {:.2} ms a step.",
-            s.p50_ms,
-            mean - inproc
+            "\nPer step (each planner's simulation wall time per step, tracker, bicycle and \
+             scoring included; for `emoe_ipc` without its pipelines' start-ups, {startups:.0} ms, \
+             and stops, {stops:.0} ms): {ipc:.2} ms through the processes against {inproc:.2} ms \
+             in process. The processes and the hops cost {:.2} ms a step ({:+.1} %).",
+            ipc - inproc,
+            (ipc / inproc - 1.0) * 100.0
         );
     }
 }
