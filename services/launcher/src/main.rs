@@ -80,6 +80,10 @@ enum Command {
         /// Seconds a stage gets to stop after SIGTERM before SIGKILL.
         #[arg(long, default_value_t = 5.0)]
         stop_timeout_s: f64,
+        /// Record every message of the run to this MCAP file, with Foxglove scenes
+        /// (docs/recording.md; needs the `recorder` binary beside the stages).
+        #[arg(long)]
+        record: Option<PathBuf>,
     },
     /// Print the latency report and plan summary of a run file.
     Report { run_file: PathBuf },
@@ -128,6 +132,7 @@ fn run() -> anyhow::Result<()> {
             bin_dir,
             safety_cmd,
             stop_timeout_s,
+            record,
         } => {
             let feed = match (scenario, external_feed, live, map) {
                 (Some(s), _, _, _) => Feed::Replay(s),
@@ -160,8 +165,12 @@ fn run() -> anyhow::Result<()> {
                 options.safety_command = Some(words);
             }
             options.stop_timeout = Duration::from_secs_f64(stop_timeout_s.max(0.1));
+            options.record = record.clone();
             let outcome = launch(&bins, &options)?;
             println!("run file: {}", outcome.run_file.display());
+            if let Some(r) = &record {
+                println!("recording: {}", r.display());
+            }
             if !outcome.restarts.is_empty() {
                 println!("restarts: {}", outcome.restarts.len());
                 for r in &outcome.restarts {

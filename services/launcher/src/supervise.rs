@@ -69,6 +69,9 @@ pub struct LaunchOptions {
     /// An external post-processor in the safety stage's place: program and arguments. It is
     /// given `--config`, `--prefix` and `--run-file` like the default stage.
     pub safety_command: Option<Vec<String>>,
+    /// Record every message of the run to this MCAP file (the `recorder` binary beside the
+    /// stages: started first, stopped last, not restarted).
+    pub record: Option<PathBuf>,
 }
 
 impl LaunchOptions {
@@ -86,6 +89,7 @@ impl LaunchOptions {
             deadline_ms: None,
             stop_timeout: Duration::from_secs(5),
             safety_command: None,
+            record: None,
         }
     }
 }
@@ -111,6 +115,9 @@ pub struct LaunchOutcome {
 
 /// The stage that feeds the pipeline: not restarted (see the module docs).
 const FEED: &str = "perception-adapter";
+/// The recorder (`--record`): started first, stopped after every stage, never restarted (a
+/// new one would start the file over); its death ends the recording, not the run.
+const RECORDER: &str = "recorder";
 
 struct Stage {
     name: &'static str,
@@ -204,6 +211,28 @@ pub fn launch(bins: &StageBinaries, options: &LaunchOptions) -> anyhow::Result<L
     };
     let mut stages: Vec<Stage> = Vec::new();
     let mut plan: Vec<(&'static str, Command)> = Vec::new();
+    if let Some(out) = &options.record {
+        let program = bins.path(RECORDER);
+        if !program.is_file() {
+            bail!(
+                "--record needs {}: `cargo build --release -p recorder`",
+                program.display()
+            );
+        }
+        let mut recorder = Command::new(program);
+        common(&mut recorder);
+        recorder
+            .arg("--out")
+            .arg(out)
+            .arg("--run-file")
+            .arg(&run_file);
+        if matches!(options.feed, Feed::Live { .. }) {
+            recorder.arg("--live");
+        }
+        plan.push((RECORDER, recorder));
+    }
+    // the recorder observes frames and plans like a test's observer: the replay waits for it
+    let extra_subscribers = options.extra_subscribers + usize::from(options.record.is_some());
     let mut safety = match options.safety_command.as_deref() {
         Some([program, args @ ..]) => {
             let mut c = Command::new(program);
@@ -230,7 +259,7 @@ pub fn launch(bins: &StageBinaries, options: &LaunchOptions) -> anyhow::Result<L
         adapter.arg("--scenario").arg(scenario);
         adapter
             .arg("--extra-subscribers")
-            .arg(options.extra_subscribers.to_string());
+            .arg(extra_subscribers.to_string());
         if let Some(m) = &options.mode {
             adapter.arg("--mode").arg(m);
         }
@@ -299,6 +328,7 @@ pub fn launch(bins: &StageBinaries, options: &LaunchOptions) -> anyhow::Result<L
         Phase::Running
     };
     let mut terminated = false;
+    let mut recorder_stopped = false;
     let mut stopped_by_signal = None;
     let mut restarts: Vec<Restart> = Vec::new();
     loop {
@@ -318,6 +348,10 @@ pub fn launch(bins: &StageBinaries, options: &LaunchOptions) -> anyhow::Result<L
             }
             if replay_done {
                 phase = Phase::Stopping { since: now };
+                continue;
+            }
+            if s.name == RECORDER {
+                tracing::error!(%status, "the recorder died: the recording ends here");
                 continue;
             }
             if s.name == FEED {
@@ -401,11 +435,27 @@ pub fn launch(bins: &StageBinaries, options: &LaunchOptions) -> anyhow::Result<L
         }
         if let Phase::Stopping { since } = phase {
             if !terminated {
-                stages.iter().for_each(terminate);
+                stages
+                    .iter()
+                    .filter(|s| s.name != RECORDER)
+                    .for_each(terminate);
                 terminated = true;
                 // wakes the wait below when the stages have had their time
                 wake_after(options.stop_timeout);
-            } else if since.elapsed() >= options.stop_timeout {
+            }
+            // the recorder last: what the stages sent before they stopped is in its buffers
+            if stages
+                .iter()
+                .all(|s| s.name == RECORDER || s.status.is_some())
+                && !recorder_stopped
+            {
+                stages
+                    .iter()
+                    .filter(|s| s.name == RECORDER)
+                    .for_each(terminate);
+                recorder_stopped = true;
+            }
+            if since.elapsed() >= options.stop_timeout {
                 for s in stages.iter_mut().filter(|s| s.status.is_none()) {
                     tracing::warn!(stage = s.name, "did not stop after SIGTERM: killing it");
                     if failure.is_none() {
