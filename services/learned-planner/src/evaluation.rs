@@ -468,8 +468,21 @@ fn run_scenario(
         };
         if draw && let Some(dir) = &options.render_dir {
             let snap = default_snapshot(&result, &record.report);
-            let png = render_run(&world, &result, snap, &sim_cfg.params, &options.render)
-                .map_err(|e| format!("rendering {name}: {e}"))?;
+            let title = format!(
+                "{} ({}), {name}, CLS-NR {:.1}",
+                world.scenario.id,
+                world.scene_type,
+                record.report.score * 100.0
+            );
+            let png = render_run(
+                &world,
+                &result,
+                snap,
+                &sim_cfg.params,
+                &options.render,
+                &title,
+            )
+            .map_err(|e| format!("rendering {name}: {e}"))?;
             let file = dir.join(format!("{}__{}.png", safe_name(&world.scenario.id), name));
             std::fs::write(&file, &png).map_err(|e| format!("writing {}: {e}", file.display()))?;
             out.renders.push(RenderedRun {

@@ -153,12 +153,19 @@ fn eval(
                             )?;
                         if index < render {
                             let snap = default_snapshot(&result, &record.report);
+                            let title = format!(
+                                "{} ({}), {name}, CLS-NR {:.1}",
+                                world.scenario.id,
+                                world.scene_type,
+                                record.report.score * 100.0
+                            );
                             let png = render_run(
                                 &world,
                                 &result,
                                 snap,
                                 &sim_cfg.params,
                                 &RenderConfig::default(),
+                                &title,
                             )?;
                             let file = out.join("renders").join(format!(
                                 "{}__{}.png",
