@@ -192,3 +192,62 @@ fn a_silent_ego_feed_gets_flagged_fallbacks_through_the_processes() {
         "the run's summary names the reason:\n{output}"
     );
 }
+
+/// The Python live-feed publisher (`services/safety/python/live_publisher.py`) plays a real
+/// scenario into `launcher run --live --live-trigger ego_status`: every step past the warm-up
+/// gets its plan, in order, and the adapter refused and lost nothing.
+#[test]
+fn the_python_live_publisher_gets_a_plan_for_every_frame() {
+    use std::process::Command;
+    require_model_and_ort();
+    let _ = bin_dir();
+    let venv = std::env::var_os("EMOE_VENV").map(std::path::PathBuf::from);
+    let python = venv.as_ref().map(|v| v.join("bin/python"));
+    let Some(python) = python.filter(|p| p.is_file()) else {
+        panic!(
+            "the Python example runs in the project's venv: EMOE_VENV = {venv:?}. Run `source \
+             scripts/env.sh`."
+        );
+    };
+    let prefix = unique_prefix("pylive");
+    let config = TestConfig::new(&prefix, 60_000.0, "afap");
+    let planner = PlannerConfig::load(&config.path).expect("config");
+    let scenario_path = process_tests::real_scenario("0a1e6f0a");
+    let scenario = scenario::Scenario::load(&scenario_path).expect("scenario loads");
+    let frames = replayed_steps(&scenario, planner.adapter.start_step).len();
+    let map_arg = scenario_path.display().to_string();
+    let launcher_process = LauncherProcess::start(
+        &config,
+        &["--live", "--map", &map_arg, "--live-trigger", "ego_status"],
+    );
+    let out = Command::new(&python)
+        .arg(process_tests::repo_root().join("services/safety/python/live_publisher.py"))
+        .arg("--config")
+        .arg(&config.path)
+        .arg("--prefix")
+        .arg(&prefix)
+        .arg("--scenario")
+        .arg(&scenario_path)
+        .output()
+        .expect("run the Python live publisher");
+    launcher_process.signal(libc::SIGINT);
+    let (status, output) = launcher_process.wait(Duration::from_secs(120));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "live_publisher.py failed:\n{stdout}{}\nlauncher:\n{output}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(status.success(), "launcher failed:\n{output}");
+    assert_domain_clean(&config.settings);
+    let ids: Vec<u64> = stdout
+        .lines()
+        .filter_map(|l| l.strip_prefix("frame "))
+        .filter_map(|r| r.split(' ').next()?.parse().ok())
+        .collect();
+    assert_eq!(ids, (1..=frames as u64).collect::<Vec<_>>(), "{stdout}");
+    assert!(
+        output.contains("ego_refused=0") && output.contains("ego_lost=0"),
+        "the adapter refused or lost inputs:\n{output}"
+    );
+}
