@@ -282,6 +282,14 @@ pub fn evaluate_set(
     let claimed: Mutex<BTreeMap<String, usize>> = Mutex::new(BTreeMap::new());
     let started = Instant::now();
     let threads = options.threads.max(1).min(files.len().max(1));
+    // indicatif draws only on a terminal: logs of batch runs keep the periodic line below
+    let bar = indicatif::ProgressBar::new(files.len() as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{bar:40} {pos}/{len} scenarios {elapsed} (eta {eta}) {msg}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
     let results: Vec<Result<WorkerResult, EvalError>> = std::thread::scope(|scope| {
         let handles: Vec<_> = (0..threads)
             .map(|_| {
@@ -307,6 +315,12 @@ pub fn evaluate_set(
                                     .push((index, format!("{}: {e}", path.display())));
                             }
                         }
+                        bar.inc(1);
+                        bar.set_message(
+                            path.file_stem()
+                                .map(|n| n.to_string_lossy().into_owned())
+                                .unwrap_or_default(),
+                        );
                         let n = done.fetch_add(1, Ordering::Relaxed) + 1;
                         if n.is_multiple_of(10) || n == files.len() {
                             tracing::info!(
@@ -337,6 +351,7 @@ pub fn evaluate_set(
             })
             .collect()
     });
+    bar.finish_and_clear();
     let mut runs = Vec::new();
     let mut skipped = Vec::new();
     let mut wall = vec![0.0; specs.len()];
