@@ -1,8 +1,7 @@
 //! `launcher run --record FILE.mcap` on a real scenario, four real processes and the recorder:
 //! the file reads back with the `mcap` crate, every link has exactly one message per frame, in
 //! order, each the contract's raw bytes; every frame has its Foxglove scene, transform and
-//! status; the run file is attached; and the raw SafeTrajectories are the ones the run file
-//! reports.
+//! status; the run file and the stages' log lines are attached.
 
 use std::collections::BTreeMap;
 use std::time::Duration;
@@ -102,11 +101,24 @@ fn a_recorded_run_has_every_frame_on_every_link_and_a_scene_per_frame() {
     let summary = mcap::Summary::read(&bytes)
         .expect("summary")
         .expect("the file has a summary");
+    let mut attached: Vec<&str> = summary
+        .attachment_indexes
+        .iter()
+        .map(|a| a.name.as_str())
+        .collect();
+    attached.sort_unstable();
     assert_eq!(
-        summary.attachment_indexes.len(),
-        1,
-        "the run file is attached"
+        attached,
+        ["run.jsonl", "stages.log"],
+        "the run file and the stages' log"
     );
+    let log = std::fs::read_to_string(format!("{out_arg}.stages.log")).expect("stage log");
+    for stage in ["perception_adapter", "tensorizer", "inference", "safety"] {
+        assert!(
+            log.contains(stage),
+            "no line of {stage} in the stage log:\n{log}"
+        );
+    }
     let run = launcher::read_run(&run_file).expect("run file");
     assert_eq!(run.len() as u64, frames, "the run file has every frame too");
 }

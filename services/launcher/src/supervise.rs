@@ -225,12 +225,25 @@ pub fn launch(bins: &StageBinaries, options: &LaunchOptions) -> anyhow::Result<L
             .arg("--out")
             .arg(out)
             .arg("--run-file")
-            .arg(&run_file);
+            .arg(&run_file)
+            .arg("--stage-log")
+            .arg(stage_log_path(out));
         if matches!(options.feed, Feed::Live { .. }) {
             recorder.arg("--live");
         }
         plan.push((RECORDER, recorder));
     }
+    // while recording, the stages' log lines also go to a file the recorder attaches
+    let stage_log = match &options.record {
+        Some(out) => {
+            let path = stage_log_path(out);
+            let f = std::fs::File::create(&path)
+                .with_context(|| format!("stage log {}", path.display()))?;
+            Some(std::sync::Arc::new(std::sync::Mutex::new(f)))
+        }
+        None => None,
+    };
+    let mut tees: Vec<std::thread::JoinHandle<()>> = Vec::new();
     // the recorder observes frames and plans like a test's observer: the replay waits for it
     let extra_subscribers = options.extra_subscribers + usize::from(options.record.is_some());
     let mut safety = match options.safety_command.as_deref() {
@@ -296,15 +309,21 @@ pub fn launch(bins: &StageBinaries, options: &LaunchOptions) -> anyhow::Result<L
     }
     let mut failure: Option<String> = None;
     for (name, mut cmd) in plan {
+        if stage_log.is_some() && name != RECORDER {
+            cmd.stderr(Stdio::piped());
+        }
         match cmd.spawn() {
-            Ok(child) => stages.push(Stage {
-                name,
-                command: cmd,
-                child,
-                status: None,
-                policy: RestartPolicy::new(&config.supervision),
-                restart_at: None,
-            }),
+            Ok(mut child) => {
+                tees.extend(tee_stderr(&mut child, stage_log.as_ref()));
+                stages.push(Stage {
+                    name,
+                    command: cmd,
+                    child,
+                    status: None,
+                    policy: RestartPolicy::new(&config.supervision),
+                    restart_at: None,
+                })
+            }
             Err(e) => {
                 let program = match (name, options.safety_command.as_deref()) {
                     ("safety", Some([program, ..])) => PathBuf::from(program),
@@ -410,7 +429,8 @@ pub fn launch(bins: &StageBinaries, options: &LaunchOptions) -> anyhow::Result<L
                 }
                 s.restart_at = None;
                 match s.command.spawn() {
-                    Ok(child) => {
+                    Ok(mut child) => {
+                        tees.extend(tee_stderr(&mut child, stage_log.as_ref()));
                         tracing::info!(stage = s.name, pid = child.id(), "stage restarted");
                         s.child = child;
                         s.status = None;
@@ -449,6 +469,10 @@ pub fn launch(bins: &StageBinaries, options: &LaunchOptions) -> anyhow::Result<L
                 .all(|s| s.name == RECORDER || s.status.is_some())
                 && !recorder_stopped
             {
+                // every stage's last log lines are in the file before the recorder attaches it
+                tees.drain(..).for_each(|t| {
+                    let _ = t.join();
+                });
                 stages
                     .iter()
                     .filter(|s| s.name == RECORDER)
@@ -511,6 +535,34 @@ pub fn launch(bins: &StageBinaries, options: &LaunchOptions) -> anyhow::Result<L
         stopped_by_signal,
         restarts,
     })
+}
+
+/// Where the stages' log lines of a recorded run go: beside the recording.
+fn stage_log_path(record: &std::path::Path) -> PathBuf {
+    let mut p = record.as_os_str().to_owned();
+    p.push(".stages.log");
+    PathBuf::from(p)
+}
+
+/// Copies a child's piped stderr line by line to the launcher's stderr and to `log` (the
+/// recorded run's stage log); the thread ends when the child closes it.
+fn tee_stderr(
+    child: &mut Child,
+    log: Option<&std::sync::Arc<std::sync::Mutex<std::fs::File>>>,
+) -> Option<std::thread::JoinHandle<()>> {
+    use std::io::{BufRead, Write};
+    let (Some(err), Some(log)) = (child.stderr.take(), log) else {
+        return None;
+    };
+    let log = std::sync::Arc::clone(log);
+    Some(std::thread::spawn(move || {
+        for line in std::io::BufReader::new(err).lines().map_while(Result::ok) {
+            eprintln!("{line}");
+            if let Ok(mut f) = log.lock() {
+                let _ = writeln!(f, "{line}");
+            }
+        }
+    }))
 }
 
 fn default_run_file(config: &PlannerConfig, feed: &Feed) -> PathBuf {

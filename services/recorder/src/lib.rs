@@ -11,7 +11,8 @@
 //!   candidate coloured by probability, the published plan, status and reasons as text), on
 //!   `/tf` the `map` -> `ego` transform and on `/emoe/status` the plan's status, reasons, flags,
 //!   routed scene, model and end-to-end latency (JSON);
-//! - at the end, the run file (per-frame stamps, restart events) as an attachment.
+//! - at the end, the run file (per-frame stamps, restart events) and the stages' log lines
+//!   (the launcher tees them into a file while recording) as attachments.
 //!
 //! `docs/foxglove-layout.json` arranges a 3D panel following the ego, the status table and a
 //! plot of the latency. Log time is the frame's scenario (or vehicle) time.
@@ -204,22 +205,20 @@ impl Recorder {
         self.write(STATUS_TOPIC, time_ns, &status)
     }
 
-    /// Attaches a file (the run file) and writes the summary.
-    pub fn finish(mut self, attachment: Option<&Path>) -> anyhow::Result<RecordCounts> {
-        if let Some(p) = attachment
-            && let Ok(data) = std::fs::read(p)
-        {
-            let name = p
-                .file_name()
-                .map(|n| n.to_string_lossy().into_owned())
-                .unwrap_or_else(|| "run.jsonl".into());
-            self.writer.attach(&mcap::Attachment {
-                log_time: 0,
-                create_time: 0,
-                name,
-                media_type: "application/x-ndjson".into(),
-                data: std::borrow::Cow::Owned(data),
-            })?;
+    /// Attaches files (name, media type, path; a missing one is skipped with a warning) and
+    /// writes the summary.
+    pub fn finish(mut self, attachments: &[(&str, &str, &Path)]) -> anyhow::Result<RecordCounts> {
+        for (name, media_type, p) in attachments {
+            match std::fs::read(p) {
+                Ok(data) => self.writer.attach(&mcap::Attachment {
+                    log_time: 0,
+                    create_time: 0,
+                    name: (*name).to_string(),
+                    media_type: (*media_type).to_string(),
+                    data: std::borrow::Cow::Owned(data),
+                })?,
+                Err(e) => tracing::warn!(file = %p.display(), "not attached: {e}"),
+            }
         }
         self.writer.finish().context("finishing the MCAP file")?;
         Ok(self.counts)
@@ -234,6 +233,8 @@ pub struct RecordOptions {
     pub live: bool,
     /// Attached at the end.
     pub run_file: Option<PathBuf>,
+    /// The stages' log lines (the launcher writes them while recording), attached at the end.
+    pub stage_log: Option<PathBuf>,
 }
 
 fn drain_raw<T: core::fmt::Debug + ZeroCopySend + 'static>(
@@ -361,7 +362,14 @@ pub fn run(
     if exit == LoopExit::Stopped {
         tracing::warn!("recording stopped early");
     }
-    let counts = rec.finish(options.run_file.as_deref())?;
+    let mut attachments: Vec<(&str, &str, &Path)> = Vec::new();
+    if let Some(p) = &options.run_file {
+        attachments.push(("run.jsonl", "application/x-ndjson", p));
+    }
+    if let Some(p) = &options.stage_log {
+        attachments.push(("stages.log", "text/plain", p));
+    }
+    let counts = rec.finish(&attachments)?;
     tracing::info!(?counts, out = %options.out.display(), "recording closed");
     Ok(counts)
 }

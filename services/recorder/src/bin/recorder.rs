@@ -24,6 +24,9 @@ struct Args {
     /// The run file, attached to the recording when it closes.
     #[arg(long)]
     run_file: Option<PathBuf>,
+    /// The stages' log (written by the launcher), attached to the recording when it closes.
+    #[arg(long)]
+    stage_log: Option<PathBuf>,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -41,6 +44,7 @@ fn main() -> anyhow::Result<()> {
             out: args.out,
             live: args.live,
             run_file: args.run_file,
+            stage_log: args.stage_log,
         },
     )?;
     let total: u64 = counts.messages.values().sum();
