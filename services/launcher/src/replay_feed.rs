@@ -7,10 +7,10 @@
 
 use std::cell::Cell;
 
-use crate::live_client::{live_pipeline_ready, wait_for_live_pipeline};
+use crate::live_client::{live_pipeline_ready, send_to_all, wait_for_live_pipeline};
 use anyhow::{Context, bail};
 use ipc_link::{Ipc, IpcSettings, LoopControl, LoopExit, PlannerConfig, run_event_loop};
-use ipc_types::{EgoStatus, ObjectList, SafeTrajectory, monotonic_ns};
+use ipc_types::{EgoStatus, ObjectList, SafeTrajectory, Zeroable, monotonic_ns};
 use perception_adapter::{
     FrameBuilderConfig, ReplayDecision, ReplayInputs, ReplayMode, ReplaySchedule,
 };
@@ -100,6 +100,7 @@ pub fn run_replay_feed(
     let mut problem: Option<String> = None;
     let next_wake_ns = Cell::new(Some(monotonic_ns()));
     let mut ego_status = EgoStatus::default();
+    let mut object_list = ObjectList::boxed_zeroed();
 
     let exit = run_event_loop(
         &[&answers],
@@ -128,15 +129,17 @@ pub fn run_replay_feed(
                 match schedule.decide(now, published, completed) {
                     ReplayDecision::Publish => {
                         let t = steps[published as usize];
-                        let mut list = objects.loan_zeroed()?;
-                        if let Err(e) = inputs.fill(t, &mut ego_status, &mut list) {
+                        if let Err(e) = inputs.fill(t, &mut ego_status, &mut object_list) {
                             problem = Some(format!("step {t}: {e}"));
                             return Ok(LoopControl::Stop);
                         }
-                        list.send()?;
-                        let mut e = egos.loan_zeroed()?;
-                        *e = ego_status;
-                        e.send()?;
+                        // the objects first: the adapter builds the frame when the ego comes
+                        if let Err(e) = send_to_all(&objects, &object_list)
+                            .and_then(|()| send_to_all(&egos, &ego_status))
+                        {
+                            problem = Some(format!("step {t}: {e:#}"));
+                            return Ok(LoopControl::Stop);
+                        }
                         schedule.mark_published(monotonic_ns());
                         published += 1;
                         last_progress_ns = monotonic_ns();

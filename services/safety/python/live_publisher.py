@@ -115,13 +115,25 @@ class LiveFeed:
             time.sleep(0.02)
         return False
 
-    def send(self, pub, notifier, payload: type, fill) -> None:
-        loan = pub.loan_uninit()
-        msg = payload.from_address(loan.payload_ptr)
-        ctypes.memset(ctypes.addressof(msg), 0, ctypes.sizeof(msg))
-        fill(msg)
-        loan.assume_init().send()
-        notifier.notify()
+    def send(self, pub, service, notifier, payload: type, fill, timeout_s: float = 10.0) -> None:
+        """Publishes one message and wakes the adapter. A publisher blocks on a full buffer only
+        once the subscriber has received from it; before that (the adapter has not woken since
+        this publisher appeared) a full buffer drops the sample and `send` reports 0 receivers.
+        Such a message is sent again until every subscriber has it, so none is lost (an observer
+        that did get it sees it twice)."""
+        until = time.monotonic() + timeout_s
+        while True:
+            loan = pub.loan_uninit()
+            msg = payload.from_address(loan.payload_ptr)
+            ctypes.memset(ctypes.addressof(msg), 0, ctypes.sizeof(msg))
+            fill(msg)
+            delivered = loan.assume_init().send()
+            notifier.notify()
+            if delivered >= service.dynamic_config.number_of_subscribers:
+                return
+            if time.monotonic() > until:
+                raise TimeoutError("a subscriber takes no input (is the adapter in live mode?)")
+            time.sleep(0.002)
 
     def next_plan(self, timeout_s: float):
         """The next SafeTrajectory as a copy, or None after ``timeout_s``."""
@@ -215,8 +227,8 @@ def main(argv: list[str] | None = None) -> int:
             m.ax_mps2, m.ay_mps2, m.yaw_rate_radps, m.steering_rad = ax, ay, yaw_rate, steering
             m.length_m, m.width_m = ego["length"], ego["width"]
 
-        feed.send(feed.obj_pub, feed.obj_notifier, c.ObjectList, fill_objects)
-        feed.send(feed.ego_pub, feed.ego_notifier, c.EgoStatus, fill_ego)
+        feed.send(feed.obj_pub, feed.obj_service, feed.obj_notifier, c.ObjectList, fill_objects)
+        feed.send(feed.ego_pub, feed.ego_service, feed.ego_notifier, c.EgoStatus, fill_ego)
         if seq <= warmup:
             continue
         plan = feed.next_plan(answer_timeout_s)
