@@ -153,12 +153,7 @@ fn description_without_hash() -> Value {
             "status": { "ok": ControlStatus::Ok as u32, "refused": ControlStatus::Refused as u32, "bad_request": ControlStatus::BadRequest as u32 },
             "errors": ControlErrorKind::ALL.iter().map(|k| (k.name().to_string(), Value::from(*k as u32))).collect::<serde_json::Map<_, _>>(),
         },
-        "header_flags": {
-            "TRUNCATED": flags::TRUNCATED, "PROVIDER_CPU": flags::PROVIDER_CPU,
-            "PROVIDER_CUDA": flags::PROVIDER_CUDA, "FALLBACK": flags::FALLBACK,
-            "DEADLINE_MISSED": flags::DEADLINE_MISSED, "ROUTE_DERIVED": flags::ROUTE_DERIVED,
-            "INFERENCE_SKIPPED": flags::INFERENCE_SKIPPED, "STALE_INPUT": flags::STALE_INPUT,
-        },
+        "header_flags": flags::NAMES.iter().map(|(v, n)| (n.to_string(), Value::from(*v))).collect::<serde_json::Map<_, _>>(),
         // SafeTrajectory.status and .reasons, name -> value, from the tables the Rust side
         // prints with (plan_status::NAMES, reason::NAMES)
         "plan_status": plan_status::NAMES.iter().map(|(v, n)| (n.to_string(), Value::from(*v))).collect::<serde_json::Map<_, _>>(),

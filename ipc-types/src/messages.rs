@@ -78,6 +78,19 @@ pub mod flags {
     /// frame holds the last known state. The safety stage refuses its candidates with reason
     /// [`super::reason::STALE_INPUT`] and publishes its fallback.
     pub const STALE_INPUT: u32 = 1 << 7;
+
+    /// Every flag bit with its name: the one table `contract.json` (and through it the Python
+    /// side and the C header) and the recorder read.
+    pub const NAMES: [(u32, &str); 8] = [
+        (TRUNCATED, "TRUNCATED"),
+        (PROVIDER_CPU, "PROVIDER_CPU"),
+        (PROVIDER_CUDA, "PROVIDER_CUDA"),
+        (FALLBACK, "FALLBACK"),
+        (DEADLINE_MISSED, "DEADLINE_MISSED"),
+        (ROUTE_DERIVED, "ROUTE_DERIVED"),
+        (INFERENCE_SKIPPED, "INFERENCE_SKIPPED"),
+        (STALE_INPUT, "STALE_INPUT"),
+    ];
 }
 
 /// Length of the model-version string in [`Header::model_version`].

@@ -101,6 +101,20 @@ pub fn require_model_and_ort() -> PathBuf {
     model
 }
 
+/// The project's venv Python (`$EMOE_VENV/bin/python`), for the Python examples the process
+/// tests run; panics with the instruction when it is missing.
+pub fn venv_python() -> PathBuf {
+    let venv = std::env::var_os("EMOE_VENV").map(PathBuf::from);
+    let python = venv.as_ref().map(|v| v.join("bin/python"));
+    match python.filter(|p| p.is_file()) {
+        Some(p) => p,
+        None => panic!(
+            "the Python examples run in the project's venv: EMOE_VENV = {venv:?}. Run `source \
+             scripts/env.sh`."
+        ),
+    }
+}
+
 /// The two valid models the hot-swap tests alternate (the untrained export and its seed-1 twin)
 /// with their versions, read through the library that serves them; panics saying how to get
 /// them when one is missing.

@@ -4,25 +4,13 @@
 //! in order, by that process (its run file), with a plan that is finite and starts at the ego;
 //! nothing is left in /dev/shm.
 
-use std::path::PathBuf;
 use std::time::Duration;
 
 use ipc_link::{PlannerConfig, read_run_file};
 use process_tests::{
     LauncherProcess, TestConfig, assert_domain_clean, real_scenarios, replayed_steps, repo_root,
-    require_model_and_ort, shm_leftovers, unique_prefix,
+    require_model_and_ort, shm_leftovers, unique_prefix, venv_python,
 };
-
-fn venv_python() -> PathBuf {
-    let venv = std::env::var_os("EMOE_VENV").map(PathBuf::from);
-    let python = venv.as_ref().map(|v| v.join("bin/python"));
-    assert!(
-        python.as_ref().is_some_and(|p| p.is_file()),
-        "the external post-processor runs in the project's venv: EMOE_VENV = {venv:?}. \
-         Run `source scripts/env.sh`."
-    );
-    python.unwrap_or_default()
-}
 
 #[test]
 fn the_python_post_processor_replaces_the_safety_stage() {

@@ -201,14 +201,7 @@ fn the_python_live_publisher_gets_a_plan_for_every_frame() {
     use std::process::Command;
     require_model_and_ort();
     let _ = bin_dir();
-    let venv = std::env::var_os("EMOE_VENV").map(std::path::PathBuf::from);
-    let python = venv.as_ref().map(|v| v.join("bin/python"));
-    let Some(python) = python.filter(|p| p.is_file()) else {
-        panic!(
-            "the Python example runs in the project's venv: EMOE_VENV = {venv:?}. Run `source \
-             scripts/env.sh`."
-        );
-    };
+    let python = process_tests::venv_python();
     let prefix = unique_prefix("pylive");
     let config = TestConfig::new(&prefix, 60_000.0, "afap");
     let planner = PlannerConfig::load(&config.path).expect("config");

@@ -344,14 +344,7 @@ fn the_python_outside_subscriber_started_first_receives_every_frame() {
     use std::process::{Command, Stdio};
     require_model_and_ort();
     let _ = bin_dir();
-    let venv = std::env::var_os("EMOE_VENV").map(std::path::PathBuf::from);
-    let python = venv.as_ref().map(|v| v.join("bin/python"));
-    let Some(python) = python.filter(|p| p.is_file()) else {
-        panic!(
-            "the Python recipe runs in the project's venv: EMOE_VENV = {venv:?}. Run `source \
-             scripts/env.sh`."
-        );
-    };
+    let python = process_tests::venv_python();
     let script = repo_root().join("services/safety/python/outside_subscriber.py");
     let prefix = unique_prefix("outside_py");
     let config = TestConfig::new(&prefix, 60_000.0, "afap");

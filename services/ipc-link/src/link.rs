@@ -589,6 +589,36 @@ impl<T: Debug + ZeroCopySend + Zeroable + 'static> LinkPublisher<T> {
         self.short_sends.get()
     }
 
+    /// Sends a copy of `value` until every subscriber the link counts has it (at most
+    /// `timeout`), for a feed whose every message must arrive (the live inputs). A publisher
+    /// blocks on a full buffer only once the subscriber has received from it; before that (the
+    /// subscriber has not woken since this publisher appeared) a full buffer drops the sample
+    /// and the send reaches fewer subscribers than the link has. Such a message is sent again,
+    /// so none is lost; a subscriber that did get it sees it twice.
+    pub fn send_copy_to_all(&self, value: &T, timeout: Duration) -> Result<(), LinkError>
+    where
+        T: Copy,
+    {
+        let give_up = std::time::Instant::now() + timeout;
+        loop {
+            let mut loan = self.loan_for_overwrite()?;
+            *loan = *value;
+            let delivered = loan.send()?;
+            let subscribers = self.subscriber_count();
+            if delivered >= subscribers {
+                return Ok(());
+            }
+            if std::time::Instant::now() >= give_up {
+                return Err(LinkError::service(
+                    &self.name,
+                    "send to every subscriber",
+                    format_args!("reached {delivered} of {subscribers} for {timeout:?}"),
+                ));
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+
     /// Logs the start and the end of a run of sends that missed a subscriber: iceoryx2 does not
     /// report a sample it dropped for a receiver, only how many it reached.
     fn note_delivery(&self, delivered: usize) {

@@ -81,33 +81,8 @@ pub(crate) fn wait_for_live_pipeline(
     Ok(())
 }
 
-/// Sends `value` on `publisher` until every subscriber the link counts has it (at most 10 s).
-/// A publisher blocks on a full buffer only once the subscriber has received from it; before
-/// that (the adapter has not woken since this publisher appeared) a full buffer drops the
-/// sample, and the send reaches fewer subscribers than the link has. Such an input is sent
-/// again, so none is lost (an observer that did get it sees it twice).
-pub(crate) fn send_to_all<T: Copy + core::fmt::Debug + ipc_types::ZeroCopySend + Zeroable>(
-    publisher: &LinkPublisher<T>,
-    value: &T,
-) -> anyhow::Result<()> {
-    let give_up_ns = monotonic_ns() + 10_000_000_000;
-    loop {
-        let mut loan = publisher.loan_for_overwrite()?;
-        *loan = *value;
-        let delivered = loan.send()?;
-        if delivered >= publisher.subscriber_count() {
-            return Ok(());
-        }
-        if monotonic_ns() >= give_up_ns {
-            bail!(
-                "{}: reached {delivered} of {} subscribers for 10 s",
-                publisher.name(),
-                publisher.subscriber_count()
-            );
-        }
-        std::thread::sleep(std::time::Duration::from_millis(2));
-    }
-}
+/// How long an input may take to reach every subscriber.
+pub(crate) const SEND_TIMEOUT: core::time::Duration = core::time::Duration::from_secs(10);
 
 /// A lock-step client of the live feed. Single-threaded, like every iceoryx2 port here: keep
 /// it on the thread that made it.
@@ -162,8 +137,9 @@ impl LiveClient {
     /// Publishes one step's inputs, the ObjectList first (a step-synchronous adapter builds
     /// the frame when the EgoStatus comes, from the objects sent before it).
     pub fn send(&self, ego: &EgoStatus, objects: &ObjectList) -> anyhow::Result<()> {
-        send_to_all(&self.objects, objects)?;
-        send_to_all(&self.egos, ego)
+        self.objects.send_copy_to_all(objects, SEND_TIMEOUT)?;
+        self.egos.send_copy_to_all(ego, SEND_TIMEOUT)?;
+        Ok(())
     }
 
     /// Waits for the SafeTrajectory of the next frame (at most `[adapter].answer_timeout_ms`)

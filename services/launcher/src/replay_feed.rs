@@ -7,7 +7,7 @@
 
 use std::cell::Cell;
 
-use crate::live_client::{live_pipeline_ready, send_to_all, wait_for_live_pipeline};
+use crate::live_client::{SEND_TIMEOUT, live_pipeline_ready, wait_for_live_pipeline};
 use anyhow::{Context, bail};
 use ipc_link::{Ipc, IpcSettings, LoopControl, LoopExit, PlannerConfig, run_event_loop};
 use ipc_types::{EgoStatus, ObjectList, SafeTrajectory, Zeroable, monotonic_ns};
@@ -134,12 +134,8 @@ pub fn run_replay_feed(
                             return Ok(LoopControl::Stop);
                         }
                         // the objects first: the adapter builds the frame when the ego comes
-                        if let Err(e) = send_to_all(&objects, &object_list)
-                            .and_then(|()| send_to_all(&egos, &ego_status))
-                        {
-                            problem = Some(format!("step {t}: {e:#}"));
-                            return Ok(LoopControl::Stop);
-                        }
+                        objects.send_copy_to_all(&object_list, SEND_TIMEOUT)?;
+                        egos.send_copy_to_all(&ego_status, SEND_TIMEOUT)?;
                         schedule.mark_published(monotonic_ns());
                         published += 1;
                         last_progress_ns = monotonic_ns();

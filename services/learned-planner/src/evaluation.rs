@@ -8,7 +8,7 @@ use crate::planner::{EmoeCounters, EmoePlanner, EmoePlannerConfig, EmoePlannerEr
 use scenario::Scenario;
 use sim::{
     MetricConfig, Planner, RenderConfig, RunRecord, SimConfig, World, default_snapshot, planners,
-    render_run, run_one,
+    render_run, render_title, run_one,
 };
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -483,12 +483,7 @@ fn run_scenario(
         };
         if draw && let Some(dir) = &options.render_dir {
             let snap = default_snapshot(&result, &record.report);
-            let title = format!(
-                "{} ({}), {name}, CLS-NR {:.1}",
-                world.scenario.id,
-                world.scene_type,
-                record.report.score * 100.0
-            );
+            let title = render_title(&world, &name, record.report.score);
             let png = render_run(
                 &world,
                 &result,

@@ -149,7 +149,13 @@ impl Recorder {
             },
             data,
         )?;
-        *self.counts.messages.entry(topic.to_string()).or_default() += 1;
+        // the channels are made at `create`: a topic's count exists from its first message on
+        match self.counts.messages.get_mut(topic) {
+            Some(n) => *n += 1,
+            None => {
+                self.counts.messages.insert(topic.to_string(), 1);
+            }
+        }
         Ok(())
     }
 
@@ -244,10 +250,10 @@ fn drain_raw<T: core::fmt::Debug + ZeroCopySend + 'static>(
     mut also: impl FnMut(&mut Recorder, &T) -> anyhow::Result<()>,
     problem: &mut Option<anyhow::Error>,
 ) -> Result<(), ipc_link::LinkError> {
-    let topic = sub.name().to_string();
+    let topic = sub.name();
     sub.drain(|m| {
         if problem.is_none()
-            && let Err(e) = rec.raw(&topic, time_us(m), m).and_then(|()| also(rec, m))
+            && let Err(e) = rec.raw(topic, time_us(m), m).and_then(|()| also(rec, m))
         {
             *problem = Some(e);
         }
@@ -288,9 +294,10 @@ pub fn run(
         links.push((names.object_list.as_str(), "ObjectList"));
     }
     let mut rec = Recorder::create(&options.out, &links)?;
-    for s in [&frames as &dyn Connect, &features, &candidates, &plans] {
-        s.connect_now()?;
-    }
+    frames.connect()?;
+    features.connect()?;
+    candidates.connect()?;
+    plans.connect()?;
     if let Some((e, o)) = &inputs {
         e.connect()?;
         o.connect()?;
@@ -372,15 +379,4 @@ pub fn run(
     let counts = rec.finish(&attachments)?;
     tracing::info!(?counts, out = %options.out.display(), "recording closed");
     Ok(counts)
-}
-
-/// `connect` over the subscribers of different message types.
-trait Connect {
-    fn connect_now(&self) -> Result<(), ipc_link::LinkError>;
-}
-
-impl<T: core::fmt::Debug + ZeroCopySend + 'static> Connect for LinkSubscriber<T> {
-    fn connect_now(&self) -> Result<(), ipc_link::LinkError> {
-        self.connect()
-    }
 }

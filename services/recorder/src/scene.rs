@@ -72,17 +72,6 @@ fn names<T: Copy + PartialEq>(bits: u32, table: &[(u32, T)]) -> Vec<T> {
         .collect()
 }
 
-const FLAG_NAMES: [(u32, &str); 8] = [
-    (flags::TRUNCATED, "truncated"),
-    (flags::PROVIDER_CPU, "provider_cpu"),
-    (flags::PROVIDER_CUDA, "provider_cuda"),
-    (flags::FALLBACK, "fallback"),
-    (flags::DEADLINE_MISSED, "deadline_missed"),
-    (flags::ROUTE_DERIVED, "route_derived"),
-    (flags::INFERENCE_SKIPPED, "inference_skipped"),
-    (flags::STALE_INPUT, "stale_input"),
-];
-
 fn model_version(plan: &SafeTrajectory) -> String {
     let v = &plan.header.model_version;
     let n = v.iter().position(|b| *b == 0).unwrap_or(v.len());
@@ -103,7 +92,7 @@ pub fn status(plan: &SafeTrajectory, candidates: Option<&PlanCandidates>) -> Val
         "frame_id": h.frame_id,
         "status": plan_status::name(plan.status),
         "reasons": names(plan.reasons, &reason::NAMES),
-        "flags": names(h.flags, &FLAG_NAMES),
+        "flags": names(h.flags, &flags::NAMES),
         "candidate_index": plan.candidate_index,
         "probability": plan.probability,
         "routed_scene": candidates

@@ -133,3 +133,42 @@ class Contract:
         raise ContractError(f"{self.path}: no channel {name!r} in table {table!r}")
 
 
+
+
+# --- opening the pipeline's services (the iceoryx2 package, imported on use) ---------------
+
+
+def open_link(node: Any, name: str, payload: type, ipc_cfg: dict[str, Any], history: int = 0) -> Any:
+    """The publish-subscribe service ``name`` with the links' own settings (``[ipc]`` of
+    ``config/planner.toml``): no safe overflow, the buffer and borrow sizes, ``history`` samples
+    (the PerceptionFrame link keeps ``[ipc].frame_history``; every other link 0), the port and
+    node counts. Opened or created, so the start order does not matter."""
+    import iceoryx2 as iox2
+
+    return (
+        node.service_builder(iox2.ServiceName.new(name))
+        .publish_subscribe(payload)
+        .enable_safe_overflow(False)
+        .subscriber_max_buffer_size(ipc_cfg.get("subscriber_buffer", 4))
+        .subscriber_max_borrowed_samples(ipc_cfg.get("subscriber_max_borrowed", 4))
+        .history_size(history)
+        .max_subscribers(ipc_cfg.get("max_subscribers", 4))
+        .max_publishers(ipc_cfg.get("max_publishers", 2))
+        .max_nodes(ipc_cfg.get("max_nodes", 8))
+        .open_or_create()
+    )
+
+
+def open_link_events(node: Any, name: str, ipc_cfg: dict[str, Any]) -> Any:
+    """The event service beside link ``name`` (a notifier per publisher, a listener per
+    subscriber), with the links' settings."""
+    import iceoryx2 as iox2
+
+    return (
+        node.service_builder(iox2.ServiceName.new(name))
+        .event()
+        .max_notifiers(ipc_cfg.get("max_publishers", 2))
+        .max_listeners(ipc_cfg.get("max_subscribers", 4))
+        .max_nodes(ipc_cfg.get("max_nodes", 8))
+        .open_or_create()
+    )

@@ -85,30 +85,13 @@ class PostProcessor:
         self.rejected = 0
 
     def _pubsub(self, name: str, payload: type, c: dict):
-        return (
-            self.node.service_builder(iox2.ServiceName.new(name))
-            .publish_subscribe(payload)
-            .enable_safe_overflow(False)
-            .subscriber_max_buffer_size(c.get("subscriber_buffer", 4))
-            .subscriber_max_borrowed_samples(c.get("subscriber_max_borrowed", 4))
-            # the PerceptionFrame link keeps a history for a restarted stage (ipc.frame_history,
-            # ipc_link's IpcSettings); every opener must ask for the same
-            .history_size(min(c.get("frame_history", 3), c.get("subscriber_buffer", 4)) if payload is self.frame_type else 0)
-            .max_subscribers(c.get("max_subscribers", 4))
-            .max_publishers(c.get("max_publishers", 2))
-            .max_nodes(c.get("max_nodes", 8))
-            .open_or_create()
-        )
+        # the PerceptionFrame link keeps a history for a restarted stage (ipc.frame_history,
+        # ipc_link's IpcSettings); every opener must ask for the same
+        history = min(c.get("frame_history", 3), c.get("subscriber_buffer", 4)) if payload is self.frame_type else 0
+        return ipc.open_link(self.node, name, payload, c, history)
 
     def _event(self, name: str, c: dict):
-        return (
-            self.node.service_builder(iox2.ServiceName.new(name))
-            .event()
-            .max_notifiers(c.get("max_publishers", 2))
-            .max_listeners(c.get("max_subscribers", 4))
-            .max_nodes(c.get("max_nodes", 8))
-            .open_or_create()
-        )
+        return ipc.open_link_events(self.node, name, c)
 
     def _subscriber(self, name: str, payload: type, c: dict):
         sub = self._pubsub(name, payload, c).subscriber_builder().buffer_size(c.get("subscriber_buffer", 4)).create()

@@ -67,30 +67,10 @@ class LiveFeed:
         self.guard = self.waitset.attach_notification(self.listener)
 
     def _pubsub(self, name: str, payload: type):
-        c = self.ipc_cfg
-        return (
-            self.node.service_builder(iox2.ServiceName.new(name))
-            .publish_subscribe(payload)
-            .enable_safe_overflow(False)
-            .subscriber_max_buffer_size(c.get("subscriber_buffer", 4))
-            .subscriber_max_borrowed_samples(c.get("subscriber_max_borrowed", 4))
-            .history_size(0)
-            .max_subscribers(c.get("max_subscribers", 4))
-            .max_publishers(c.get("max_publishers", 2))
-            .max_nodes(c.get("max_nodes", 8))
-            .open_or_create()
-        )
+        return ipc.open_link(self.node, name, payload, self.ipc_cfg)
 
     def _event(self, name: str):
-        c = self.ipc_cfg
-        return (
-            self.node.service_builder(iox2.ServiceName.new(name))
-            .event()
-            .max_notifiers(c.get("max_publishers", 2))
-            .max_listeners(c.get("max_subscribers", 4))
-            .max_nodes(c.get("max_nodes", 8))
-            .open_or_create()
-        )
+        return ipc.open_link_events(self.node, name, self.ipc_cfg)
 
     def _publisher(self, name: str, payload: type):
         service = self._pubsub(name, payload)

@@ -35,23 +35,11 @@ def open_plans(config_path: Path, prefix: str | None, contract: ipc.Contract):
         .signal_handling_mode(iox2.SignalHandlingMode.HandleTerminationRequests)
         .create(iox2.ServiceType.Ipc)
     )
-    name = iox2.ServiceName.new(services["safe_trajectory"])
-    plans = (
-        node.service_builder(name)
-        .publish_subscribe(contract.SafeTrajectory)
-        # the links' values ([ipc] of planner.toml); history 0 on every link but PerceptionFrame (3)
-        .enable_safe_overflow(False)
-        .subscriber_max_buffer_size(4)
-        .subscriber_max_borrowed_samples(4)
-        .history_size(0)
-        .max_subscribers(4)
-        .max_publishers(2)
-        .max_nodes(8)
-        .open_or_create()
-    )
-    subscriber = plans.subscriber_builder().buffer_size(4).create()
-    events = node.service_builder(name).event().max_notifiers(2).max_listeners(4).max_nodes(8).open_or_create()
-    listener = events.listener_builder().create()
+    name = services["safe_trajectory"]
+    # the links' values ([ipc] of planner.toml); history 0 on every link but PerceptionFrame (3)
+    plans = ipc.open_link(node, name, contract.SafeTrajectory, ipc_cfg)
+    subscriber = plans.subscriber_builder().buffer_size(ipc_cfg.get("subscriber_buffer", 4)).create()
+    listener = ipc.open_link_events(node, name, ipc_cfg).listener_builder().create()
     return node, subscriber, listener
 
 

@@ -56,5 +56,5 @@ pub use planner::{
     simulate, stopping_trajectory,
 };
 pub use planners::pdm::{ProposalScore, score_rollout};
-pub use render::{RenderConfig, RenderError, default_snapshot, render_run};
+pub use render::{RenderConfig, RenderError, default_snapshot, render_run, render_title};
 pub use world::{AgentState, AgentTrack, MapIndex, MapLane, TrackedObject, World, WorldError};

@@ -280,6 +280,16 @@ pub fn render_run(
         .map_err(|e| RenderError::Encode(e.to_string()))
 }
 
+/// The title of a run's picture: scenario, scene type, planner and CLS-NR (`score` 0..1).
+pub fn render_title(world: &World, planner: &str, score: f64) -> String {
+    format!(
+        "{} ({}), {planner}, CLS-NR {:.1}",
+        world.scenario.id,
+        world.scene_type,
+        score * 100.0
+    )
+}
+
 /// What each colour of a picture means, in drawing order.
 const LEGEND: [([u8; 4], &str, Swatch); 13] = [
     (

@@ -8,8 +8,8 @@ use rayon::prelude::*;
 use scenario::Scenario;
 use sim::planners::{BASELINES, baseline};
 use sim::{
-    MetricConfig, RenderConfig, RunRecord, SimConfig, World, default_snapshot, render_run, run_one,
-    summarize, to_markdown,
+    MetricConfig, RenderConfig, RunRecord, SimConfig, World, default_snapshot, render_run,
+    render_title, run_one, summarize, to_markdown,
 };
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -153,12 +153,7 @@ fn eval(
                             )?;
                         if index < render {
                             let snap = default_snapshot(&result, &record.report);
-                            let title = format!(
-                                "{} ({}), {name}, CLS-NR {:.1}",
-                                world.scenario.id,
-                                world.scene_type,
-                                record.report.score * 100.0
-                            );
+                            let title = render_title(&world, name, record.report.score);
                             let png = render_run(
                                 &world,
                                 &result,
