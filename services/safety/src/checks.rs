@@ -282,6 +282,35 @@ impl Obstacles {
                 f64::from(s.width_m),
             )));
         }
+        let e = &f.ego.history[T_H - 1];
+        let dropped = self.drop_touching(&EgoShape::of(frame).at(&[e.x, e.y, e.heading, 0.0]));
+        if dropped > 0 {
+            tracing::debug!(
+                dropped,
+                "obstacles already touching the ego are not checked"
+            );
+        }
+    }
+
+    /// Drops the obstacles whose first box already touches the ego's box now, and returns how
+    /// many: a contact that has happened is no collision a plan can still avoid (nuPlan counts
+    /// a contact with a track once), and kept it would make every plan collide at once, so
+    /// that the stage would brake hard with a car in its back for as long as the boxes overlap.
+    fn drop_touching(&mut self, ego_now: &OrientedBox) -> usize {
+        let mut kept = 0;
+        for i in 0..self.spans.len() {
+            let (start, len) = self.spans[i];
+            if len > 0 && self.boxes[start].intersects(ego_now) {
+                continue;
+            }
+            self.spans[kept] = self.spans[i];
+            self.bounds[kept] = self.bounds[i];
+            kept += 1;
+        }
+        let dropped = self.spans.len() - kept;
+        self.spans.truncate(kept);
+        self.bounds.truncate(kept);
+        dropped
     }
 
     /// The first step (0 = 0.1 s ahead) within `steps` at which the ego's box along `points`

@@ -31,7 +31,7 @@ use crate::basic::{ego_speed_mps, rank_by_probability};
 use crate::checks::{AgentFutures, Obstacles, has_route_lanes, nearest_lane_and_route, on_a_lane};
 use crate::limits::{KinematicLimits, check_candidate};
 use crate::stop::{StartState, StopProfile, comfortable_stop};
-use crate::transform::{ego_to_map, wrap_angle};
+use crate::transform::{ego_to_map, map_to_ego, wrap_angle};
 use crate::{Choice, NoCandidate, PostProcessor};
 use ipc_types::prelude::*;
 use kinematics::{
@@ -64,6 +64,11 @@ pub struct ScoringConfig {
     /// progress and comfort it measures on 4 s of a tracked rollout, which is blind to what
     /// the network learned beyond it (where a U-turn or a roundabout exit leads).
     pub keep_most_probable_when_safe: bool,
+    /// Deceleration of the braking proposal (default 4.0 m/s^2, inside nuPlan's comfortable
+    /// 4.05; 0 turns it off): a stop along the most probable candidate's path, scored like the
+    /// candidates and published (status `stop`) when every candidate's rollout would collide or
+    /// leave the road and the stop's would not, as PDM-Closed's slower proposals do.
+    pub brake_decel_mps2: f64,
 }
 
 impl Default for ScoringConfig {
@@ -77,6 +82,7 @@ impl Default for ScoringConfig {
             ttc_bound_s: kinematics::nuplan::TTC_LEAST_MIN_S,
             max_overspeed_mps: kinematics::nuplan::MAX_OVERSPEED_MPS,
             keep_most_probable_when_safe: true,
+            brake_decel_mps2: 4.0,
         }
     }
 }
@@ -105,6 +111,11 @@ impl ScoringConfig {
         }
         if !positive(self.max_overspeed_mps, 20.0) {
             return Err("scoring max_overspeed_mps must be in (0, 20] m/s");
+        }
+        if !(0.0..=-kinematics::nuplan::MIN_LON_ACCEL_MPS2).contains(&self.brake_decel_mps2) {
+            return Err(
+                "scoring brake_decel_mps2 must be in [0, 4.05] m/s^2 (0: no braking proposal)",
+            );
         }
         Ok(())
     }
@@ -143,6 +154,9 @@ struct Rollout {
 #[derive(Debug, Clone, Copy)]
 struct Scored {
     index: usize,
+    /// Whether the candidate as the network regressed it passed the kinematic limits; when it
+    /// did not, the tracked rollout of it is what gets published if it is chosen.
+    feasible: bool,
     rollout: Rollout,
     points: [[f64; TRAJ_CH]; T_F],
 }
@@ -201,7 +215,8 @@ impl ScoringPostProcessor {
                     points: Vec::with_capacity(T_F),
                 },
                 rollout: RolloutBuffers::with_capacity(T_F),
-                states: Vec::with_capacity(config.horizon_steps),
+                // the chosen candidate may be tracked over the whole horizon (`publish_tracked`)
+                states: Vec::with_capacity(T_F),
                 scored: Vec::with_capacity(config.top_k.min(K_A)),
             },
         }
@@ -215,12 +230,10 @@ impl ScoringPostProcessor {
         &mut self,
         points: &[[f64; TRAJ_CH]; T_F],
         start: &EgoState,
+        steps: usize,
     ) -> Result<&[EgoState], TrackError> {
         let Settings {
-            controller,
-            params,
-            config,
-            ..
+            controller, params, ..
         } = &self.settings;
         let b = &mut self.buffers;
         b.reference.dt_s = DT_S;
@@ -233,7 +246,7 @@ impl ScoringPostProcessor {
         controller.simulate_into(
             start,
             &b.reference,
-            config.horizon_steps,
+            steps,
             DT_S,
             &mut b.rollout,
             &mut b.states,
@@ -420,29 +433,132 @@ impl PostProcessor for ScoringPostProcessor {
             if scored.len() == top_k {
                 break;
             }
-            if let Err(v) = check_candidate(&candidates.trajectories[k], v0, &settings.limits) {
-                reasons |= v.reason();
-                continue;
-            }
+            // A candidate outside the kinematic limits is still scored on its tracked rollout
+            // (what the vehicle would drive): the network's modes start on the route line, so
+            // an ego beside it makes the first points jump sideways, which the tracker smooths.
+            let feasible = match check_candidate(&candidates.trajectories[k], v0, &settings.limits)
+            {
+                Ok(()) => true,
+                Err(v) => {
+                    reasons |= v.reason();
+                    if v.limit == crate::limits::Limit::NonFinite {
+                        continue;
+                    }
+                    false
+                }
+            };
             let mut points = [[0.0f64; TRAJ_CH]; T_F];
             for (dst, src) in points.iter_mut().zip(&candidates.trajectories[k]) {
                 *dst = ego_to_map(candidates.map_from_ego, *src);
             }
-            let Ok(states) = self.simulate(&points, &start) else {
+            let Ok(states) = self.simulate(&points, &start, settings.config.horizon_steps) else {
                 reasons |= reason::KINEMATIC_LIMIT;
                 continue;
             };
             let rollout = settings.rollout(states, &start, &obstacles, frame, routed);
             scored.push(Scored {
                 index: k,
+                feasible,
                 rollout,
                 points,
             });
         }
-        let result = choose(&settings, candidates, &start, &scored, n, reasons, out);
+        let brake = self.brake_proposal(&scored, &start, &obstacles, frame, routed);
+        let mut result = choose(
+            &settings,
+            candidates,
+            &start,
+            &scored,
+            brake.as_ref(),
+            n,
+            reasons,
+            out,
+        );
+        if let Ok(choice) = &result
+            && choice.status == plan_status::CANDIDATE
+            && let Some(chosen) = scored
+                .iter()
+                .find(|s| s.index as i32 == choice.candidate_index)
+            && !chosen.feasible
+        {
+            let points = chosen.points;
+            if !self.publish_tracked(&points, &start, candidates.map_from_ego, v0, out) {
+                result = Err(NoCandidate {
+                    reasons: choice.reasons | reason::KINEMATIC_LIMIT,
+                });
+            }
+        }
         self.buffers.obstacles = obstacles;
         self.buffers.scored = scored;
         result
+    }
+}
+
+impl ScoringPostProcessor {
+    /// The braking proposal (see [`ScoringConfig::brake_decel_mps2`]): a stop from the ego's
+    /// box centre along the most probable scored candidate's path, and its tracked rollout's
+    /// score.
+    fn brake_proposal(
+        &mut self,
+        scored: &[Scored],
+        start: &EgoState,
+        obstacles: &Obstacles,
+        frame: Option<&PerceptionFrame>,
+        routed: bool,
+    ) -> Option<([[f64; TRAJ_CH]; T_F], Rollout)> {
+        let settings = self.settings;
+        let decel = settings.config.brake_decel_mps2;
+        let first = scored.first()?;
+        if decel <= 0.0 {
+            return None;
+        }
+        let c = start.center_pose(&settings.params);
+        let from = StartState {
+            x: c.x_m,
+            y: c.y_m,
+            heading: wrap_angle(c.heading_rad),
+            v_mps: start.speed_mps,
+            a_mps2: start.accel_mps2,
+        };
+        let profile = StopProfile {
+            decel_mps2: decel,
+            jerk_mps3: kinematics::nuplan::MAX_ABS_LON_JERK_MPS3,
+            max_path_offset_m: 2.0,
+        };
+        let mut points = [[0.0f64; TRAJ_CH]; T_F];
+        comfortable_stop(&from, Some(&first.points[..]), &profile, &mut points);
+        let states = self
+            .simulate(&points, start, settings.config.horizon_steps)
+            .ok()?;
+        Some((
+            points,
+            settings.rollout(states, start, obstacles, frame, routed),
+        ))
+    }
+
+    /// Publishes the chosen candidate's tracked rollout over the whole horizon (box centres,
+    /// map frame) instead of the candidate: the plan that was scored, starting from where the
+    /// ego is. False when the rollout cannot be tracked or leaves the kinematic limits itself.
+    fn publish_tracked(
+        &mut self,
+        points: &[[f64; TRAJ_CH]; T_F],
+        start: &EgoState,
+        map_from_ego: [f64; 3],
+        v0: Option<f64>,
+        out: &mut SafeTrajectory,
+    ) -> bool {
+        let params = self.settings.params;
+        let limits = self.settings.limits;
+        let Ok(states) = self.simulate(points, start, T_F) else {
+            return false;
+        };
+        let mut ego_frame = [[0.0f32; TRAJ_CH]; T_F];
+        for ((dst, ego), s) in out.points.iter_mut().zip(&mut ego_frame).zip(states) {
+            let c = s.center_pose(&params);
+            *dst = [c.x_m, c.y_m, wrap_angle(c.heading_rad), s.speed_mps];
+            *ego = map_to_ego(map_from_ego, *dst);
+        }
+        check_candidate(&ego_frame, v0, &limits).is_ok()
     }
 }
 
@@ -453,6 +569,7 @@ fn choose(
     candidates: &PlanCandidates,
     start: &EgoState,
     scored: &[Scored],
+    brake: Option<&([[f64; TRAJ_CH]; T_F], Rollout)>,
     n: usize,
     mut reasons: u32,
     out: &mut SafeTrajectory,
@@ -531,6 +648,20 @@ fn choose(
             candidate_index: chosen.index as i32,
             probability: candidates.probabilities[chosen.index],
             reasons,
+        });
+    }
+    if let Some((points, r)) = brake
+        && r.collision_step.is_none()
+        && !r.off_road
+        && r.direction_multiplier > 0.0
+    {
+        // every candidate would collide or leave the road, braking along the path would not
+        out.points = *points;
+        return Ok(Choice {
+            status: plan_status::STOP,
+            candidate_index: -1,
+            probability: 0.0,
+            reasons: reasons | reason::COLLISION_RISK,
         });
     }
     let imminent = (config.emergency_horizon_s / DT_S).round() as usize;
@@ -620,6 +751,88 @@ mod tests {
     }
 
     #[test]
+    fn every_candidate_colliding_brakes_along_the_path() {
+        // every candidate cruises into a car stopped 25 m ahead (the contact 2 s away, after
+        // the emergency horizon); braking at 4 m/s^2 stops short of it
+        let mut c = candidates();
+        c.trajectories[1] = c.trajectories[0];
+        let mut f = frame();
+        stopped_car_at(&mut f, 25.0);
+        let (r, out) = run(&c, &f);
+        let choice = r.expect("the braking proposal");
+        assert_eq!(
+            (choice.status, choice.candidate_index),
+            (plan_status::STOP, -1)
+        );
+        assert_ne!(choice.reasons & reason::COLLISION_RISK, 0);
+        assert_eq!(out.points[T_F - 1][3], 0.0);
+        assert!(out.points[T_F - 1][0] < 25.0 - 2.25 - 2.0, "{:?}", out.points[T_F - 1]);
+        // without the proposal nothing is safe: the supervisor's fallback would answer
+        let mut off = ScoringConfig::default();
+        off.brake_decel_mps2 = 0.0;
+        let mut p = ScoringPostProcessor::new(KinematicLimits::default(), off);
+        let mut out = SafeTrajectory::boxed_zeroed();
+        assert!(p.process(&c, Some(&f), &mut out).is_err());
+    }
+
+    #[test]
+    fn a_candidate_jumping_onto_the_line_publishes_its_tracked_rollout() {
+        // the ego 0.9 m left of the lane centre; every candidate starts on the centre at once
+        // (a sideways jump the kinematic limits refuse): the tracked rollout, which starts
+        // where the ego is and joins the line, is what gets published
+        let mut f = frame();
+        f.ego.history[T_H - 1].y = 0.9;
+        f.lanes[0].left_boundary.points[..2].copy_from_slice(&[[-20.0, 3.0], [300.0, 3.0]]);
+        f.lanes[0].right_boundary.points[..2].copy_from_slice(&[[-20.0, -3.0], [300.0, -3.0]]);
+        let mut c = candidates();
+        c.map_from_ego = [0.0, 0.9, 0.0];
+        for k in 0..K_A {
+            for p in c.trajectories[k].iter_mut() {
+                p[1] = -0.9;
+            }
+        }
+        let v0 = Some(10.0);
+        assert!(check_candidate(&c.trajectories[0], v0, &KinematicLimits::default()).is_err());
+        let (r, out) = run(&c, &f);
+        let choice = r.expect("a tracked candidate");
+        assert_eq!(
+            (choice.status, choice.candidate_index),
+            (plan_status::CANDIDATE, 0)
+        );
+        assert_ne!(choice.reasons & reason::KINEMATIC_LIMIT, 0);
+        assert!(out.points[0][1] > 0.6, "starts beside the line: {:?}", out.points[0]);
+        assert!(out.points[T_F - 1][1].abs() < 0.3, "ends on it: {:?}", out.points[T_F - 1]);
+        let ego_frame = out.points.map(|p| map_to_ego(c.map_from_ego, p));
+        assert_eq!(check_candidate(&ego_frame, v0, &KinematicLimits::default()), Ok(()));
+    }
+
+    #[test]
+    fn a_car_already_touching_the_side_is_no_emergency() {
+        // a car overlapping the ego's left side now, at the ego's speed (the contact has
+        // happened): it is not checked, so the most probable candidate goes on
+        let mut f = frame();
+        f.agent_count = 1;
+        let a = &mut f.agents[0];
+        a.track_id = 9;
+        a.history_valid = [1; T_H];
+        a.history[T_H - 1] = MapState {
+            x: -1.0,
+            y: 2.0,
+            heading: 0.0,
+            vx: 10.0,
+            vy: 0.0,
+        };
+        a.length_m = 4.5;
+        a.width_m = 2.0;
+        let (r, _) = run(&candidates(), &f);
+        let choice = r.expect("a candidate");
+        assert_eq!(
+            (choice.status, choice.candidate_index),
+            (plan_status::CANDIDATE, 0)
+        );
+    }
+
+    #[test]
     fn a_car_right_in_front_triggers_the_emergency_stop() {
         let mut f = frame();
         stopped_car_at(&mut f, 9.0);
@@ -703,7 +916,9 @@ mod tests {
         for (dst, src) in points.iter_mut().zip(&c.trajectories[k]) {
             *dst = ego_to_map(c.map_from_ego, *src);
         }
-        let states = p.simulate(&points, &start).expect("tracked");
+        let states = p
+            .simulate(&points, &start, ScoringConfig::default().horizon_steps)
+            .expect("tracked");
         states
             .iter()
             .zip(&points)
@@ -813,7 +1028,10 @@ mod tests {
         for (dst, src) in points.iter_mut().zip(&c.trajectories[0]) {
             *dst = ego_to_map(c.map_from_ego, *src);
         }
-        let states = p.simulate(&points, &start).expect("tracked").to_vec();
+        let states = p
+            .simulate(&points, &start, ScoringConfig::default().horizon_steps)
+            .expect("tracked")
+            .to_vec();
         let mut obstacles = Obstacles::with_capacity(40);
         obstacles.fill(&c, Some(f), 40, AgentFutures::PredictedAndConstantVelocity);
         p.settings
