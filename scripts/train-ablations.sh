@@ -6,9 +6,8 @@
 # labelled by the expert (ds-visited-r6, listed REPEAT times, default 12, about 30 % of the
 # draws), drivable-area loss, reference-line decoding; configs/cpu-ablation-final.json (2 x 400
 # steps of 32 at a 3e-4 peak, one thread each, two variants side by side). Each is exported
-# with the release's decoding options (speed envelope, yield stops, held on the line) and
-# driven without post-processing (emoe_top1) on the first COUNT (default 140) scenarios of
-# SCENARIOS (a fresh seed), -> docs/results/ablations/<variant>-final.{md,json}.
+# with the release's decoding options (speed envelope, yield stops, held on the line) to
+# RUNS_ROOT/abl-<variant>.onnx; `bash scripts/results.sh ablations` drives them.
 #
 #   bash scripts/train-ablations.sh [DATA_ROOT] [RUNS_ROOT]
 #
@@ -19,8 +18,6 @@ root=$(cd "$(dirname "$0")/.." && pwd)
 data="${1:-/work/data}"
 runs="${2:-/work/runs}"
 repeat="${REPEAT:-12}"
-count="${COUNT:-140}"
-scenarios="${SCENARIOS:-}"
 cd "$root"
 source scripts/env.sh
 for d in ds-cl ds-visited-r6; do
@@ -37,7 +34,7 @@ export_variant() {
   [ -f "$runs/abl-$1.onnx" ] || (cd models && python -m emoe.export --variant "$1" --checkpoint "$runs/abl-$1/best.pt" \
     --speed-envelope --lateral-limit "$on_line" --lateral-return 50 --yield --yield-horizon 2.5 --out "$runs/abl-$1.onnx")
 }
-mkdir -p "$runs" docs/results/ablations
+mkdir -p "$runs"
 for pair in "full no_emoe" "no_scene_query no_interaction"; do
   set -- $pair
   train "$1" & p1=$!
@@ -45,12 +42,3 @@ for pair in "full no_emoe" "no_scene_query no_interaction"; do
   wait "$p1"; wait "$p2"
   export_variant "$1"; export_variant "$2"
 done
-if [ -n "$scenarios" ]; then
-  for v in full no_emoe no_scene_query no_interaction; do
-    [ -f "docs/results/ablations/$v-final.json" ] && continue
-    target/release/eval-planners --planners emoe_top1 --model "$runs/abl-$v.onnx" --scenarios "$scenarios" \
-      --limit "$count" --threads 2 --out "docs/results/ablations/$v-final" \
-      --title "Ablation $v, final recipe at equal budget (800 steps of 32 from scratch): first $count of $scenarios" \
-      --model-note "configs/cpu-ablation-final.json --variant $v, scripts/train-ablations.sh"
-  done
-fi

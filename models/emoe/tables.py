@@ -78,10 +78,17 @@ def table_ii(real: dict, gen: dict) -> str:
         "| --- | ---: | ---: |",
     ]
     for p in _planners(gen):
-        g = gr.get((p, "overall"))
-        r = rr.get((p, "overall"))
-        out.append(f"| {PLANNER_NAMES.get(p, p)} | {g['score']:.2f} | {r['score']:.2f} |" if g and r else f"| {PLANNER_NAMES.get(p, p)} | {g['score'] if g else '-'} | {r['score'] if r else '-'} |")
+        out.append(f"| {PLANNER_NAMES.get(p, p)} | {_score_ci(gr.get((p, 'overall')))} | {_score_ci(rr.get((p, 'overall')))} |")
+    out += ["", "Scores x100 with the 95 % bootstrap interval over scenarios in brackets."]
     return "\n".join(out)
+
+
+def _score_ci(row: dict[str, Any] | None) -> str:
+    """``score (lo-hi)`` of one summary row, ``-`` when the planner did not run."""
+    if not row:
+        return "-"
+    ci = row.get("score_ci95")
+    return f"{row['score']:.2f} ({ci[0]:.1f}-{ci[1]:.1f})" if ci else f"{row['score']:.2f}"
 
 
 def table_iii(result: dict, title: str) -> str:
@@ -118,10 +125,17 @@ def table_iv(gen: dict, train_counts: dict[str, int], planners: list[str]) -> st
     return "\n".join(out)
 
 
+# the equal-budget run folders: scripts/train-ablations.sh's abl-<variant> (the final recipe),
+# scripts/train-cpu.sh's cpu-<variant> (the first wave's open-loop recipe)
+ABLATION_RUN_PREFIXES = ("abl-", "cpu-")
+
+
 def _ablation_variant(run_name: str) -> str | None:
-    """The variant of one of scripts/train-cpu.sh's equal-budget runs (``cpu-<variant>``), else None."""
-    v = run_name[len("cpu-"):] if run_name.startswith("cpu-") else None
-    return v if v in VARIANT_NAMES else None
+    """The variant of one of the equal-budget runs (``abl-<variant>``, ``cpu-<variant>``), else None."""
+    for prefix in ABLATION_RUN_PREFIXES:
+        if run_name.startswith(prefix) and run_name[len(prefix):] in VARIANT_NAMES:
+            return run_name[len(prefix):]
+    return None
 
 
 def _open_loop_cols(o: dict[str, Any]) -> str:
@@ -147,7 +161,7 @@ def table_v(ablations: dict[str, dict], open_loop: dict | None) -> str:
     for variant, result in ablations.items():
         r = _rows(result).get((ABLATION_PLANNER, "overall"))
         o = by_variant.get(variant, {})
-        cl = f"{r['score']:.2f} | {r['no_at_fault_collisions']:.1f} | {r['drivable_area_compliance']:.1f} | {r['progress']:.1f}" if r else "- | - | - | -"
+        cl = f"{_score_ci(r)} | {r['no_at_fault_collisions']:.1f} | {r['drivable_area_compliance']:.1f} | {r['progress']:.1f}" if r else "- | - | - | -"
         ol = (
             _open_loop_cols(o)
             if o

@@ -156,6 +156,13 @@ impl OrientedBox {
 
 /// Distance from point `p` to segment a-b, and the segment parameter of the closest point.
 pub fn point_segment_distance(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> (f64, f64) {
+    let (d2, t) = point_segment_distance2(p, a, b);
+    (d2.sqrt(), t)
+}
+
+/// [`point_segment_distance`] squared, for callers that only compare distances (a root per
+/// segment is what the safety stage's lane look-ups spent most of a frame on).
+pub fn point_segment_distance2(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> (f64, f64) {
     let abx = b[0] - a[0];
     let aby = b[1] - a[1];
     let len2 = abx * abx + aby * aby;
@@ -166,7 +173,7 @@ pub fn point_segment_distance(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> (f64, f6
     };
     let dx = p[0] - (a[0] + t * abx);
     let dy = p[1] - (a[1] + t * aby);
-    ((dx * dx + dy * dy).sqrt(), t)
+    (dx * dx + dy * dy, t)
 }
 
 /// Even-odd point-in-polygon test (the polygon is implicitly closed).

@@ -32,7 +32,7 @@ mod vehicle;
 
 pub use geometry::{
     IndexedPolygon, OrientedBox, Polyline, PolylineProjection, Pose2, distance_to_polygon_border,
-    point_in_polygon, wrap_angle,
+    point_in_polygon, point_segment_distance, point_segment_distance2, wrap_angle,
 };
 pub use tracker::{
     Controller, LqrConfig, LqrTracker, RolloutBuffers, TrackError, TrackingReference, Trajectory,

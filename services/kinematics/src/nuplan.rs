@@ -21,3 +21,6 @@ pub const MAX_ABS_YAW_ACCEL_RADPS2: f64 = 1.93;
 pub const TTC_LEAST_MIN_S: f64 = 0.95;
 /// The overspeed at which the speed-limit score reaches 0, m/s.
 pub const MAX_OVERSPEED_MPS: f64 = 2.23;
+/// How far a corner of the ego's box may be outside the drivable area before the drivable-area
+/// compliance fails, m.
+pub const MAX_DRIVABLE_VIOLATION_M: f64 = 0.3;

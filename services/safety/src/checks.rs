@@ -366,18 +366,9 @@ pub(crate) fn constant_motion(frame: &PerceptionFrame, out: &mut [[f64; TRAJ_CH]
     }
 }
 
-/// Squared distance from `p` to the segment a-b. Squared: the lane look-ups only compare
-/// distances, and libm's `hypot` took two thirds of a frame when they took roots.
-pub(crate) fn segment_distance2(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
-    let (ux, uy) = (b[0] - a[0], b[1] - a[1]);
-    let len2 = ux * ux + uy * uy;
-    let t = if len2 > 0.0 {
-        (((p[0] - a[0]) * ux + (p[1] - a[1]) * uy) / len2).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    let (dx, dy) = (p[0] - a[0] - t * ux, p[1] - a[1] - t * uy);
-    dx * dx + dy * dy
+/// Squared distance from `p` to the segment a-b (the one definition: kinematics's geometry).
+fn segment_distance2(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
+    kinematics::point_segment_distance2(p, a, b).0
 }
 
 /// Half the width of a lane the frame gives no boundaries for, m.
@@ -427,7 +418,8 @@ pub(crate) fn lane_polygon_contains(p: [f64; 2], lane: &FrameLane) -> bool {
     })
 }
 
-/// Whether `p` is on any of the frame's lanes (no index: the scoring post-processor's test).
+/// Whether `p` is on any of the frame's lanes (no index: the tests' reference).
+#[cfg(test)]
 pub(crate) fn on_a_lane(p: [f64; 2], f: &PerceptionFrame) -> bool {
     f.lanes[..(f.lane_count as usize).min(FRAME_LANES)]
         .iter()
@@ -520,6 +512,17 @@ pub(crate) struct DrivableArea {
     bounds: Vec<Aabb>,
     edge_bounds: Vec<Aabb>,
     hint: usize,
+}
+
+/// Empty and without room (taken out of a buffer for a frame without allocating).
+impl Default for DrivableArea {
+    fn default() -> Self {
+        DrivableArea {
+            bounds: Vec::new(),
+            edge_bounds: Vec::new(),
+            hint: 0,
+        }
+    }
 }
 
 impl DrivableArea {

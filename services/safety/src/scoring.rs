@@ -17,6 +17,21 @@
 //! lane (`on_route`), so a mode that leaves the route (straight on where the route turns back,
 //! out of a roundabout early) does not win on distance.
 //!
+//! What a candidate is judged by is its tracked rollout, the vehicle's drive of it: the
+//! kinematic limits on its regressed points ([`check_candidate`]) are recorded in the reasons
+//! (`kinematic_limit`), not a veto (only non-finite points are), and the chosen candidate is
+//! published as the network regressed it. The network's modes start on the route's line, so an
+//! ego beside the line makes their first points jump sideways, and their paths carry the lane
+//! polylines' steering-rate spikes; the tracker absorbs both, and the limits refused nearly
+//! every candidate of the release for them (which left the stage on its fallbacks).
+//!
+//! The drivable area is the basic post-processor's test (lanes, and where the frame has road
+//! edges, not beyond one), on the ego's box shrunk by nuPlan's 0.3 m allowance. When every
+//! candidate's rollout collides or leaves the road, a braking proposal (a stop along the most
+//! probable candidate's path at [`ScoringConfig::brake_decel_mps2`]) is published if its own
+//! rollout does neither; the emergency stop follows only when that fails too. Obstacles the ego
+//! already touches are not checked (see `Obstacles::fill`).
+//!
 //! Reference points: candidates, the frame's ego pose and the published trajectory are about
 //! the ego's box centre (the contract's reference point); the tracker and the bicycle work at
 //! the rear axle. Each candidate is handed to the tracker moved to the rear axle, the rollout
@@ -28,10 +43,12 @@
 //! (`tests/no_alloc.rs` counts it).
 
 use crate::basic::{ego_speed_mps, rank_by_probability};
-use crate::checks::{AgentFutures, Obstacles, has_route_lanes, nearest_lane_and_route, on_a_lane};
+use crate::checks::{
+    AgentFutures, DrivableArea, EgoShape, Obstacles, has_route_lanes, nearest_lane_and_route,
+};
 use crate::limits::{KinematicLimits, check_candidate};
 use crate::stop::{StartState, StopProfile, comfortable_stop};
-use crate::transform::{ego_to_map, map_to_ego, wrap_angle};
+use crate::transform::{ego_to_map, wrap_angle};
 use crate::{Choice, NoCandidate, PostProcessor};
 use ipc_types::prelude::*;
 use kinematics::{
@@ -154,9 +171,6 @@ struct Rollout {
 #[derive(Debug, Clone, Copy)]
 struct Scored {
     index: usize,
-    /// Whether the candidate as the network regressed it passed the kinematic limits; when it
-    /// did not, the tracked rollout of it is what gets published if it is chosen.
-    feasible: bool,
     rollout: Rollout,
     points: [[f64; TRAJ_CH]; T_F],
 }
@@ -166,6 +180,9 @@ struct Scored {
 #[derive(Debug, Clone)]
 struct Buffers {
     obstacles: Obstacles,
+    /// The frame's lanes and road edges, indexed once per frame: the basic post-processor's
+    /// drivable-area test (lane polygons leave drivable gaps; road edges tell them apart).
+    drivable: DrivableArea,
     /// The candidate being simulated, moved to the rear axle for the tracker.
     reference: Trajectory,
     rollout: RolloutBuffers,
@@ -210,13 +227,13 @@ impl ScoringPostProcessor {
             },
             buffers: Buffers {
                 obstacles: Obstacles::with_capacity(config.horizon_steps),
+                drivable: DrivableArea::new(),
                 reference: Trajectory {
                     dt_s: DT_S,
                     points: Vec::with_capacity(T_F),
                 },
                 rollout: RolloutBuffers::with_capacity(T_F),
-                // the chosen candidate may be tracked over the whole horizon (`publish_tracked`)
-                states: Vec::with_capacity(T_F),
+                states: Vec::with_capacity(config.horizon_steps),
                 scored: Vec::with_capacity(config.top_k.min(K_A)),
             },
         }
@@ -288,6 +305,7 @@ impl Settings {
         states: &[EgoState],
         start: &EgoState,
         obstacles: &Obstacles,
+        drivable: &mut DrivableArea,
         frame: Option<&PerceptionFrame>,
         routed: bool,
     ) -> Rollout {
@@ -355,23 +373,16 @@ impl Settings {
                 }
             }
             against[t % DIRECTION_WINDOW] = 0.0;
-            if let Some(f) = frame {
-                // every 5th step: drivable-area checks are the costly part
-                if t % 5 == 4 && f.lane_count > 0 && !ego.corners().iter().all(|&p| on_a_lane(p, f))
-                {
-                    r.off_road = true;
+            if let Some((lane, dir)) = near {
+                if lane.has_speed_limit == 1 {
+                    worst_overspeed =
+                        worst_overspeed.max(s.speed_mps - f64::from(lane.speed_limit_mps));
                 }
-                if let Some((lane, dir)) = near {
-                    if lane.has_speed_limit == 1 {
-                        worst_overspeed =
-                            worst_overspeed.max(s.speed_mps - f64::from(lane.speed_limit_mps));
-                    }
-                    let along = step[0] * dir[0] + step[1] * dir[1];
-                    against[t % DIRECTION_WINDOW] = (-along).max(0.0);
-                    let from = (t + 1).saturating_sub(DIRECTION_WINDOW);
-                    let in_window: f64 = (from..=t).map(|i| against[i % DIRECTION_WINDOW]).sum();
-                    worst_against = worst_against.max(in_window);
-                }
+                let along = step[0] * dir[0] + step[1] * dir[1];
+                against[t % DIRECTION_WINDOW] = (-along).max(0.0);
+                let from = (t + 1).saturating_sub(DIRECTION_WINDOW);
+                let in_window: f64 = (from..=t).map(|i| against[i % DIRECTION_WINDOW]).sum();
+                worst_against = worst_against.max(in_window);
             }
             let lat = s.speed_mps * s.yaw_rate_radps;
             let jerk = (s.accel_mps2 - prev_accel) / DT_S;
@@ -385,6 +396,24 @@ impl Settings {
             }
             prev_accel = s.accel_mps2;
             prev_center = center;
+        }
+        if let Some(f) = frame {
+            // every 5th step (drivable-area checks are the costly part), by the basic
+            // post-processor's test: corners on a lane, or not beyond a road edge
+            let mut centres = [[0.0f64; TRAJ_CH]; T_F];
+            for (c, s) in centres.iter_mut().zip(states) {
+                let p = s.center_pose(&self.params);
+                *c = [p.x_m, p.y_m, p.heading_rad, s.speed_mps];
+            }
+            let origin = start.center(&self.params);
+            // nuPlan's drivable-area compliance lets a corner be this far outside: the box
+            // checked is the ego's shrunk by it on every side
+            let mut shape = EgoShape::of(frame);
+            shape.length_m -= 2.0 * kinematics::nuplan::MAX_DRIVABLE_VIOLATION_M;
+            shape.width_m -= 2.0 * kinematics::nuplan::MAX_DRIVABLE_VIOLATION_M;
+            r.off_road = drivable
+                .first_off_road(&shape, origin, &centres, states.len(), 5, f)
+                .is_some();
         }
         r.speed_score = (1.0 - worst_overspeed.max(0.0) / self.config.max_overspeed_mps).max(0.0);
         // nuPlan's driving_direction_compliance thresholds: 2 m and 6 m within 1 s
@@ -420,6 +449,11 @@ impl PostProcessor for ScoringPostProcessor {
         let routed = frame.is_some_and(has_route_lanes);
         // the buffers are taken out for the frame so that `simulate` can borrow `self`
         let mut obstacles = std::mem::take(&mut self.buffers.obstacles);
+        let mut drivable = std::mem::take(&mut self.buffers.drivable);
+        match frame {
+            Some(f) => drivable.build(f),
+            None => drivable.clear(),
+        }
         let mut scored = std::mem::take(&mut self.buffers.scored);
         obstacles.fill(
             candidates,
@@ -433,20 +467,17 @@ impl PostProcessor for ScoringPostProcessor {
             if scored.len() == top_k {
                 break;
             }
-            // A candidate outside the kinematic limits is still scored on its tracked rollout
-            // (what the vehicle would drive): the network's modes start on the route line, so
-            // an ego beside it makes the first points jump sideways, which the tracker smooths.
-            let feasible = match check_candidate(&candidates.trajectories[k], v0, &settings.limits)
-            {
-                Ok(()) => true,
-                Err(v) => {
-                    reasons |= v.reason();
-                    if v.limit == crate::limits::Limit::NonFinite {
-                        continue;
-                    }
-                    false
+            // The kinematic limits on the regressed points are recorded, not a veto: what the
+            // vehicle drives is the tracked rollout, which is what gets scored (the network's
+            // modes start on the route line, so an ego beside it makes their first points jump
+            // sideways, and their paths carry the lane polylines' steering-rate spikes; the
+            // tracker absorbs both). Only non-finite points are refused outright.
+            if let Err(v) = check_candidate(&candidates.trajectories[k], v0, &settings.limits) {
+                reasons |= v.reason();
+                if v.limit == crate::limits::Limit::NonFinite {
+                    continue;
                 }
-            };
+            }
             let mut points = [[0.0f64; TRAJ_CH]; T_F];
             for (dst, src) in points.iter_mut().zip(&candidates.trajectories[k]) {
                 *dst = ego_to_map(candidates.map_from_ego, *src);
@@ -455,16 +486,16 @@ impl PostProcessor for ScoringPostProcessor {
                 reasons |= reason::KINEMATIC_LIMIT;
                 continue;
             };
-            let rollout = settings.rollout(states, &start, &obstacles, frame, routed);
+            let rollout =
+                settings.rollout(states, &start, &obstacles, &mut drivable, frame, routed);
             scored.push(Scored {
                 index: k,
-                feasible,
                 rollout,
                 points,
             });
         }
-        let brake = self.brake_proposal(&scored, &start, &obstacles, frame, routed);
-        let mut result = choose(
+        let brake = self.brake_proposal(&scored, &start, &obstacles, &mut drivable, frame, routed);
+        let result = choose(
             &settings,
             candidates,
             &start,
@@ -474,21 +505,8 @@ impl PostProcessor for ScoringPostProcessor {
             reasons,
             out,
         );
-        if let Ok(choice) = &result
-            && choice.status == plan_status::CANDIDATE
-            && let Some(chosen) = scored
-                .iter()
-                .find(|s| s.index as i32 == choice.candidate_index)
-            && !chosen.feasible
-        {
-            let points = chosen.points;
-            if !self.publish_tracked(&points, &start, candidates.map_from_ego, v0, out) {
-                result = Err(NoCandidate {
-                    reasons: choice.reasons | reason::KINEMATIC_LIMIT,
-                });
-            }
-        }
         self.buffers.obstacles = obstacles;
+        self.buffers.drivable = drivable;
         self.buffers.scored = scored;
         result
     }
@@ -503,6 +521,7 @@ impl ScoringPostProcessor {
         scored: &[Scored],
         start: &EgoState,
         obstacles: &Obstacles,
+        drivable: &mut DrivableArea,
         frame: Option<&PerceptionFrame>,
         routed: bool,
     ) -> Option<([[f64; TRAJ_CH]; T_F], Rollout)> {
@@ -532,33 +551,8 @@ impl ScoringPostProcessor {
             .ok()?;
         Some((
             points,
-            settings.rollout(states, start, obstacles, frame, routed),
+            settings.rollout(states, start, obstacles, drivable, frame, routed),
         ))
-    }
-
-    /// Publishes the chosen candidate's tracked rollout over the whole horizon (box centres,
-    /// map frame) instead of the candidate: the plan that was scored, starting from where the
-    /// ego is. False when the rollout cannot be tracked or leaves the kinematic limits itself.
-    fn publish_tracked(
-        &mut self,
-        points: &[[f64; TRAJ_CH]; T_F],
-        start: &EgoState,
-        map_from_ego: [f64; 3],
-        v0: Option<f64>,
-        out: &mut SafeTrajectory,
-    ) -> bool {
-        let params = self.settings.params;
-        let limits = self.settings.limits;
-        let Ok(states) = self.simulate(points, start, T_F) else {
-            return false;
-        };
-        let mut ego_frame = [[0.0f32; TRAJ_CH]; T_F];
-        for ((dst, ego), s) in out.points.iter_mut().zip(&mut ego_frame).zip(states) {
-            let c = s.center_pose(&params);
-            *dst = [c.x_m, c.y_m, wrap_angle(c.heading_rad), s.speed_mps];
-            *ego = map_to_ego(map_from_ego, *dst);
-        }
-        check_candidate(&ego_frame, v0, &limits).is_ok()
     }
 }
 
@@ -615,8 +609,7 @@ fn choose(
     let safe = |r: &Rollout| {
         r.collision_step.is_none() && !r.off_road && r.direction_multiplier == 1.0 && r.ttc_ok
     };
-    // `scored` is in probability order: its first entry is the most probable candidate that
-    // passed the kinematic check
+    // `scored` is in probability order: its first entry is the most probable candidate
     let keep_first = config.keep_most_probable_when_safe && safe(&scored[0].rollout);
     let mut best = 0;
     let mut best_score = f64::NEG_INFINITY;
@@ -699,6 +692,7 @@ fn choose(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::checks::on_a_lane;
     use crate::limits::tests_fixtures::{candidates, frame, left_curve_100m};
 
     fn stopped_car_at(f: &mut PerceptionFrame, x: f64) {
@@ -766,7 +760,11 @@ mod tests {
         );
         assert_ne!(choice.reasons & reason::COLLISION_RISK, 0);
         assert_eq!(out.points[T_F - 1][3], 0.0);
-        assert!(out.points[T_F - 1][0] < 25.0 - 2.25 - 2.0, "{:?}", out.points[T_F - 1]);
+        assert!(
+            out.points[T_F - 1][0] < 25.0 - 2.25 - 2.0,
+            "{:?}",
+            out.points[T_F - 1]
+        );
         // without the proposal nothing is safe: the supervisor's fallback would answer
         let mut off = ScoringConfig::default();
         off.brake_decel_mps2 = 0.0;
@@ -776,10 +774,11 @@ mod tests {
     }
 
     #[test]
-    fn a_candidate_jumping_onto_the_line_publishes_its_tracked_rollout() {
+    fn a_candidate_jumping_onto_the_line_is_judged_by_its_tracked_rollout() {
         // the ego 0.9 m left of the lane centre; every candidate starts on the centre at once
-        // (a sideways jump the kinematic limits refuse): the tracked rollout, which starts
-        // where the ego is and joins the line, is what gets published
+        // (a sideways jump the kinematic limits refuse): its tracked rollout joins the line
+        // smoothly and is safe, so the candidate is published as regressed, the refusal of its
+        // points recorded
         let mut f = frame();
         f.ego.history[T_H - 1].y = 0.9;
         f.lanes[0].left_boundary.points[..2].copy_from_slice(&[[-20.0, 3.0], [300.0, 3.0]]);
@@ -791,19 +790,19 @@ mod tests {
                 p[1] = -0.9;
             }
         }
-        let v0 = Some(10.0);
-        assert!(check_candidate(&c.trajectories[0], v0, &KinematicLimits::default()).is_err());
+        assert!(
+            check_candidate(&c.trajectories[0], Some(10.0), &KinematicLimits::default()).is_err()
+        );
         let (r, out) = run(&c, &f);
-        let choice = r.expect("a tracked candidate");
+        let choice = r.expect("the most probable candidate");
         assert_eq!(
             (choice.status, choice.candidate_index),
             (plan_status::CANDIDATE, 0)
         );
         assert_ne!(choice.reasons & reason::KINEMATIC_LIMIT, 0);
-        assert!(out.points[0][1] > 0.6, "starts beside the line: {:?}", out.points[0]);
-        assert!(out.points[T_F - 1][1].abs() < 0.3, "ends on it: {:?}", out.points[T_F - 1]);
-        let ego_frame = out.points.map(|p| map_to_ego(c.map_from_ego, p));
-        assert_eq!(check_candidate(&ego_frame, v0, &KinematicLimits::default()), Ok(()));
+        for (p, q) in out.points.iter().zip(&c.trajectories[0]) {
+            assert_eq!(*p, ego_to_map(c.map_from_ego, *q));
+        }
     }
 
     #[test]
@@ -1034,8 +1033,17 @@ mod tests {
             .to_vec();
         let mut obstacles = Obstacles::with_capacity(40);
         obstacles.fill(&c, Some(f), 40, AgentFutures::PredictedAndConstantVelocity);
+        let mut drivable = DrivableArea::new();
+        drivable.build(f);
         p.settings
-            .rollout(&states, &start, &obstacles, Some(f), has_route_lanes(f))
+            .rollout(
+                &states,
+                &start,
+                &obstacles,
+                &mut drivable,
+                Some(f),
+                has_route_lanes(f),
+            )
             .progress_m
     }
 

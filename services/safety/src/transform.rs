@@ -18,20 +18,6 @@ pub fn ego_to_map(map_from_ego: [f64; 3], p: [f32; 4]) -> [f64; 4] {
     ]
 }
 
-/// The inverse of [`ego_to_map`]: a map-frame point (x, y, heading, v) into the ego frame of
-/// `map_from_ego`, as the contract's candidates are (f32).
-pub fn map_to_ego(map_from_ego: [f64; 3], p: [f64; 4]) -> [f32; 4] {
-    let [ox, oy, oh] = map_from_ego;
-    let (s, c) = oh.sin_cos();
-    let (dx, dy) = (p[0] - ox, p[1] - oy);
-    [
-        (c * dx + s * dy) as f32,
-        (-s * dx + c * dy) as f32,
-        wrap_angle(p[2] - oh) as f32,
-        p[3] as f32,
-    ]
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -48,16 +34,6 @@ mod tests {
         assert_eq!(wrap_angle(wrap_angle(7.5)), wrap_angle(7.5));
         assert!(wrap_angle(f64::NAN).is_nan());
         assert_eq!(wrap_angle(f64::INFINITY), f64::INFINITY);
-    }
-
-    #[test]
-    fn map_to_ego_inverts_ego_to_map() {
-        let pose = [12.5, -3.0, 2.9];
-        let p = [4.0f32, -1.5, 0.4, 7.25];
-        let back = map_to_ego(pose, ego_to_map(pose, p));
-        for (a, b) in back.iter().zip(&p) {
-            assert!((a - b).abs() < 1e-5, "{back:?} against {p:?}");
-        }
     }
 
     #[test]

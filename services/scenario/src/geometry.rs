@@ -1,17 +1,9 @@
 //! Polyline geometry used by the map queries, the route derivation and the labeller.
 
 use crate::types::Point2;
-use std::f64::consts::PI;
 
-/// Wraps an angle to (-pi, pi].
-pub fn wrap_angle(angle_rad: f64) -> f64 {
-    let mut a = angle_rad.rem_euclid(2.0 * PI);
-    if a > PI {
-        a -= 2.0 * PI;
-    }
-    // rem_euclid maps -pi to pi already; the branch above keeps pi itself.
-    a
-}
+/// Wraps an angle to (-pi, pi]: the one definition, kinematics's.
+pub use kinematics::wrap_angle;
 
 /// Length of a polyline, metres.
 pub fn polyline_length_m(points: &[Point2]) -> f64 {
@@ -118,14 +110,7 @@ pub fn polyline_point_at(points: &[Point2], s_m: f64) -> Option<(Point2, f64)> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn wrap_angle_range() {
-        assert!((wrap_angle(PI) - PI).abs() < 1e-12);
-        assert!((wrap_angle(-PI) - PI).abs() < 1e-12);
-        assert!((wrap_angle(3.0 * PI / 2.0) + PI / 2.0).abs() < 1e-12);
-        assert!((wrap_angle(-7.0) - (-7.0 + 2.0 * PI)).abs() < 1e-12);
-    }
+    use std::f64::consts::PI;
 
     #[test]
     fn projection_on_l_shape() {

@@ -62,7 +62,7 @@ impl Default for MetricConfig {
             max_violation_vru: 0,
             max_violation_vehicle: 0,
             max_violation_object: 1,
-            drivable_area_max_violation_m: 0.3,
+            drivable_area_max_violation_m: nuplan::MAX_DRIVABLE_VIOLATION_M,
             driving_direction_compliance_m: 2.0,
             driving_direction_violation_m: 6.0,
             driving_direction_horizon_s: 1.0,

@@ -6,12 +6,7 @@
 use ipc_types::{FeatureTensors, MapState};
 use nalgebra::{Isometry2, Point2, Vector2};
 
-/// Wraps an angle to (-pi, pi].
-pub fn wrap_angle_rad(a: f64) -> f64 {
-    use core::f64::consts::{PI, TAU};
-    let w = a.rem_euclid(TAU);
-    if w > PI { w - TAU } else { w }
-}
+use kinematics::wrap_angle;
 
 /// `map_from_ego` for an ego pose (x, y, heading) in the map frame.
 pub fn map_from_ego_pose(x_m: f64, y_m: f64, heading_rad: f64) -> Isometry2<f64> {
@@ -50,7 +45,7 @@ pub fn to_ego_frame(ego_from_map: &Isometry2<f64>, s: &MapState) -> EgoFrameStat
         x_m: p.x,
         y_m: p.y,
         // the rotation's angle from its complex number: atan2, exact and branch-free
-        heading_rad: wrap_angle_rad(s.heading + ego_from_map.rotation.angle()),
+        heading_rad: wrap_angle(s.heading + ego_from_map.rotation.angle()),
         vx_mps: v.x,
         vy_mps: v.y,
     }

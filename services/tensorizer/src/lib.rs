@@ -30,6 +30,6 @@ mod tensorize;
 
 pub use config::{ConfigError, TensorizerConfig};
 pub use error::TensorizeError;
-pub use frames::{EgoFrameState, map_from_ego_of, map_from_ego_pose, to_ego_frame, wrap_angle_rad};
+pub use frames::{EgoFrameState, map_from_ego_of, map_from_ego_pose, to_ego_frame};
 pub use future::{agent_futures_in_ego_frame, ego_future_in_ego_frame};
 pub use tensorize::{TensorizeStats, Tensorizer};
