@@ -16,6 +16,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from .compare import compare
+
 PLANNER_NAMES = {
     "log_replay": "Log replay (expert)",
     "idm": "IDM",
@@ -147,21 +149,47 @@ def _open_loop_cols(o: dict[str, Any]) -> str:
     )
 
 
+def _ablation_costs(ablations: dict[str, dict]) -> dict[str, dict]:
+    """variant -> the full model's paired score difference against it (``emoe.compare``'s row),
+    for every variant but the full one, when the full one was driven."""
+    full = ablations.get("full")
+    if not full:
+        return {}
+    a = _scenario_scores(full)
+    out = {}
+    for variant, result in ablations.items():
+        if variant != "full":
+            out[variant] = compare(a, _scenario_scores(result), resamples=2000, seed=0)[-1]
+    return out
+
+
+def _scenario_scores(result: dict[str, Any]) -> dict[str, tuple[str, float]]:
+    """scenario id -> (scene type, score x100) of the ablation planner's records."""
+    return {
+        r["scenario_id"]: (r["scene_type"], 100.0 * r["report"]["score"])
+        for r in result.get("records", [])
+        if r["planner"] == ABLATION_PLANNER
+    }
+
+
 def table_v(ablations: dict[str, dict], open_loop: dict | None) -> str:
     out = [
         "## Table V: ablations (same data, same budget; closed loop without post-processing)",
         "",
-        "| variant | CLS-NR (generated) | NC | DAC | EP | ADE (m) | FDE (m) | minADE (m) | minFDE (m) | miss@2 m | router acc. | pred. ADE (m) | checkpoint (epoch / steps) | train time (min) |",
-        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+        "| variant | CLS-NR (generated) | full - variant (95 % paired) | NC | DAC | EP | ADE (m) | FDE (m) | minADE (m) | minFDE (m) | miss@2 m | router acc. | pred. ADE (m) | checkpoint (epoch / steps) | train time (min) |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     runs = (open_loop or {}).get("runs", {})
+    costs = _ablation_costs(ablations)
     # the equal-budget runs are scripts/train-cpu.sh's cpu-<variant> folders
     by_variant = {v.get("variant"): v for v in runs.values()}
     by_variant.update({_ablation_variant(name): v for name, v in runs.items() if _ablation_variant(name)})
     for variant, result in ablations.items():
         r = _rows(result).get((ABLATION_PLANNER, "overall"))
         o = by_variant.get(variant, {})
-        cl = f"{_score_ci(r)} | {r['no_at_fault_collisions']:.1f} | {r['drivable_area_compliance']:.1f} | {r['progress']:.1f}" if r else "- | - | - | -"
+        c = costs.get(variant)
+        cost = f"{c['diff']:+.2f} ({c['ci95'][0]:+.2f}..{c['ci95'][1]:+.2f})" if c else "-"
+        cl = f"{_score_ci(r)} | {cost} | {r['no_at_fault_collisions']:.1f} | {r['drivable_area_compliance']:.1f} | {r['progress']:.1f}" if r else "- | - | - | -"
         ol = (
             _open_loop_cols(o)
             if o
@@ -171,7 +199,13 @@ def table_v(ablations: dict[str, dict], open_loop: dict | None) -> str:
     # runs that are not one of the equal-budget variants (the deployed model): open loop only
     for name, o in runs.items():
         if not _ablation_variant(name):
-            out.append(f"| *{name}: the deployed model, another head and budget (not an ablation)* | Table II | - | - | - | {_open_loop_cols(o)} |")
+            out.append(f"| *{name}: the deployed model, another head and budget (not an ablation)* | Table II | - | - | - | - | {_open_loop_cols(o)} |")
+    if costs:
+        costly = [VARIANT_NAMES.get(v, v) for v, c in costs.items() if c["diff"] >= 0.5]
+        cheap = [VARIANT_NAMES.get(v, v) for v, c in costs.items() if c["diff"] < 0.5]
+        out += ["", "Paired over the same scenarios (`python -m emoe.compare`, 2,000 resamples). "
+                + (f"Costs >= 0.5 points: {', '.join(costly)}. " if costly else "")
+                + (f"Does not cost >= 0.5 points at this budget: {', '.join(cheap)}." if cheap else "")]
     if open_loop:
         out += ["", f"Open-loop columns: the most probable mode (ADE, FDE, miss rate) and the best of the 24 modes (minADE, minFDE) of each run's best.pt (the epoch with the lowest validation FDE) on the dataset's {open_loop['split']} split ({open_loop['samples']} samples, `python -m emoe.evaluate`)."]
     return "\n".join(out)

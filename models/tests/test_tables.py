@@ -31,8 +31,12 @@ def test_table_v_pairs_each_variant_with_its_equal_budget_run():
             "release": {"ade_m": 0.5, "fde_m": 1.0, "miss_rate_2m": 0.2, "router_accuracy": 0.95, "prediction_ade_m": 2.0},
         },
     }
-    text = table_v({"no_emoe": _result("emoe_top1", 70.0, (65.0, 75.0))}, open_loop)
+    full, variant = _result("emoe_top1", 72.0, (67.0, 77.0)), _result("emoe_top1", 70.0, (65.0, 75.0))
+    for res, score in ((full, 0.72), (variant, 0.70)):
+        res["records"] = [{"planner": "emoe_top1", "scenario_id": "a", "scene_type": "straight", "report": {"score": score}}]
+    text = table_v({"full": full, "no_emoe": variant}, open_loop)
     row = next(line for line in text.splitlines() if line.startswith("| w/o EMoE"))
-    assert "70.00 (65.0-75.0)" in row and "| 1.000 | 2.000 |" in row
+    assert "70.00 (65.0-75.0) | +2.00 (+2.00..+2.00)" in row and "| 1.000 | 2.000 |" in row
+    assert "Costs >= 0.5 points: w/o EMoE" in text
     # a run that is no equal-budget variant is listed as open loop only
     assert any(line.startswith("| *release: the deployed model") for line in text.splitlines())

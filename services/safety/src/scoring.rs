@@ -499,8 +499,10 @@ impl PostProcessor for ScoringPostProcessor {
             &settings,
             candidates,
             &start,
-            &scored,
-            brake.as_ref(),
+            Proposals {
+                scored: &scored,
+                brake: brake.as_ref(),
+            },
             n,
             reasons,
             out,
@@ -556,18 +558,25 @@ impl ScoringPostProcessor {
     }
 }
 
+/// What a frame's scoring produced: the candidates' rollouts, most probable first, and the
+/// braking proposal's (its points and score).
+struct Proposals<'a> {
+    scored: &'a [Scored],
+    brake: Option<&'a ([[f64; TRAJ_CH]; T_F], Rollout)>,
+}
+
 /// The best of the `scored` rollouts of the `n` candidates (see the module docs), written into
-/// `out`; or the emergency stop; or none.
+/// `out`; or the braking proposal; or the emergency stop; or none.
 fn choose(
     settings: &Settings,
     candidates: &PlanCandidates,
     start: &EgoState,
-    scored: &[Scored],
-    brake: Option<&([[f64; TRAJ_CH]; T_F], Rollout)>,
+    proposals: Proposals<'_>,
     n: usize,
     mut reasons: u32,
     out: &mut SafeTrajectory,
 ) -> Result<Choice, NoCandidate> {
+    let Proposals { scored, brake } = proposals;
     let config = &settings.config;
     if scored.is_empty() {
         if n == 0 {
@@ -766,8 +775,10 @@ mod tests {
             out.points[T_F - 1]
         );
         // without the proposal nothing is safe: the supervisor's fallback would answer
-        let mut off = ScoringConfig::default();
-        off.brake_decel_mps2 = 0.0;
+        let off = ScoringConfig {
+            brake_decel_mps2: 0.0,
+            ..ScoringConfig::default()
+        };
         let mut p = ScoringPostProcessor::new(KinematicLimits::default(), off);
         let mut out = SafeTrajectory::boxed_zeroed();
         assert!(p.process(&c, Some(&f), &mut out).is_err());
@@ -803,6 +814,27 @@ mod tests {
         for (p, q) in out.points.iter().zip(&c.trajectories[0]) {
             assert_eq!(*p, ego_to_map(c.map_from_ego, *q));
         }
+    }
+
+    #[test]
+    fn a_corner_within_nuplans_allowance_is_on_the_road() {
+        // the ego 0.8 m left of the centre of a 3.5 m lane, driving straight on: its left
+        // corners 0.2 m beyond the boundary, inside nuPlan's 0.3 m; 0.5 m left of that, beyond
+        let run_at = |y: f64| {
+            let mut f = frame();
+            f.ego.history[T_H - 1].y = y;
+            let mut c = candidates();
+            c.map_from_ego = [0.0, y, 0.0];
+            run(&c, &f).0
+        };
+        let inside = run_at(0.8).expect("the most probable candidate");
+        assert_eq!(
+            (inside.status, inside.candidate_index),
+            (plan_status::CANDIDATE, 0)
+        );
+        assert_eq!(inside.reasons & reason::OFF_ROAD, 0);
+        let beyond = run_at(1.3).expect_err("every candidate off the road");
+        assert_ne!(beyond.reasons & reason::OFF_ROAD, 0);
     }
 
     #[test]
