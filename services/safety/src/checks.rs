@@ -275,6 +275,16 @@ impl Obstacles {
                 )
             }));
         }
+        // moving road users only: a static object touching the ego (a parked car, a barrier)
+        // stays an obstacle, driving on through it is never a plan
+        let e = &f.ego.history[T_H - 1];
+        let dropped = self.drop_touching(&EgoShape::of(frame).at(&[e.x, e.y, e.heading, 0.0]));
+        if dropped > 0 {
+            tracing::debug!(
+                dropped,
+                "road users already touching the ego are not checked"
+            );
+        }
         for s in &f.statics[..(f.static_count as usize).min(FRAME_STATICS)] {
             self.push(std::iter::once(OrientedBox::new(
                 Pose2::new(s.x, s.y, s.heading),
@@ -282,20 +292,13 @@ impl Obstacles {
                 f64::from(s.width_m),
             )));
         }
-        let e = &f.ego.history[T_H - 1];
-        let dropped = self.drop_touching(&EgoShape::of(frame).at(&[e.x, e.y, e.heading, 0.0]));
-        if dropped > 0 {
-            tracing::debug!(
-                dropped,
-                "obstacles already touching the ego are not checked"
-            );
-        }
     }
 
-    /// Drops the obstacles whose first box already touches the ego's box now, and returns how
-    /// many: a contact that has happened is no collision a plan can still avoid (nuPlan counts
-    /// a contact with a track once), and kept it would make every plan collide at once, so
-    /// that the stage would brake hard with a car in its back for as long as the boxes overlap.
+    /// Drops the obstacles pushed so far (the road users) whose first box already touches the
+    /// ego's box now, and returns how many: a contact that has happened is no collision a plan
+    /// can still avoid (nuPlan counts a contact with a track once), and kept it would make
+    /// every plan collide at once, so that the stage would brake hard with a car in its side
+    /// for as long as the boxes overlap.
     fn drop_touching(&mut self, ego_now: &OrientedBox) -> usize {
         let mut kept = 0;
         for i in 0..self.spans.len() {

@@ -838,6 +838,19 @@ mod tests {
     }
 
     #[test]
+    fn a_parked_car_touching_the_ego_is_still_an_obstacle() {
+        // a static object the ego's front already overlaps: only road users in contact are
+        // left out, so every candidate collides at once and the stage brakes hard
+        let mut f = frame();
+        stopped_car_at(&mut f, 4.0);
+        let (r, _) = run(&candidates(), &f);
+        assert_eq!(
+            r.expect("an emergency stop").status,
+            plan_status::EMERGENCY_STOP
+        );
+    }
+
+    #[test]
     fn a_car_already_touching_the_side_is_no_emergency() {
         // a car overlapping the ego's left side now, at the ego's speed (the contact has
         // happened): it is not checked, so the most probable candidate goes on
