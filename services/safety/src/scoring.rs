@@ -29,8 +29,8 @@
 //! edges, not beyond one), on the ego's box shrunk by nuPlan's 0.3 m allowance. When every
 //! candidate's rollout collides or leaves the road, a braking proposal (a stop along the most
 //! probable candidate's path at [`ScoringConfig::brake_decel_mps2`]) is published if its own
-//! rollout does neither; the emergency stop follows only when that fails too. Obstacles the ego
-//! already touches are not checked (see `Obstacles::fill`).
+//! rollout does neither; the emergency stop follows only when that fails too. Road users the
+//! ego already touches are not checked (see `Obstacles::fill`).
 //!
 //! Reference points: candidates, the frame's ego pose and the published trajectory are about
 //! the ego's box centre (the contract's reference point); the tracker and the bicycle work at
