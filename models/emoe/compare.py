@@ -17,12 +17,22 @@ import sys
 from pathlib import Path
 
 
+def scores_of(result: dict, planner: str) -> dict[str, tuple[str, float]]:
+    """scenario id -> (scene type, score x100) of one planner in a loaded eval-planners result."""
+    return {
+        r["scenario_id"]: (r["scene_type"], 100.0 * r["report"]["score"])
+        for r in result.get("records", [])
+        if r["planner"] == planner
+    }
+
+
 def scores(path: str, planner: str) -> dict[str, tuple[str, float]]:
-    """scenario id -> (scene type, score x100) of one planner in an eval-planners JSON."""
-    records = json.loads(Path(path).read_text(encoding="utf-8"))["records"]
-    out = {r["scenario_id"]: (r["scene_type"], 100.0 * r["report"]["score"]) for r in records if r["planner"] == planner}
+    """:func:`scores_of` an eval-planners JSON file; an error naming the planners it has when
+    ``planner`` is not one of them."""
+    result = json.loads(Path(path).read_text(encoding="utf-8"))
+    out = scores_of(result, planner)
     if not out:
-        names = sorted({r["planner"] for r in records})
+        names = sorted({r["planner"] for r in result.get("records", [])})
         raise SystemExit(f"error: {path} has no records of planner {planner!r} (it has {', '.join(names)})")
     return out
 

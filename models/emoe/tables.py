@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from .compare import compare
+from .compare import compare, scores_of
 
 PLANNER_NAMES = {
     "log_replay": "Log replay (expert)",
@@ -155,21 +155,12 @@ def _ablation_costs(ablations: dict[str, dict]) -> dict[str, dict]:
     full = ablations.get("full")
     if not full:
         return {}
-    a = _scenario_scores(full)
+    a = scores_of(full, ABLATION_PLANNER)
     out = {}
     for variant, result in ablations.items():
         if variant != "full":
-            out[variant] = compare(a, _scenario_scores(result), resamples=2000, seed=0)[-1]
+            out[variant] = compare(a, scores_of(result, ABLATION_PLANNER), resamples=2000, seed=0)[-1]
     return out
-
-
-def _scenario_scores(result: dict[str, Any]) -> dict[str, tuple[str, float]]:
-    """scenario id -> (scene type, score x100) of the ablation planner's records."""
-    return {
-        r["scenario_id"]: (r["scene_type"], 100.0 * r["report"]["score"])
-        for r in result.get("records", [])
-        if r["planner"] == ABLATION_PLANNER
-    }
 
 
 def table_v(ablations: dict[str, dict], open_loop: dict | None) -> str:

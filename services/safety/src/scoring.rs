@@ -273,6 +273,26 @@ impl ScoringPostProcessor {
 }
 
 impl Settings {
+    /// A stop by `profile` from the ego's box centre (the published reference) along `path`
+    /// (map-frame box centres), into `out`: the braking proposal and the emergency stop.
+    fn stop_along(
+        &self,
+        start: &EgoState,
+        path: &[[f64; TRAJ_CH]; T_F],
+        profile: &StopProfile,
+        out: &mut [[f64; TRAJ_CH]; T_F],
+    ) {
+        let c = start.center_pose(&self.params);
+        let from = StartState {
+            x: c.x_m,
+            y: c.y_m,
+            heading: wrap_angle(c.heading_rad),
+            v_mps: start.speed_mps,
+            a_mps2: start.accel_mps2,
+        };
+        comfortable_stop(&from, Some(&path[..]), profile, out);
+    }
+
     /// The ego's rear-axle state now: the frame's ego pose is the box centre (the contract's
     /// reference point), moved back to the rear axle the tracker and bicycle work at.
     fn initial_state(&self, c: &PlanCandidates, frame: Option<&PerceptionFrame>) -> EgoState {
@@ -533,21 +553,13 @@ impl ScoringPostProcessor {
         if decel <= 0.0 {
             return None;
         }
-        let c = start.center_pose(&settings.params);
-        let from = StartState {
-            x: c.x_m,
-            y: c.y_m,
-            heading: wrap_angle(c.heading_rad),
-            v_mps: start.speed_mps,
-            a_mps2: start.accel_mps2,
-        };
         let profile = StopProfile {
             decel_mps2: decel,
             jerk_mps3: kinematics::nuplan::MAX_ABS_LON_JERK_MPS3,
             max_path_offset_m: 2.0,
         };
         let mut points = [[0.0f64; TRAJ_CH]; T_F];
-        comfortable_stop(&from, Some(&first.points[..]), &profile, &mut points);
+        settings.stop_along(start, &first.points, &profile, &mut points);
         let states = self
             .simulate(&points, start, settings.config.horizon_steps)
             .ok()?;
@@ -673,21 +685,12 @@ fn choose(
     {
         // Every rollout hits something within the emergency horizon: brake hard along the
         // most probable candidate's path, from the ego's box centre (the published reference).
-        let path = &scored[0].points;
-        let c = start.center_pose(&settings.params);
-        let from = StartState {
-            x: c.x_m,
-            y: c.y_m,
-            heading: wrap_angle(c.heading_rad),
-            v_mps: start.speed_mps,
-            a_mps2: start.accel_mps2,
-        };
         let hard = StopProfile {
             decel_mps2: config.emergency_decel_mps2,
             jerk_mps3: 30.0,
             max_path_offset_m: 2.0,
         };
-        comfortable_stop(&from, Some(&path[..]), &hard, &mut out.points);
+        settings.stop_along(start, &scored[0].points, &hard, &mut out.points);
         return Ok(Choice {
             status: plan_status::EMERGENCY_STOP,
             candidate_index: -1,
