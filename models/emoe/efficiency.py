@@ -150,12 +150,13 @@ def _session(path: str | Path, threads: int) -> ort.InferenceSession:
     return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
 
 
-def latencies(paths: dict[str, Path], threads: list[int], runs: int, warmup: int, rounds: int = 10) -> dict[tuple[str, int], dict[str, float]]:
+def latencies(paths: dict[str, Path], threads: list[int], runs: int, warmup: int, rounds: int = 10, session_of=None) -> dict[tuple[str, int], dict[str, float]]:
     """Per (variant, threads): p50/p99/min/mean ms of ``session.run`` at batch 1. The variants
-    are measured interleaved, ``rounds`` slices each, so a change in machine load hits them alike."""
+    are measured interleaved, ``rounds`` slices each, so a change in machine load hits them alike.
+    ``session_of(path, threads)`` makes the sessions (default: this module's options)."""
     x = random_inputs(batch=1, seed=0)
     names = list(OUTPUT_NAMES)
-    sessions = {(v, t): _session(p, t) for v, p in paths.items() for t in threads}
+    sessions = {(v, t): (session_of or _session)(p, t) for v, p in paths.items() for t in threads}
     for sess in sessions.values():
         for _ in range(warmup):
             sess.run(names, x)

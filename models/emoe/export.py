@@ -183,7 +183,10 @@ def _declare_unused_inputs(proto: onnx.ModelProto, contract: Contract) -> None:
     proto.graph.input.extend(ordered + extra)
 
 
-def _check_interface(proto: onnx.ModelProto, contract: Contract) -> None:
+def check_interface(proto: onnx.ModelProto, contract: Contract, batch_one: bool = False) -> None:
+    """Refuses a graph whose inputs and outputs differ from the contract's (names, order, dtypes,
+    shapes after a dynamic batch axis; a batch axis fixed to 1 too when ``batch_one``), or whose
+    opset or IR version the inference stage does not load."""
     np_of = {onnx.TensorProto.FLOAT: "float32", onnx.TensorProto.UINT8: "uint8"}
     for kind, got, want in (("input", proto.graph.input, contract.model_inputs), ("output", proto.graph.output, contract.model_outputs)):
         if [g.name for g in got] != [w.name for w in want]:
@@ -192,7 +195,8 @@ def _check_interface(proto: onnx.ModelProto, contract: Contract) -> None:
             tt = g.type.tensor_type
             dtype = np_of.get(tt.elem_type, str(tt.elem_type))
             dims = [d.dim_param or d.dim_value for d in tt.shape.dim]
-            if dtype != w.dtype or [int(x) for x in dims[1:]] != list(w.shape) or isinstance(dims[0], int):
+            batch_ok = not isinstance(dims[0], int) or (batch_one and dims[0] == 1)
+            if dtype != w.dtype or [int(x) for x in dims[1:]] != list(w.shape) or not batch_ok:
                 raise ExportError(f"graph {kind} {g.name}: {dtype}{dims} but the contract says {w.dtype}[batch, {w.shape}]")
     opset = max(o.version for o in proto.opset_import if o.domain in ("", "ai.onnx"))
     if opset < 17:
@@ -252,7 +256,7 @@ def export_model(
         proto.metadata_props.append(onnx.StringStringEntryProto(key=k, value=v))
     proto.producer_name = "emoe.export"
     proto.doc_string = f"EMoE-Planner {variant}, contract {c.contract_hash}"
-    _check_interface(proto, c)
+    check_interface(proto, c)
     onnx.checker.check_model(proto)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -198,3 +198,51 @@ fn an_ir_version_above_10_is_refused() {
         "{err}"
     );
 }
+
+#[test]
+fn deployment_variants_load_and_plan_like_their_source() {
+    let mut base = Model::load(&config(&common::base_model())).expect("base model loads");
+    let mut want = PlanCandidates::boxed_zeroed();
+    base.infer(&golden_features(), &mut want)
+        .expect("base runs");
+
+    // a batch of one, offline-optimised: the same plan
+    let mut b1 =
+        Model::load(&config(&common::optimized_model("none"))).expect("batch-1 variant loads");
+    assert_eq!(b1.version(), format!("{}-b1", base.version()));
+    let mut got = PlanCandidates::boxed_zeroed();
+    b1.infer(&golden_features(), &mut got)
+        .expect("batch-1 variant runs");
+    assert_eq!(validate_plan_candidates(&got, None), Ok(()));
+    let worst = want
+        .trajectories
+        .iter()
+        .flatten()
+        .flatten()
+        .zip(got.trajectories.iter().flatten().flatten())
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max);
+    assert!(worst <= 1e-3, "batch-1 variant differs by {worst}");
+    let worst_p = want
+        .probabilities
+        .iter()
+        .zip(&got.probabilities)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max);
+    assert!(worst_p <= 1e-4, "batch-1 probabilities differ by {worst_p}");
+
+    // INT8 encoders: loads through the same checks, says so in its version, plans validly
+    let mut q8 =
+        Model::load(&config(&common::optimized_model("encoders"))).expect("INT8 variant loads");
+    assert_eq!(q8.version(), format!("{}-q8e", base.version()));
+    let mut q = PlanCandidates::boxed_zeroed();
+    q8.infer(&golden_features(), &mut q)
+        .expect("INT8 variant runs");
+    assert_eq!(validate_plan_candidates(&q, None), Ok(()));
+    assert_eq!(q.header.model_version_str(), Some(q8.version()));
+    for scope in ["none", "encoders"] {
+        let path = common::optimized_model(scope);
+        let _ = std::fs::remove_file(path.with_extension("json"));
+        let _ = std::fs::remove_file(path);
+    }
+}

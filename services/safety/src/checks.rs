@@ -432,17 +432,139 @@ pub(crate) fn on_a_lane(p: [f64; 2], f: &PerceptionFrame) -> bool {
 /// A lane and the unit direction of its centreline's segment nearest to a point.
 pub(crate) type LaneAt<'a> = (&'a FrameLane, [f64; 2]);
 
+/// The box of each of a frame's centrelines, so that the per-step lane look-ups of the scoring
+/// post-processor skip the lanes that cannot be near (built once per frame into storage sized
+/// by [`Centerlines::new`]: no allocation per frame).
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Centerlines {
+    bounds: Vec<Aabb>,
+    /// [`Centerlines::focus`]'s area and the lanes that can be near a point in it, ascending.
+    area: Aabb,
+    focus: Vec<u16>,
+}
+
+impl Centerlines {
+    /// Room for a frame's lanes.
+    pub(crate) fn new() -> Self {
+        Centerlines {
+            bounds: Vec::with_capacity(FRAME_LANES),
+            area: EMPTY,
+            focus: Vec::with_capacity(FRAME_LANES),
+        }
+    }
+
+    /// Narrows the look-ups at points within `area` (a rollout's box) to the lanes that can be
+    /// near them; a look-up outside it scans every lane's box.
+    pub(crate) fn focus(&mut self, area: Aabb) {
+        self.area = area;
+        self.focus.clear();
+        let reach = Self::REACH_M;
+        for (i, b) in self.bounds.iter().enumerate() {
+            if b[0] <= area[2] + reach
+                && area[0] <= b[2] + reach
+                && b[1] <= area[3] + reach
+                && area[1] <= b[3] + reach
+            {
+                self.focus.push(i as u16);
+            }
+        }
+    }
+
+    /// The farthest a lane can be and still be a look-up's answer (the route radius of the
+    /// scoring post-processor is below it; a margin for the box tests' rounding).
+    const REACH_M: f64 = 12.0;
+
+    /// Indexes the centrelines of `f`.
+    pub(crate) fn build(&mut self, f: &PerceptionFrame) {
+        self.area = EMPTY;
+        self.focus.clear();
+        self.bounds.clear();
+        for lane in &f.lanes[..(f.lane_count as usize).min(FRAME_LANES)] {
+            let mut b = EMPTY;
+            let c = &lane.centerline;
+            for q in &c.points[..(c.count as usize).min(LANE_POINTS)] {
+                grow(&mut b, f64::from(q[0]), f64::from(q[1]), 0.0);
+            }
+            self.bounds.push(b);
+        }
+    }
+
+    /// Forgets the frame (no lanes).
+    pub(crate) fn clear(&mut self) {
+        self.bounds.clear();
+        self.focus.clear();
+        self.area = EMPTY;
+    }
+
+    /// The lane nearest to `p` (within 5 m) and the route's lane (`on_route`) nearest to it
+    /// (within `route_max_m`), each with its direction there, among the lanes of `f` (the frame
+    /// indexed by [`Centerlines::build`]). The same answer as a scan of every segment of every
+    /// lane in order ([`nearest_lane_and_route`]): a lane whose box is farther than the larger
+    /// radius has no segment within it.
+    pub(crate) fn nearest_lane_and_route<'f>(
+        &self,
+        p: [f64; 2],
+        f: &'f PerceptionFrame,
+        route_max_m: f64,
+    ) -> (Option<LaneAt<'f>>, Option<LaneAt<'f>>) {
+        // the box test is in other floating-point steps than the segment distance: a margin
+        let reach = NEAREST_LANE_M.max(route_max_m) + 1e-6;
+        let near = |b: &[f64; 4]| {
+            let dx = (b[0] - p[0]).max(p[0] - b[2]).max(0.0);
+            let dy = (b[1] - p[1]).max(p[1] - b[3]).max(0.0);
+            dx * dx + dy * dy <= reach * reach
+        };
+        let lanes = &f.lanes[..self.bounds.len().min(FRAME_LANES)];
+        let a = &self.area;
+        let focused =
+            reach <= Self::REACH_M && a[0] <= p[0] && p[0] <= a[2] && a[1] <= p[1] && p[1] <= a[3];
+        if focused {
+            let near_lanes = self
+                .focus
+                .iter()
+                .map(|&i| i as usize)
+                .filter(|&i| near(&self.bounds[i]))
+                .map(|i| &lanes[i]);
+            nearest_among(p, near_lanes, route_max_m)
+        } else {
+            let near_lanes = lanes
+                .iter()
+                .zip(self.bounds.iter())
+                .filter(|(_, b)| near(b))
+                .map(|(l, _)| l);
+            nearest_among(p, near_lanes, route_max_m)
+        }
+    }
+}
+
+/// How far the nearest lane of [`nearest_lane_and_route`] may be.
+const NEAREST_LANE_M: f64 = 5.0;
+
 /// In one pass over the frame's centrelines: the lane nearest to `p` (within 5 m) and the
 /// route's lane (`on_route`) nearest to it (within `route_max_m`), each with its direction
-/// there. The scoring post-processor needs both at every simulated step.
+/// there. The plain scan: [`Centerlines::nearest_lane_and_route`] gives the same answer faster.
+#[cfg(test)]
 pub(crate) fn nearest_lane_and_route(
     p: [f64; 2],
     f: &PerceptionFrame,
     route_max_m: f64,
 ) -> (Option<LaneAt<'_>>, Option<LaneAt<'_>>) {
+    nearest_among(
+        p,
+        f.lanes[..(f.lane_count as usize).min(FRAME_LANES)].iter(),
+        route_max_m,
+    )
+}
+
+/// [`nearest_lane_and_route`] over `lanes`, in their order (the first of equally near ones).
+fn nearest_among<'f>(
+    p: [f64; 2],
+    lanes: impl Iterator<Item = &'f FrameLane>,
+    route_max_m: f64,
+) -> (Option<LaneAt<'f>>, Option<LaneAt<'f>>) {
     let mut any: Option<(f64, &FrameLane, [f64; 2])> = None;
     let mut route: Option<(f64, &FrameLane, [f64; 2])> = None;
-    for lane in &f.lanes[..(f.lane_count as usize).min(FRAME_LANES)] {
+    for lane in lanes {
         let c = &lane.centerline;
         let n = (c.count as usize).min(LANE_POINTS);
         for w in c.points[..n].windows(2) {
@@ -452,7 +574,7 @@ pub(crate) fn nearest_lane_and_route(
                 continue;
             }
             let d2 = segment_distance2(p, a, b);
-            if d2 <= 5.0 * 5.0 && any.is_none_or(|(bd2, _, _)| d2 < bd2) {
+            if d2 <= NEAREST_LANE_M * NEAREST_LANE_M && any.is_none_or(|(bd2, _, _)| d2 < bd2) {
                 any = Some((d2, lane, [ux, uy]));
             }
             if lane.on_route == 1
@@ -677,6 +799,63 @@ mod tests {
         lane.left_boundary.points[..2].copy_from_slice(&[[-20.0, y + 1.75], [300.0, y + 1.75]]);
         lane.right_boundary.count = 2;
         lane.right_boundary.points[..2].copy_from_slice(&[[-20.0, y - 1.75], [300.0, y - 1.75]]);
+    }
+
+    #[test]
+    fn the_centreline_index_finds_what_the_plain_scan_finds() {
+        let mut f = PerceptionFrame::boxed_zeroed();
+        f.lane_count = 40;
+        for i in 0..40 {
+            let lane = &mut f.lanes[i];
+            lane.on_route = u8::from(i % 3 == 0);
+            let c = &mut lane.centerline;
+            c.count = 12;
+            // arcs and lines criss-crossing a 200 m square, some overlapping exactly
+            let (x0, y0) = ((i % 7) as f32 * 25.0, (i / 7) as f32 * 30.0);
+            let (a, bend) = ((i as f32) * 0.7, if i % 2 == 0 { 0.08 } else { -0.05 });
+            for (k, q) in c.points[..12].iter_mut().enumerate() {
+                let s = k as f32 * 8.0;
+                let h = a + bend * s;
+                *q = [x0 + s * h.cos(), y0 + s * h.sin()];
+            }
+        }
+        f.lanes[39] = f.lanes[38];
+        let mut index = Centerlines::new();
+        index.build(&f);
+        let key = |x: Option<LaneAt<'_>>| x.map(|(l, d)| (l as *const FrameLane, d));
+        let mut checked = 0;
+        for gx in 0..60 {
+            for gy in 0..50 {
+                let p = [-20.0 + gx as f64 * 4.1, -20.0 + gy as f64 * 4.3];
+                for radius in [2.0, 6.0, 12.0] {
+                    let (a, b) = index.nearest_lane_and_route(p, &f, radius);
+                    let (c, d) = nearest_lane_and_route(p, &f, radius);
+                    assert_eq!(key(a), key(c), "{p:?}, radius {radius}");
+                    assert_eq!(key(b), key(d), "{p:?}, radius {radius}");
+                    checked += usize::from(c.is_some()) + usize::from(d.is_some());
+                }
+            }
+        }
+        assert!(checked > 1000, "the points must come near lanes: {checked}");
+        // focused on an area: the same answers inside it and outside it
+        index.focus([30.0, 10.0, 90.0, 60.0]);
+        for gx in 0..40 {
+            for gy in 0..30 {
+                let p = [10.0 + gx as f64 * 2.3, -5.0 + gy as f64 * 2.9];
+                let (a, b) = index.nearest_lane_and_route(p, &f, 6.0);
+                let (c, d) = nearest_lane_and_route(p, &f, 6.0);
+                assert_eq!(key(a), key(c), "focused, {p:?}");
+                assert_eq!(key(b), key(d), "focused, {p:?}");
+            }
+        }
+        index.clear();
+        assert_eq!(
+            index
+                .nearest_lane_and_route([10.0, 0.0], &f, 6.0)
+                .0
+                .map(|x| x.1),
+            None
+        );
     }
 
     #[test]

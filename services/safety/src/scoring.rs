@@ -44,7 +44,7 @@
 
 use crate::basic::{ego_speed_mps, rank_by_probability};
 use crate::checks::{
-    AgentFutures, DrivableArea, EgoShape, Obstacles, has_route_lanes, nearest_lane_and_route,
+    AgentFutures, Centerlines, DrivableArea, EgoShape, Obstacles, has_route_lanes,
 };
 use crate::limits::{KinematicLimits, check_candidate};
 use crate::stop::{StartState, StopProfile, comfortable_stop};
@@ -147,6 +147,8 @@ use kinematics::nuplan::{
 /// How far from the route's nearest lane centreline a rollout's step still counts as progress
 /// along the route (about a lane and a half: a plan in the lane beside the route progresses).
 const ROUTE_PROGRESS_RADIUS_M: f64 = 6.0;
+/// nuPlan's time-to-collision look-ahead: the ego pushed ahead at its speed by these times.
+const TTC_STEPS_S: [f64; 3] = [0.3, 0.6, 0.9];
 /// nuPlan's driving-direction window: 1 s of steps.
 const DIRECTION_WINDOW: usize = 10;
 const _: () = assert!((DIRECTION_WINDOW as f64 * DT_S - 1.0).abs() < 1e-9);
@@ -180,14 +182,38 @@ struct Scored {
 #[derive(Debug, Clone)]
 struct Buffers {
     obstacles: Obstacles,
-    /// The frame's lanes and road edges, indexed once per frame: the basic post-processor's
-    /// drivable-area test (lane polygons leave drivable gaps; road edges tell them apart).
-    drivable: DrivableArea,
+    /// The frame's lanes and road edges, indexed once per frame.
+    lookups: Lookups,
     /// The candidate being simulated, moved to the rear axle for the tracker.
     reference: Trajectory,
     rollout: RolloutBuffers,
     states: Vec<EgoState>,
     scored: Vec<Scored>,
+}
+
+/// The frame's map, indexed once per frame for the rollouts' look-ups.
+#[derive(Debug, Clone, Default)]
+struct Lookups {
+    /// The basic post-processor's drivable-area test (lane polygons leave drivable gaps; road
+    /// edges tell them apart).
+    drivable: DrivableArea,
+    /// The nearest lane and route lane at every simulated step.
+    centerlines: Centerlines,
+}
+
+impl Lookups {
+    fn build(&mut self, frame: Option<&PerceptionFrame>) {
+        match frame {
+            Some(f) => {
+                self.drivable.build(f);
+                self.centerlines.build(f);
+            }
+            None => {
+                self.drivable.clear();
+                self.centerlines.clear();
+            }
+        }
+    }
 }
 
 /// What does not change between frames.
@@ -227,7 +253,10 @@ impl ScoringPostProcessor {
             },
             buffers: Buffers {
                 obstacles: Obstacles::with_capacity(config.horizon_steps),
-                drivable: DrivableArea::new(),
+                lookups: Lookups {
+                    drivable: DrivableArea::new(),
+                    centerlines: Centerlines::new(),
+                },
                 reference: Trajectory {
                     dt_s: DT_S,
                     points: Vec::with_capacity(T_F),
@@ -325,7 +354,7 @@ impl Settings {
         states: &[EgoState],
         start: &EgoState,
         obstacles: &Obstacles,
-        drivable: &mut DrivableArea,
+        lookups: &mut Lookups,
         frame: Option<&PerceptionFrame>,
         routed: bool,
     ) -> Rollout {
@@ -345,11 +374,32 @@ impl Settings {
         let mut prev_center = start.center(&self.params);
         let mut prev_accel = start.accel_mps2;
         let mut worst_overspeed: f64 = 0.0;
+        if frame.is_some() {
+            let mut area = [
+                f64::INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::NEG_INFINITY,
+            ];
+            for c in states.iter().map(|s| s.center(&self.params)) {
+                area = [
+                    area[0].min(c[0]),
+                    area[1].min(c[1]),
+                    area[2].max(c[0]),
+                    area[3].max(c[1]),
+                ];
+            }
+            lookups.centerlines.focus(area);
+        }
         for (t, s) in states.iter().enumerate() {
             let ego = s.footprint(&self.params);
             let center = [ego.center.x_m, ego.center.y_m];
             let (near, route) = match frame {
-                Some(f) => nearest_lane_and_route(center, f, ROUTE_PROGRESS_RADIUS_M),
+                Some(f) => {
+                    lookups
+                        .centerlines
+                        .nearest_lane_and_route(center, f, ROUTE_PROGRESS_RADIUS_M)
+                }
                 None => (None, None),
             };
             // progress along the route (nuPlan's ego progress is along the route, not the
@@ -363,8 +413,26 @@ impl Settings {
                 step[0].hypot(step[1])
             };
             let moving = s.speed_mps > 0.05;
-            for b in obstacles.at(t) {
-                if r.collision_step.is_none() && moving && ego.intersects(b) {
+            // every box tested below (the ego's, and it pushed ahead by the TTC steps) lies in
+            // this circle: an obstacle outside it is skipped without a box test
+            let reach_m = s.speed_mps
+                * TTC_STEPS_S[TTC_STEPS_S.len() - 1]
+                    .min(self.config.ttc_bound_s)
+                    .max(0.0);
+            let (hs, hc) = s.pose.heading_rad.sin_cos();
+            let sweep = [
+                center[0] + 0.5 * reach_m * hc,
+                center[1] + 0.5 * reach_m * hs,
+            ];
+            let sweep_r = ego.radius_m() + 0.5 * reach_m;
+            let checking = moving && (r.collision_step.is_none() || r.ttc_ok);
+            for b in obstacles.at(t).filter(|_| checking) {
+                let (dx, dy) = (b.center.x_m - sweep[0], b.center.y_m - sweep[1]);
+                let far = sweep_r + b.radius_m();
+                if dx * dx + dy * dy > far * far {
+                    continue;
+                }
+                if r.collision_step.is_none() && ego.intersects(b) {
                     // at fault unless hit from behind: the obstacle's centre ahead of the rear axle
                     let (hs, hc) = s.pose.heading_rad.sin_cos();
                     let ahead = (b.center.x_m - s.pose.x_m) * hc + (b.center.y_m - s.pose.y_m) * hs;
@@ -374,7 +442,7 @@ impl Settings {
                 }
                 if r.ttc_ok && moving {
                     // nuPlan's TTC: the ego pushed ahead at its speed for up to the bound
-                    for tau in [0.3, 0.6, 0.9] {
+                    for tau in TTC_STEPS_S {
                         if tau > self.config.ttc_bound_s {
                             break;
                         }
@@ -431,7 +499,8 @@ impl Settings {
             let mut shape = EgoShape::of(frame);
             shape.length_m -= 2.0 * kinematics::nuplan::MAX_DRIVABLE_VIOLATION_M;
             shape.width_m -= 2.0 * kinematics::nuplan::MAX_DRIVABLE_VIOLATION_M;
-            r.off_road = drivable
+            r.off_road = lookups
+                .drivable
                 .first_off_road(&shape, origin, &centres, states.len(), 5, f)
                 .is_some();
         }
@@ -469,11 +538,8 @@ impl PostProcessor for ScoringPostProcessor {
         let routed = frame.is_some_and(has_route_lanes);
         // the buffers are taken out for the frame so that `simulate` can borrow `self`
         let mut obstacles = std::mem::take(&mut self.buffers.obstacles);
-        let mut drivable = std::mem::take(&mut self.buffers.drivable);
-        match frame {
-            Some(f) => drivable.build(f),
-            None => drivable.clear(),
-        }
+        let mut lookups = std::mem::take(&mut self.buffers.lookups);
+        lookups.build(frame);
         let mut scored = std::mem::take(&mut self.buffers.scored);
         obstacles.fill(
             candidates,
@@ -506,15 +572,14 @@ impl PostProcessor for ScoringPostProcessor {
                 reasons |= reason::KINEMATIC_LIMIT;
                 continue;
             };
-            let rollout =
-                settings.rollout(states, &start, &obstacles, &mut drivable, frame, routed);
+            let rollout = settings.rollout(states, &start, &obstacles, &mut lookups, frame, routed);
             scored.push(Scored {
                 index: k,
                 rollout,
                 points,
             });
         }
-        let brake = self.brake_proposal(&scored, &start, &obstacles, &mut drivable, frame, routed);
+        let brake = self.brake_proposal(&scored, &start, &obstacles, &mut lookups, frame, routed);
         let result = choose(
             &settings,
             candidates,
@@ -528,7 +593,7 @@ impl PostProcessor for ScoringPostProcessor {
             out,
         );
         self.buffers.obstacles = obstacles;
-        self.buffers.drivable = drivable;
+        self.buffers.lookups = lookups;
         self.buffers.scored = scored;
         result
     }
@@ -543,7 +608,7 @@ impl ScoringPostProcessor {
         scored: &[Scored],
         start: &EgoState,
         obstacles: &Obstacles,
-        drivable: &mut DrivableArea,
+        lookups: &mut Lookups,
         frame: Option<&PerceptionFrame>,
         routed: bool,
     ) -> Option<([[f64; TRAJ_CH]; T_F], Rollout)> {
@@ -565,7 +630,7 @@ impl ScoringPostProcessor {
             .ok()?;
         Some((
             points,
-            settings.rollout(states, start, obstacles, drivable, frame, routed),
+            settings.rollout(states, start, obstacles, lookups, frame, routed),
         ))
     }
 }
@@ -1081,14 +1146,14 @@ mod tests {
             .to_vec();
         let mut obstacles = Obstacles::with_capacity(40);
         obstacles.fill(&c, Some(f), 40, AgentFutures::PredictedAndConstantVelocity);
-        let mut drivable = DrivableArea::new();
-        drivable.build(f);
+        let mut lookups = Lookups::default();
+        lookups.build(Some(f));
         p.settings
             .rollout(
                 &states,
                 &start,
                 &obstacles,
-                &mut drivable,
+                &mut lookups,
                 Some(f),
                 has_route_lanes(f),
             )

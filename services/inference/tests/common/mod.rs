@@ -113,3 +113,25 @@ pub fn config(model: &Path) -> inference::InferenceConfig {
     c.warmup_runs = 1;
     c
 }
+
+/// The base model through `python -m emoe.optimize build --int8 SCOPE` (a deployment variant:
+/// batch axis 1, offline-optimised, INT8 in SCOPE), written once per test process.
+pub fn optimized_model(scope: &str) -> PathBuf {
+    let out = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+        .join(format!("optimized-{}-{scope}.onnx", std::process::id()));
+    if out.is_file() {
+        return out;
+    }
+    let status = std::process::Command::new(python())
+        .current_dir(workspace_root().join("models"))
+        .args(["-m", "emoe.optimize", "build", "--int8", scope, "--model"])
+        .arg(base_model())
+        .arg("--out")
+        .arg(&out)
+        .arg("--report")
+        .arg(out.with_extension("json"))
+        .status()
+        .expect("run python -m emoe.optimize");
+    assert!(status.success(), "emoe.optimize failed: {status}");
+    out
+}
