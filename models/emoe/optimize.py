@@ -3,7 +3,7 @@ optimisation, and dynamic INT8 quantisation, each checked against the model it c
 
 ``python -m emoe.optimize build --model IN.onnx --out OUT.onnx [--int8 none|encoders|all]
 [--data DATASET [--split val] [--samples 256]] [--max-ade-increase 0.02]
-[--min-top1-agreement 0.9]``
+[--min-top1-agreement 0.9] [--force]``
 
 ``python -m emoe.optimize bench --name NAME [--out-dir docs/results/optimize] [--threads 1,2]
 [--runs 300] LABEL=MODEL.onnx [LABEL=MODEL.onnx ...]``
@@ -223,8 +223,11 @@ def build(
     min_top1_agreement: float = 0.9,
     tolerance: float = 1e-4,
     contract: Contract | None = None,
+    force: bool = False,
 ) -> dict[str, Any]:
-    """Writes the ``scope`` variant of ``src`` to ``out`` after its checks; returns the report."""
+    """Writes the ``scope`` variant of ``src`` to ``out`` after its checks; returns the report.
+    ``force`` writes a variant that fails the open-loop check too (for timing it), the report's
+    ``open_loop_check`` saying why it failed."""
     import onnxruntime as ort
 
     if scope not in SCOPES:
@@ -276,10 +279,14 @@ def build(
             report["open_loop"] = ol
             rise = ol["out"]["ade_m"] / ol["source"]["ade_m"] - 1.0
             report["ade_increase"] = rise
+            failed = None
             if rise > max_ade_increase:
-                raise OptimizeError(f"top-1 ADE rises by {100 * rise:.1f} % ({ol['source']['ade_m']:.3f} -> {ol['out']['ade_m']:.3f} m) > {100 * max_ade_increase:.1f} %: not written")
-            if ol["out"]["top1_agreement"] < min_top1_agreement:
-                raise OptimizeError(f"the same mode as the source on {100 * ol['out']['top1_agreement']:.1f} % of the samples < {100 * min_top1_agreement:.1f} %: not written")
+                failed = f"top-1 ADE rises by {100 * rise:.1f} % ({ol['source']['ade_m']:.3f} -> {ol['out']['ade_m']:.3f} m) > {100 * max_ade_increase:.1f} %"
+            elif ol["out"]["top1_agreement"] < min_top1_agreement:
+                failed = f"the same mode as the source on {100 * ol['out']['top1_agreement']:.1f} % of the samples < {100 * min_top1_agreement:.1f} %"
+            report["open_loop_check"] = failed or "passed"
+            if failed and not force:
+                raise OptimizeError(f"{failed}: not written")
         os.replace(final, out)  # readers (hot swap) never see a half-written file
     return report
 
@@ -340,6 +347,7 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--max-ade-increase", type=float, default=0.02, help="relative, e.g. 0.02 = 2 %%")
     b.add_argument("--min-top1-agreement", type=float, default=0.9)
     b.add_argument("--report", help="JSON report (default: OUT with .json)")
+    b.add_argument("--force", action="store_true", help="write it even when the open-loop check fails (to time it); the report says why")
     t = sub.add_parser("bench", help="time models interleaved")
     t.add_argument("--name", required=True, help="output stem: NAME.json and NAME.md")
     t.add_argument("--out-dir", default=str(root / "docs" / "results" / "optimize"))
@@ -352,13 +360,13 @@ def main(argv: list[str] | None = None) -> int:
         if args.cmd == "build":
             if args.samples < 1 or not 0 <= args.min_top1_agreement <= 1:
                 raise OptimizeError("--samples must be >= 1 and --min-top1-agreement in [0, 1]")
-            report = build(Path(args.model), Path(args.out), args.int8, args.data, args.split, args.samples, args.max_ade_increase, args.min_top1_agreement)
+            report = build(Path(args.model), Path(args.out), args.int8, args.data, args.split, args.samples, args.max_ade_increase, args.min_top1_agreement, force=args.force)
             rp = Path(args.report) if args.report else Path(args.out).with_suffix(".json")
             rp.write_text(json.dumps(report, indent=2) + "\n")
             ol = report.get("open_loop")
             extra = ""
             if ol:
-                extra = f"; top-1 ADE {ol['source']['ade_m']:.3f} -> {ol['out']['ade_m']:.3f} m, same mode on {100 * ol['out']['top1_agreement']:.1f} % of {ol['samples']}"
+                extra = f"; top-1 ADE {ol['source']['ade_m']:.3f} -> {ol['out']['ade_m']:.3f} m, same mode on {100 * ol['out']['top1_agreement']:.1f} % of {ol['samples']}; open-loop check: {report['open_loop_check']}"
             print(f"wrote {args.out}: {report['model_version']} ({report['nodes']['source']} -> {report['nodes']['out']} nodes, max abs vs source {report['max_abs_vs_source_random']:.3g}{extra}); report {rp}")
         else:
             threads = [int(x) for x in args.threads.split(",") if x]

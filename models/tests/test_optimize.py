@@ -101,6 +101,8 @@ def test_the_open_loop_check_refuses_a_variant_that_drifts(small_model, tmp_path
     with pytest.raises(OptimizeError, match="not written"):
         build(small_model, out, scope="all", data=data, samples=6, max_ade_increase=-1.0)
     assert not out.exists()
+    report = build(small_model, out, scope="all", data=data, samples=6, max_ade_increase=-1.0, force=True)
+    assert out.exists() and report["open_loop_check"].startswith("top-1 ADE rises")
 
 
 def test_the_command_line_reports_a_bad_argument(small_model, tmp_path, capsys):

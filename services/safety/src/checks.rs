@@ -432,12 +432,18 @@ pub(crate) fn on_a_lane(p: [f64; 2], f: &PerceptionFrame) -> bool {
 /// A lane and the unit direction of its centreline's segment nearest to a point.
 pub(crate) type LaneAt<'a> = (&'a FrameLane, [f64; 2]);
 
-/// The box of each of a frame's centrelines, so that the per-step lane look-ups of the scoring
-/// post-processor skip the lanes that cannot be near (built once per frame into storage sized
-/// by [`Centerlines::new`]: no allocation per frame).
+/// Segments of a centreline per box of [`Centerlines`] (64 points: 8 boxes a lane).
+const CHUNK_SEGMENTS: usize = 8;
+const CHUNKS_PER_LANE: usize = (LANE_POINTS - 1).div_ceil(CHUNK_SEGMENTS);
+
+/// The boxes of a frame's centrelines (each lane's, and each run of [`CHUNK_SEGMENTS`] segments'),
+/// so that the per-step lane look-ups of the scoring post-processor skip what cannot be near
+/// (built once per frame into storage sized by [`Centerlines::new`]: no allocation per frame).
 #[derive(Debug, Clone, Default)]
 pub(crate) struct Centerlines {
     bounds: Vec<Aabb>,
+    /// Lane `i`'s run `c` is `chunks[i * CHUNKS_PER_LANE + c]`.
+    chunks: Vec<Aabb>,
     /// [`Centerlines::focus`]'s area and the lanes that can be near a point in it, ascending.
     area: Aabb,
     focus: Vec<u16>,
@@ -448,9 +454,44 @@ impl Centerlines {
     pub(crate) fn new() -> Self {
         Centerlines {
             bounds: Vec::with_capacity(FRAME_LANES),
+            chunks: Vec::with_capacity(FRAME_LANES * CHUNKS_PER_LANE),
             area: EMPTY,
             focus: Vec::with_capacity(FRAME_LANES),
         }
+    }
+
+    /// The farthest a lane can be and still be a look-up's answer (the route radius of the
+    /// scoring post-processor is below it; a margin for the box tests' rounding).
+    const REACH_M: f64 = 12.0;
+
+    /// Indexes the centrelines of `f`.
+    pub(crate) fn build(&mut self, f: &PerceptionFrame) {
+        self.clear();
+        for lane in &f.lanes[..(f.lane_count as usize).min(FRAME_LANES)] {
+            let c = &lane.centerline;
+            let pts = &c.points[..(c.count as usize).min(LANE_POINTS)];
+            let mut b = EMPTY;
+            for q in pts {
+                grow(&mut b, f64::from(q[0]), f64::from(q[1]), 0.0);
+            }
+            self.bounds.push(b);
+            for k in 0..CHUNKS_PER_LANE {
+                let mut cb = EMPTY;
+                let from = k * CHUNK_SEGMENTS;
+                for q in pts.iter().skip(from).take(CHUNK_SEGMENTS + 1) {
+                    grow(&mut cb, f64::from(q[0]), f64::from(q[1]), 0.0);
+                }
+                self.chunks.push(cb);
+            }
+        }
+    }
+
+    /// Forgets the frame (no lanes).
+    pub(crate) fn clear(&mut self) {
+        self.bounds.clear();
+        self.chunks.clear();
+        self.focus.clear();
+        self.area = EMPTY;
     }
 
     /// Narrows the look-ups at points within `area` (a rollout's box) to the lanes that can be
@@ -470,75 +511,116 @@ impl Centerlines {
         }
     }
 
-    /// The farthest a lane can be and still be a look-up's answer (the route radius of the
-    /// scoring post-processor is below it; a margin for the box tests' rounding).
-    const REACH_M: f64 = 12.0;
-
-    /// Indexes the centrelines of `f`.
-    pub(crate) fn build(&mut self, f: &PerceptionFrame) {
-        self.area = EMPTY;
-        self.focus.clear();
-        self.bounds.clear();
-        for lane in &f.lanes[..(f.lane_count as usize).min(FRAME_LANES)] {
-            let mut b = EMPTY;
-            let c = &lane.centerline;
-            for q in &c.points[..(c.count as usize).min(LANE_POINTS)] {
-                grow(&mut b, f64::from(q[0]), f64::from(q[1]), 0.0);
-            }
-            self.bounds.push(b);
-        }
-    }
-
-    /// Forgets the frame (no lanes).
-    pub(crate) fn clear(&mut self) {
-        self.bounds.clear();
-        self.focus.clear();
-        self.area = EMPTY;
-    }
-
     /// The lane nearest to `p` (within 5 m) and the route's lane (`on_route`) nearest to it
     /// (within `route_max_m`), each with its direction there, among the lanes of `f` (the frame
     /// indexed by [`Centerlines::build`]). The same answer as a scan of every segment of every
-    /// lane in order ([`nearest_lane_and_route`]): a lane whose box is farther than the larger
-    /// radius has no segment within it.
+    /// lane in order ([`nearest_lane_and_route`]): a lane, or a run of segments, whose box is
+    /// farther than what it could still improve is skipped.
     pub(crate) fn nearest_lane_and_route<'f>(
         &self,
         p: [f64; 2],
         f: &'f PerceptionFrame,
         route_max_m: f64,
     ) -> (Option<LaneAt<'f>>, Option<LaneAt<'f>>) {
-        // the box test is in other floating-point steps than the segment distance: a margin
-        let reach = NEAREST_LANE_M.max(route_max_m) + 1e-6;
-        let near = |b: &[f64; 4]| {
-            let dx = (b[0] - p[0]).max(p[0] - b[2]).max(0.0);
-            let dy = (b[1] - p[1]).max(p[1] - b[3]).max(0.0);
-            dx * dx + dy * dy <= reach * reach
-        };
         let lanes = &f.lanes[..self.bounds.len().min(FRAME_LANES)];
+        let mut best = Nearest::new(route_max_m);
+        let reach = NEAREST_LANE_M.max(route_max_m);
         let a = &self.area;
         let focused =
             reach <= Self::REACH_M && a[0] <= p[0] && p[0] <= a[2] && a[1] <= p[1] && p[1] <= a[3];
+        let mut scan = |i: usize| {
+            let lane = &lanes[i];
+            let on_route = lane.on_route == 1;
+            if !best.could_improve(box_distance2(&self.bounds[i], p), on_route) {
+                return;
+            }
+            let c = &lane.centerline;
+            let n = (c.count as usize).min(LANE_POINTS);
+            for k in 0..n.saturating_sub(1).div_ceil(CHUNK_SEGMENTS) {
+                let chunk = &self.chunks[i * CHUNKS_PER_LANE + k];
+                if !best.could_improve(box_distance2(chunk, p), on_route) {
+                    continue;
+                }
+                let from = k * CHUNK_SEGMENTS;
+                let to = (from + CHUNK_SEGMENTS + 1).min(n);
+                for w in c.points[from..to].windows(2) {
+                    best.offer(p, lane, w);
+                }
+            }
+        };
         if focused {
-            let near_lanes = self
-                .focus
-                .iter()
-                .map(|&i| i as usize)
-                .filter(|&i| near(&self.bounds[i]))
-                .map(|i| &lanes[i]);
-            nearest_among(p, near_lanes, route_max_m)
+            self.focus.iter().for_each(|&i| scan(i as usize));
         } else {
-            let near_lanes = lanes
-                .iter()
-                .zip(self.bounds.iter())
-                .filter(|(_, b)| near(b))
-                .map(|(l, _)| l);
-            nearest_among(p, near_lanes, route_max_m)
+            (0..lanes.len()).for_each(scan);
         }
+        best.finish()
     }
+}
+
+/// The squared distance from `p` to a box (0 inside it; infinite for an empty box).
+fn box_distance2(b: &Aabb, p: [f64; 2]) -> f64 {
+    if !(b[0] <= b[2] && b[1] <= b[3]) {
+        return f64::INFINITY;
+    }
+    let dx = (b[0] - p[0]).max(p[0] - b[2]).max(0.0);
+    let dy = (b[1] - p[1]).max(p[1] - b[3]).max(0.0);
+    dx * dx + dy * dy
 }
 
 /// How far the nearest lane of [`nearest_lane_and_route`] may be.
 const NEAREST_LANE_M: f64 = 5.0;
+
+/// The running answer of a nearest-lane scan: segments offered in lane and segment order, the
+/// first of equally near ones kept.
+struct Nearest<'f> {
+    route_max2: f64,
+    any: Option<(f64, &'f FrameLane, [f64; 2])>,
+    route: Option<(f64, &'f FrameLane, [f64; 2])>,
+}
+
+impl<'f> Nearest<'f> {
+    fn new(route_max_m: f64) -> Self {
+        Nearest {
+            route_max2: route_max_m * route_max_m,
+            any: None,
+            route: None,
+        }
+    }
+
+    /// Whether a segment at squared distance `lower2` or more (a box's) could change the
+    /// answer; a margin, since the box and the segment distances round differently.
+    fn could_improve(&self, lower2: f64, on_route: bool) -> bool {
+        let bound = |thr: f64| lower2 <= thr + 1e-9 * (1.0 + thr);
+        let any_thr = self
+            .any
+            .map_or(NEAREST_LANE_M * NEAREST_LANE_M, |(d2, _, _)| d2);
+        let route_thr = self.route.map_or(self.route_max2, |(d2, _, _)| d2);
+        bound(any_thr) || (on_route && bound(route_thr))
+    }
+
+    /// The segment `w` of `lane`'s centreline.
+    fn offer(&mut self, p: [f64; 2], lane: &'f FrameLane, w: &[[f32; 2]]) {
+        let (a, b) = (pt(w[0]), pt(w[1]));
+        let (ux, uy) = (b[0] - a[0], b[1] - a[1]);
+        if ux * ux + uy * uy <= 1e-18 {
+            return;
+        }
+        let d2 = segment_distance2(p, a, b);
+        if d2 <= NEAREST_LANE_M * NEAREST_LANE_M && self.any.is_none_or(|(bd2, _, _)| d2 < bd2) {
+            self.any = Some((d2, lane, [ux, uy]));
+        }
+        if lane.on_route == 1
+            && d2 <= self.route_max2
+            && self.route.is_none_or(|(bd2, _, _)| d2 < bd2)
+        {
+            self.route = Some((d2, lane, [ux, uy]));
+        }
+    }
+
+    fn finish(self) -> (Option<LaneAt<'f>>, Option<LaneAt<'f>>) {
+        (self.any.map(unit_direction), self.route.map(unit_direction))
+    }
+}
 
 /// In one pass over the frame's centrelines: the lane nearest to `p` (within 5 m) and the
 /// route's lane (`on_route`) nearest to it (within `route_max_m`), each with its direction
@@ -549,43 +631,14 @@ pub(crate) fn nearest_lane_and_route(
     f: &PerceptionFrame,
     route_max_m: f64,
 ) -> (Option<LaneAt<'_>>, Option<LaneAt<'_>>) {
-    nearest_among(
-        p,
-        f.lanes[..(f.lane_count as usize).min(FRAME_LANES)].iter(),
-        route_max_m,
-    )
-}
-
-/// [`nearest_lane_and_route`] over `lanes`, in their order (the first of equally near ones).
-fn nearest_among<'f>(
-    p: [f64; 2],
-    lanes: impl Iterator<Item = &'f FrameLane>,
-    route_max_m: f64,
-) -> (Option<LaneAt<'f>>, Option<LaneAt<'f>>) {
-    let mut any: Option<(f64, &FrameLane, [f64; 2])> = None;
-    let mut route: Option<(f64, &FrameLane, [f64; 2])> = None;
-    for lane in lanes {
+    let mut best = Nearest::new(route_max_m);
+    for lane in &f.lanes[..(f.lane_count as usize).min(FRAME_LANES)] {
         let c = &lane.centerline;
-        let n = (c.count as usize).min(LANE_POINTS);
-        for w in c.points[..n].windows(2) {
-            let (a, b) = (pt(w[0]), pt(w[1]));
-            let (ux, uy) = (b[0] - a[0], b[1] - a[1]);
-            if ux * ux + uy * uy <= 1e-18 {
-                continue;
-            }
-            let d2 = segment_distance2(p, a, b);
-            if d2 <= NEAREST_LANE_M * NEAREST_LANE_M && any.is_none_or(|(bd2, _, _)| d2 < bd2) {
-                any = Some((d2, lane, [ux, uy]));
-            }
-            if lane.on_route == 1
-                && d2 <= route_max_m * route_max_m
-                && route.is_none_or(|(bd2, _, _)| d2 < bd2)
-            {
-                route = Some((d2, lane, [ux, uy]));
-            }
+        for w in c.points[..(c.count as usize).min(LANE_POINTS)].windows(2) {
+            best.offer(p, lane, w);
         }
     }
-    (any.map(unit_direction), route.map(unit_direction))
+    best.finish()
 }
 
 /// The lane and its segment's direction made unit (one root, for the segment chosen).
@@ -809,12 +862,15 @@ mod tests {
             let lane = &mut f.lanes[i];
             lane.on_route = u8::from(i % 3 == 0);
             let c = &mut lane.centerline;
-            c.count = 12;
-            // arcs and lines criss-crossing a 200 m square, some overlapping exactly
+            // arcs, spirals and lines criss-crossing a 200 m square, some overlapping exactly;
+            // every fourth lane as long as a lane can be (all its runs of segments boxed)
+            let n = if i % 4 == 0 { LANE_POINTS } else { 12 };
+            c.count = n as u32;
             let (x0, y0) = ((i % 7) as f32 * 25.0, (i / 7) as f32 * 30.0);
             let (a, bend) = ((i as f32) * 0.7, if i % 2 == 0 { 0.08 } else { -0.05 });
-            for (k, q) in c.points[..12].iter_mut().enumerate() {
-                let s = k as f32 * 8.0;
+            let step = if n == LANE_POINTS { 2.0 } else { 8.0 };
+            for (k, q) in c.points[..n].iter_mut().enumerate() {
+                let s = k as f32 * step;
                 let h = a + bend * s;
                 *q = [x0 + s * h.cos(), y0 + s * h.sin()];
             }
