@@ -310,14 +310,14 @@ impl ControlService {
     /// a broken control link is logged and the frames go on.
     pub fn poll(&mut self, server: &InferenceControlServer, slot: &mut ModelSlot, mark: FrameMark) {
         if let Err(e) = server.consume_events() {
-            tracing::warn!(stage = "inference", "control: {e}");
+            tracing::warn!(stage = "inference", "control: {}", e.chain());
         }
         loop {
             let request = match server.take() {
                 Ok(Some(r)) => r,
                 Ok(None) => break,
                 Err(e) => {
-                    tracing::warn!(stage = "inference", "control: {e}");
+                    tracing::warn!(stage = "inference", "control: {}", e.chain());
                     break;
                 }
             };
@@ -377,7 +377,11 @@ impl ControlService {
                 stage = "inference",
                 "control: the client left before its reply"
             ),
-            Err(e) => tracing::warn!(stage = "inference", "control: reply not sent: {e}"),
+            Err(e) => tracing::warn!(
+                stage = "inference",
+                "control: reply not sent: {}",
+                e.chain()
+            ),
         }
     }
 }

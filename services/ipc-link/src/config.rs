@@ -111,7 +111,7 @@ impl IpcSettings {
             FileName::new(self.prefix.as_bytes()).map_err(|e| LinkError::InvalidName {
                 what: "iceoryx2 prefix",
                 value: self.prefix.clone(),
-                reason: format!("{e:?}"),
+                source: Box::new(e),
             })?;
         Ok(config)
     }

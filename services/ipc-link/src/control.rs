@@ -299,7 +299,7 @@ impl<Req: ControlMessage, Resp: ControlMessage> ControlClient<Req, Resp> {
                 return Ok(r);
             }
             if !pending.server_connected() {
-                return Err(LinkError::service(
+                return Err(LinkError::service_stated(
                     &self.name,
                     "wait for reply",
                     "the server let go of the request without a reply",
@@ -307,7 +307,7 @@ impl<Req: ControlMessage, Resp: ControlMessage> ControlClient<Req, Resp> {
             }
             let left = give_up.saturating_duration_since(std::time::Instant::now());
             if left.is_zero() {
-                return Err(LinkError::service(
+                return Err(LinkError::service_stated(
                     &self.name,
                     "wait for reply",
                     format!("no reply within {timeout:?}"),

@@ -73,30 +73,24 @@ pub fn run_event_loop(
     mut on_wake: impl FnMut(&Wake) -> Result<LoopControl, LinkError>,
 ) -> Result<LoopExit, LinkError> {
     if subscribers.len() > MAX_ATTACHMENTS {
-        return Err(LinkError::WaitSet {
-            op: "attach",
-            reason: format!(
+        return Err(LinkError::waitset(
+            "attach",
+            crate::error::Stated(format!(
                 "{} attachments, at most {MAX_ATTACHMENTS}",
                 subscribers.len()
-            ),
-        });
+            )),
+        ));
     }
     let waitset = WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
         .create::<ipc::Service>()
-        .map_err(|e| LinkError::WaitSet {
-            op: "create",
-            reason: format!("{e:?}"),
-        })?;
+        .map_err(|e| LinkError::waitset("create", e))?;
     let mut guards = Vec::with_capacity(subscribers.len());
     for s in subscribers {
         guards.push(
             waitset
                 .attach_notification(s.wake_listener())
-                .map_err(|e| LinkError::WaitSet {
-                    op: "attach notification",
-                    reason: format!("{e:?}"),
-                })?,
+                .map_err(|e| LinkError::waitset("attach notification", e))?,
         );
     }
     // A WaitSet with nothing attached refuses to wait; a pure timer (a feed with no answers to
@@ -105,10 +99,7 @@ pub fn run_event_loop(
         Some(
             waitset
                 .attach_interval(Duration::from_secs(3600))
-                .map_err(|e| LinkError::WaitSet {
-                    op: "attach interval",
-                    reason: format!("{e:?}"),
-                })?,
+                .map_err(|e| LinkError::waitset("attach interval", e))?,
         )
     } else {
         None
@@ -132,10 +123,7 @@ pub fn run_event_loop(
                 },
                 timeout,
             )
-            .map_err(|e| LinkError::WaitSet {
-                op: "wait",
-                reason: format!("{e:?}"),
-            })?;
+            .map_err(|e| LinkError::waitset("wait", e))?;
         match result {
             WaitSetRunResult::Interrupt => return Ok(LoopExit::Interrupt),
             WaitSetRunResult::TerminationRequest => return Ok(LoopExit::Terminate),

@@ -41,7 +41,7 @@ pub use control::{
     MAX_CONTROL_CLIENTS, PendingReply,
 };
 pub use counters::StageCounters;
-pub use error::LinkError;
+pub use error::{Cause, LinkError, Stated};
 pub use event_loop::{LoopControl, LoopExit, Wake, Wakeable, run_event_loop};
 pub use link::{
     DomainCleanup, Ipc, LinkPublisher, LinkSubscriber, Loan, Received, catch_termination_signals,

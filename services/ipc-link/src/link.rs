@@ -52,17 +52,14 @@ impl Ipc {
         let name = NodeName::new(node_name).map_err(|e| LinkError::InvalidName {
             what: "node name",
             value: node_name.to_string(),
-            reason: format!("{e:?}"),
+            source: Box::new(e),
         })?;
         let node = NodeBuilder::new()
             .name(&name)
             .config(&config)
             .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
             .create::<Srv>()
-            .map_err(|e| LinkError::Node {
-                node: node_name.to_string(),
-                reason: format!("{e:?}"),
-            })?;
+            .map_err(|e| LinkError::node(node_name, "creating it", e))?;
         // A SIGINT/SIGTERM from here on is seen by the first WaitSet wait, which ends the
         // loop; the handlers themselves are in place since `catch_termination_signals`.
         catch_termination_signals();
@@ -99,10 +96,7 @@ impl Ipc {
             }
             CallbackProgression::Continue
         })
-        .map_err(|e| LinkError::Node {
-            node: format!("domain {}", settings.prefix),
-            reason: format!("listing nodes: {e:?}"),
-        })?;
+        .map_err(|e| LinkError::node(format!("domain {}", settings.prefix), "listing nodes", e))?;
         if cleanup.alive_nodes == 0 {
             // A process killed while it was still creating its node (SIGTERM right after
             // exec, SIGKILL) leaves files no node listing reaches; with no live node left,
@@ -113,9 +107,12 @@ impl Ipc {
             // owns the prefix (no one else starts nodes in it).
             cleanup.removed_domain_segment =
                 unsafe { iceoryx2::testing::remove_global_mgmt_segment::<Srv>(&config) }.map_err(
-                    |e| LinkError::Node {
-                        node: format!("domain {}", settings.prefix),
-                        reason: format!("removing the management segment: {e:?}"),
+                    |e| {
+                        LinkError::node(
+                            format!("domain {}", settings.prefix),
+                            "removing the management segment",
+                            e,
+                        )
                     },
                 )?;
         }
@@ -131,10 +128,8 @@ impl Ipc {
     pub fn remove_dead_nodes(settings: &IpcSettings) -> Result<usize, LinkError> {
         settings.validate()?;
         let config = settings.iceoryx2_config()?;
-        remove_dead_nodes_of(&config).map_err(|e| LinkError::Node {
-            node: format!("domain {}", settings.prefix),
-            reason: format!("listing nodes: {e:?}"),
-        })
+        remove_dead_nodes_of(&config)
+            .map_err(|e| LinkError::node(format!("domain {}", settings.prefix), "listing nodes", e))
     }
 
     /// Before a pipeline starts in the domain of `settings`: removes the nodes that died
@@ -239,7 +234,7 @@ impl Ipc {
         ServiceName::new(name).map_err(|e| LinkError::InvalidName {
             what: "service name",
             value: name.to_string(),
-            reason: format!("{e:?}"),
+            source: Box::new(e),
         })
     }
 
@@ -609,7 +604,7 @@ impl<T: Debug + ZeroCopySend + Zeroable + 'static> LinkPublisher<T> {
                 return Ok(());
             }
             if std::time::Instant::now() >= give_up {
-                return Err(LinkError::service(
+                return Err(LinkError::service_stated(
                     &self.name,
                     "send to every subscriber",
                     format_args!("reached {delivered} of {subscribers} for {timeout:?}"),

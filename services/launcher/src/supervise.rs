@@ -198,7 +198,7 @@ pub fn launch(bins: &StageBinaries, options: &LaunchOptions) -> anyhow::Result<L
             dead_nodes = n,
             "removed what processes that died left in this iceoryx2 domain"
         ),
-        Err(e) => bail!("{e}"),
+        Err(e) => bail!("{}", e.chain()),
     }
     // Registered before the first child starts, so no exit or Ctrl-C can slip through.
     let mut signals = Signals::new([SIGCHLD, SIGINT, SIGTERM, SIGUSR1])?;
@@ -382,7 +382,7 @@ pub fn launch(bins: &StageBinaries, options: &LaunchOptions) -> anyhow::Result<L
             // before it may be waiting on its full buffer.
             match Ipc::remove_dead_nodes(&ipc) {
                 Ok(n) => tracing::debug!(stage = s.name, dead_nodes = n, "dead nodes removed"),
-                Err(e) => tracing::warn!(stage = s.name, error = %e, "removing dead nodes"),
+                Err(e) => tracing::warn!(stage = s.name, error = %e.chain(), "removing dead nodes"),
             }
             let Some(backoff) = s.policy.on_death(now) else {
                 let c = &config.supervision;
@@ -515,7 +515,9 @@ pub fn launch(bins: &StageBinaries, options: &LaunchOptions) -> anyhow::Result<L
             "other processes still use this iceoryx2 prefix; left its segment in place"
         ),
         Ok(_) => {}
-        Err(e) => tracing::warn!(prefix = %ipc.prefix, error = %e, "cleaning the iceoryx2 domain"),
+        Err(e) => {
+            tracing::warn!(prefix = %ipc.prefix, error = %e.chain(), "cleaning the iceoryx2 domain")
+        }
     }
     if let Some(f) = failure {
         bail!("{f}");
