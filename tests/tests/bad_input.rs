@@ -83,6 +83,15 @@ fn a_bad_config_is_refused_naming_the_key() {
             text.replace("[safety]", "[safety]\npost_processor = \"fancy\""),
             "unknown post-processor",
         ),
+        // [tensorizer]: a radius that cannot be, and a misspelt key
+        (
+            text.replace("[tensorizer]", "[tensorizer]\nmap_radius_m = -5.0"),
+            "map_radius_m = -5 must be positive",
+        ),
+        (
+            text.replace("[tensorizer]", "[tensorizer]\nagent_radius = 50.0"),
+            "[tensorizer]: unknown field `agent_radius`",
+        ),
     ] {
         std::fs::write(&config.path, &broken).expect("write config");
         let (status, output) =

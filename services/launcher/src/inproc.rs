@@ -38,13 +38,7 @@ pub struct InProcessChain {
 impl InProcessChain {
     /// Loads the model and builds the stages from the config, as the stage binaries do.
     pub fn new(config: &PlannerConfig) -> anyhow::Result<Self> {
-        let mut tc: TensorizerConfig = config
-            .tensorizer
-            .clone()
-            .try_into()
-            .context("config key [tensorizer]")?;
-        tc.validate().context("config key [tensorizer]")?;
-        tc.validate_input = false;
+        let tc = TensorizerConfig::from_section(&config.tensorizer)?;
         let model_config = InferenceConfig::from_planner_section(&config.inference);
         let model = Model::load(&model_config).with_context(|| {
             format!(

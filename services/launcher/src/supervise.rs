@@ -165,6 +165,8 @@ pub fn launch(bins: &StageBinaries, options: &LaunchOptions) -> anyhow::Result<L
     // not a safety stage that dies at start and is restarted until its budget is spent
     safety::Supervisor::new(safety::safety_config_from_section(&config.safety)?)
         .with_context(|| format!("{}: [safety]", config_path.display()))?;
+    tensorizer::TensorizerConfig::from_section(&config.tensorizer)
+        .with_context(|| config_path.display().to_string())?;
     let ipc = config.ipc_for(options.prefix.as_deref());
     let run_file = match &options.run_file {
         Some(p) => p.clone(),

@@ -31,6 +31,28 @@ impl Default for TensorizerConfig {
     }
 }
 
+impl TensorizerConfig {
+    /// The stage's config from planner.toml's `[tensorizer]` table: keys not given keep their
+    /// defaults, an unknown key or a bad radius is refused with the key named. The one
+    /// translation the stage binary, the in-process chain and the launcher's start-up check
+    /// share. `validate_input` is off: the stage validates each frame itself (against the
+    /// previous one), the library need not do it a second time.
+    pub fn from_section(section: &toml::Table) -> Result<Self, SectionError> {
+        let mut c: TensorizerConfig = section
+            .clone()
+            .try_into()
+            .map_err(|e: toml::de::Error| SectionError(e.message().to_string()))?;
+        c.validate().map_err(|e| SectionError(e.to_string()))?;
+        c.validate_input = false;
+        Ok(c)
+    }
+}
+
+/// planner.toml's `[tensorizer]` could not be used.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("config key [tensorizer]: {0}")]
+pub struct SectionError(pub String);
+
 /// A radius that is not a positive finite number.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 #[error("tensorizer config: {field} = {value} must be positive and finite")]
@@ -54,5 +76,30 @@ impl TensorizerConfig {
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_section_keeps_defaults_and_names_what_is_wrong() {
+        let c = TensorizerConfig::from_section(&toml::Table::new()).expect("empty section");
+        assert_eq!(c.map_radius_m, TensorizerConfig::default().map_radius_m);
+        assert!(!c.validate_input);
+        let t: toml::Table = toml::from_str("agent_radius_m = 50.0").expect("toml");
+        assert_eq!(
+            TensorizerConfig::from_section(&t)
+                .expect("valid")
+                .agent_radius_m,
+            50.0
+        );
+        let bad: toml::Table = toml::from_str("map_radius_m = -1.0").expect("toml");
+        let e = TensorizerConfig::from_section(&bad).expect_err("negative radius");
+        assert!(e.to_string().contains("map_radius_m"), "{e}");
+        let unknown: toml::Table = toml::from_str("map_radius = 80.0").expect("toml");
+        let e = TensorizerConfig::from_section(&unknown).expect_err("unknown key");
+        assert!(e.to_string().contains("map_radius"), "{e}");
     }
 }

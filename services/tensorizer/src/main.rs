@@ -6,7 +6,6 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
 use clap::Parser;
 use ipc_link::{Ipc, LoopControl, PlannerConfig, StageCounters, run_event_loop};
 use ipc_types::{
@@ -36,17 +35,7 @@ fn main() -> anyhow::Result<()> {
     let args = Args::parse();
     let config = PlannerConfig::load(&args.config)?;
     let ipc_settings = config.ipc_for(args.prefix.as_deref());
-    let mut tensorizer_config: TensorizerConfig = config
-        .tensorizer
-        .clone()
-        .try_into()
-        .context("config key [tensorizer]")?;
-    tensorizer_config
-        .validate()
-        .context("config key [tensorizer]")?;
-    // The stage validates each frame itself, against the previous one (time moving forward);
-    // the library need not do it a second time.
-    tensorizer_config.validate_input = false;
+    let tensorizer_config = TensorizerConfig::from_section(&config.tensorizer)?;
     let mut tensorizer = Tensorizer::new(tensorizer_config);
 
     let ipc = Ipc::open(&ipc_settings, STAGE)?;
