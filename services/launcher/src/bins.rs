@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::bail;
+use crate::LauncherError;
 
 /// The stage binaries in chain order (as cargo names them).
 pub const STAGE_BINARIES: [&str; 4] = ["perception-adapter", "tensorizer", "inference", "safety"];
@@ -17,15 +17,16 @@ pub struct StageBinaries {
 impl StageBinaries {
     /// The binaries in `dir`, else `EMOE_BIN_DIR`, else the launcher's own directory. Fails
     /// naming the missing binary and the command that builds it.
-    pub fn find(dir: Option<&Path>) -> anyhow::Result<Self> {
+    pub fn find(dir: Option<&Path>) -> Result<Self, LauncherError> {
         let dir = match dir {
             Some(d) => d.to_path_buf(),
             None => match std::env::var_os("EMOE_BIN_DIR") {
                 Some(d) => PathBuf::from(d),
                 None => {
-                    let exe = std::env::current_exe()?;
+                    let exe = std::env::current_exe()
+                        .map_err(|e| LauncherError::OwnDirectory(Some(e)))?;
                     let Some(parent) = exe.parent() else {
-                        bail!("cannot tell the directory of {}", exe.display());
+                        return Err(LauncherError::OwnDirectory(None));
                     };
                     parent.to_path_buf()
                 }
@@ -35,12 +36,7 @@ impl StageBinaries {
         for name in STAGE_BINARIES {
             let p = bins.path(name);
             if !p.is_file() {
-                bail!(
-                    "stage binary {} not found; build the stages with `cargo build --release \
-                     -p perception-adapter -p tensorizer -p inference -p safety -p launcher` \
-                     (or point EMOE_BIN_DIR at them)",
-                    p.display()
-                );
+                return Err(LauncherError::MissingBinary(p));
             }
         }
         Ok(bins)
@@ -48,5 +44,28 @@ impl StageBinaries {
 
     pub fn path(&self, name: &str) -> PathBuf {
         self.dir.join(name)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_missing_stage_binary_is_named_with_the_command_that_builds_it() {
+        let dir = std::env::temp_dir().join(format!("emoe-bins-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let err = StageBinaries::find(Some(&dir)).expect_err("no binaries there");
+        match &err {
+            LauncherError::MissingBinary(p) => assert_eq!(p, &dir.join("perception-adapter")),
+            other => panic!("expected MissingBinary, got {other:?}"),
+        }
+        assert!(err.to_string().contains("cargo build --release"), "{err}");
+        for name in STAGE_BINARIES {
+            std::fs::write(dir.join(name), b"").expect("stand-in file");
+        }
+        let bins = StageBinaries::find(Some(&dir)).expect("all four present");
+        assert_eq!(bins.path("safety"), dir.join("safety"));
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -3,7 +3,7 @@
 //! instead of shared memory. The process tests compare the pipeline's SafeTrajectories with
 //! this path's, byte for byte; the benchmark times both.
 
-use anyhow::Context;
+use crate::LauncherError;
 use inference::{InferenceConfig, Model};
 use ipc_link::PlannerConfig;
 use ipc_types::{
@@ -37,18 +37,15 @@ pub struct InProcessChain {
 
 impl InProcessChain {
     /// Loads the model and builds the stages from the config, as the stage binaries do.
-    pub fn new(config: &PlannerConfig) -> anyhow::Result<Self> {
+    pub fn new(config: &PlannerConfig) -> Result<Self, LauncherError> {
         let tc = TensorizerConfig::from_section(&config.tensorizer)?;
         let model_config = InferenceConfig::from_planner_section(&config.inference);
-        let model = Model::load(&model_config).with_context(|| {
-            format!(
-                "loading the model {} (run `source scripts/env.sh` for ORT_DYLIB_PATH and \
-                 export the model if it is missing)",
-                model_config.model_path.display()
-            )
+        let model = Model::load(&model_config).map_err(|source| LauncherError::Model {
+            path: model_config.model_path.clone(),
+            source,
         })?;
         let supervisor = Supervisor::new(safety::safety_config_from_section(&config.safety)?)
-            .context("config key safety.post_processor")?;
+            .map_err(LauncherError::Safety)?;
         Ok(Self {
             tensorizer: Tensorizer::new(tc),
             model,
@@ -70,22 +67,33 @@ impl InProcessChain {
         &mut self,
         frame: &PerceptionFrame,
         out: &mut SafeTrajectory,
-    ) -> anyhow::Result<InProcessTimes> {
+    ) -> Result<InProcessTimes, LauncherError> {
         let t0 = monotonic_ns();
-        validate_perception_frame(frame, self.previous_frame.as_ref())
-            .with_context(|| format!("frame {}", frame.header.frame_id))?;
+        let frame_id = frame.header.frame_id;
+        validate_perception_frame(frame, self.previous_frame.as_ref()).map_err(|source| {
+            LauncherError::Invalid {
+                what: "PerceptionFrame",
+                frame_id,
+                source,
+            }
+        })?;
         self.previous_frame = Some(frame.header);
         self.tensorizer
             .tensorize(frame, &mut self.features)
-            .with_context(|| format!("tensorize frame {}", frame.header.frame_id))?;
+            .map_err(|source| LauncherError::Tensorize { frame_id, source })?;
         let t1 = monotonic_ns();
-        validate_feature_tensors(&self.features, self.previous_features.as_ref())
-            .with_context(|| format!("features of frame {}", frame.header.frame_id))?;
+        validate_feature_tensors(&self.features, self.previous_features.as_ref()).map_err(
+            |source| LauncherError::Invalid {
+                what: "FeatureTensors",
+                frame_id,
+                source,
+            },
+        )?;
         self.previous_features = Some(self.features.header);
         let stats = self
             .model
             .infer(&self.features, &mut self.candidates)
-            .with_context(|| format!("inference on frame {}", frame.header.frame_id))?;
+            .map_err(|source| LauncherError::Inference { frame_id, source })?;
         let t2 = monotonic_ns();
         // now_ns = 0: no deadline check (the pipeline runs with deadlines it meets)
         self.supervisor

@@ -16,6 +16,7 @@
 //! ```
 
 mod bins;
+mod error;
 mod inproc;
 mod live_client;
 mod replay_feed;
@@ -24,6 +25,7 @@ mod restart;
 mod supervise;
 
 pub use bins::{STAGE_BINARIES, StageBinaries};
+pub use error::LauncherError;
 pub use inproc::{InProcessChain, InProcessTimes};
 pub use live_client::LiveClient;
 pub use replay_feed::{ReplayFeedOptions, ReplayFeedReport, run_replay_feed};

@@ -4,7 +4,7 @@
 //! with `live_trigger = "ego_status"`; the replay publisher ([`crate::run_replay_feed`]) shares
 //! its start-up wait.
 
-use anyhow::{Context, bail};
+use crate::LauncherError;
 use ipc_link::{
     Ipc, IpcSettings, LinkPublisher, LinkSubscriber, LoopControl, LoopExit, PlannerConfig,
     ServiceNames, run_event_loop,
@@ -47,7 +47,7 @@ pub(crate) fn wait_for_live_pipeline(
     objects: &LinkPublisher<ObjectList>,
     answers: &LinkSubscriber<SafeTrajectory>,
     mut ready: impl FnMut() -> bool,
-) -> anyhow::Result<()> {
+) -> Result<(), LauncherError> {
     let deadline_ns = monotonic_ns() + config.adapter.startup_timeout_ms.saturating_mul(1_000_000);
     let mut is_ready = ready();
     if !is_ready {
@@ -65,15 +65,16 @@ pub(crate) fn wait_for_live_pipeline(
             },
         )?;
         if exit != LoopExit::Stopped {
-            bail!("stopped during start-up ({exit:?})");
+            return Err(LauncherError::Live(format!(
+                "stopped during start-up ({exit:?})"
+            )));
         }
         if !is_ready {
-            bail!(
+            return Err(LauncherError::Live(format!(
                 "the live pipeline did not come up within adapter.startup_timeout_ms = {} \
                  (is `launcher run --live` running with this prefix, {}?)",
-                config.adapter.startup_timeout_ms,
-                settings.prefix
-            );
+                config.adapter.startup_timeout_ms, settings.prefix
+            )));
         }
     }
     egos.refresh_connections()?;
@@ -113,7 +114,7 @@ impl LiveClient {
         config: &PlannerConfig,
         settings: &IpcSettings,
         node_name: &str,
-    ) -> anyhow::Result<Self> {
+    ) -> Result<Self, LauncherError> {
         let ipc = Ipc::open(settings, node_name)?;
         let names = &config.services;
         let egos = ipc.publisher::<EgoStatus>(&names.ego_status)?;
@@ -136,7 +137,7 @@ impl LiveClient {
 
     /// Publishes one step's inputs, the ObjectList first (a step-synchronous adapter builds
     /// the frame when the EgoStatus comes, from the objects sent before it).
-    pub fn send(&self, ego: &EgoStatus, objects: &ObjectList) -> anyhow::Result<()> {
+    pub fn send(&self, ego: &EgoStatus, objects: &ObjectList) -> Result<(), LauncherError> {
         self.objects.send_copy_to_all(objects, SEND_TIMEOUT)?;
         self.egos.send_copy_to_all(ego, SEND_TIMEOUT)?;
         Ok(())
@@ -144,7 +145,7 @@ impl LiveClient {
 
     /// Waits for the SafeTrajectory of the next frame (at most `[adapter].answer_timeout_ms`)
     /// and returns it; fails on a timeout, a signal, or an answer for another frame.
-    pub fn next_answer(&mut self) -> anyhow::Result<&SafeTrajectory> {
+    pub fn next_answer(&mut self) -> Result<&SafeTrajectory, LauncherError> {
         let expected = self.answered + 1;
         let give_up_ns = monotonic_ns() + self.answer_timeout_ns;
         let mut got: Option<u64> = None;
@@ -165,20 +166,21 @@ impl LiveClient {
                     LoopControl::Continue
                 })
             },
-        )
-        .context("waiting for the SafeTrajectory")?;
+        )?;
         if exit != LoopExit::Stopped {
-            bail!("stopped by a signal while waiting for the plan of frame {expected}");
+            return Err(LauncherError::Live(format!(
+                "stopped by a signal while waiting for the plan of frame {expected}"
+            )));
         }
         match got {
-            None => bail!(
+            None => Err(LauncherError::Live(format!(
                 "no SafeTrajectory for frame {expected} within adapter.answer_timeout_ms = {} \
                  (is the adapter in live mode with live_trigger = \"ego_status\"?)",
                 self.answer_timeout_ns / 1_000_000
-            ),
-            Some(id) if id != expected => {
-                bail!("SafeTrajectory for frame {id} arrived when frame {expected} was next")
-            }
+            ))),
+            Some(id) if id != expected => Err(LauncherError::Live(format!(
+                "SafeTrajectory for frame {id} arrived when frame {expected} was next"
+            ))),
             Some(_) => {
                 self.answered = expected;
                 Ok(&self.answer)

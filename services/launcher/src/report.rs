@@ -13,7 +13,7 @@ use serde::Serialize;
 pub type Run = Vec<RunRecord>;
 
 /// Reads a run file.
-pub fn read_run(path: &Path) -> anyhow::Result<Run> {
+pub fn read_run(path: &Path) -> Result<Run, crate::LauncherError> {
     Ok(read_run_file(path)?)
 }
 

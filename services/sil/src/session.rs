@@ -216,12 +216,13 @@ fn serve(
 }
 
 /// `e` with the launcher's exit status (if it has gone) and the end of its log.
-fn with_log(e: anyhow::Error, child: &mut Child, log: &Path) -> anyhow::Error {
+fn with_log(e: impl Into<anyhow::Error>, child: &mut Child, log: &Path) -> anyhow::Error {
     let status = match child.try_wait() {
         Ok(Some(s)) => format!("the launcher exited ({s})"),
         _ => "the launcher is running".into(),
     };
-    e.context(format!("{status}; its log ends:\n{}", log_tail(log)))
+    e.into()
+        .context(format!("{status}; its log ends:\n{}", log_tail(log)))
 }
 
 fn log_tail(log: &Path) -> String {

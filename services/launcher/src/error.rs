@@ -1,0 +1,64 @@
+//! The launcher library's errors for the parts a program embeds: finding the stage binaries,
+//! the in-process chain, the live client and run files. Each names what failed and keeps its
+//! cause as the source.
+
+use std::path::PathBuf;
+
+use ipc_types::ValidationError;
+
+/// What went wrong in [`crate::StageBinaries`], [`crate::InProcessChain`],
+/// [`crate::LiveClient`] or [`crate::read_run`].
+#[derive(Debug, thiserror::Error)]
+pub enum LauncherError {
+    #[error(
+        "stage binary {0} not found; build the stages with `cargo build --release -p \
+         perception-adapter -p tensorizer -p inference -p safety -p launcher` (or point \
+         EMOE_BIN_DIR at them)"
+    )]
+    MissingBinary(PathBuf),
+    #[error("cannot tell the launcher's own directory")]
+    OwnDirectory(#[source] Option<std::io::Error>),
+    #[error(transparent)]
+    Tensorizer(#[from] tensorizer::SectionError),
+    #[error(transparent)]
+    SafetySection(#[from] safety::SectionError),
+    #[error("config key safety.post_processor")]
+    Safety(#[source] safety::SafetyError),
+    #[error(
+        "loading the model {path} (run `source scripts/env.sh` for ORT_DYLIB_PATH and export the \
+         model if it is missing)"
+    )]
+    Model {
+        path: PathBuf,
+        #[source]
+        source: inference::LoadError,
+    },
+    /// A frame the stages would refuse (the pipeline answers those with a fallback; the
+    /// in-process chain is for valid input).
+    #[error("{what} of frame {frame_id}")]
+    Invalid {
+        what: &'static str,
+        frame_id: u64,
+        #[source]
+        source: ValidationError,
+    },
+    #[error("tensorize frame {frame_id}")]
+    Tensorize {
+        frame_id: u64,
+        #[source]
+        source: tensorizer::TensorizeError,
+    },
+    #[error("inference on frame {frame_id}")]
+    Inference {
+        frame_id: u64,
+        #[source]
+        source: inference::InferError,
+    },
+    #[error(transparent)]
+    Link(#[from] ipc_link::LinkError),
+    #[error("run file")]
+    RunFile(#[from] ipc_link::RunFileError),
+    /// The live pipeline did not answer as it should: a timeout, a signal, another frame.
+    #[error("{0}")]
+    Live(String),
+}
