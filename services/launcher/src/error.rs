@@ -1,13 +1,13 @@
-//! The launcher library's errors for the parts a program embeds: finding the stage binaries,
-//! the in-process chain, the live client and run files. Each names what failed and keeps its
-//! cause as the source.
+//! The launcher library's errors: starting and supervising the pipeline, finding the stage
+//! binaries, the in-process chain, the live client and run files. Each names what failed and
+//! keeps its cause as the source.
 
 use std::path::PathBuf;
 
 use ipc_types::ValidationError;
 
-/// What went wrong in [`crate::StageBinaries`], [`crate::InProcessChain`],
-/// [`crate::LiveClient`] or [`crate::read_run`].
+/// What went wrong in [`crate::launch`], [`crate::run_replay_feed`], [`crate::StageBinaries`],
+/// [`crate::InProcessChain`], [`crate::LiveClient`] or [`crate::read_run`].
 #[derive(Debug, thiserror::Error)]
 pub enum LauncherError {
     #[error(
@@ -61,4 +61,36 @@ pub enum LauncherError {
     /// The live pipeline did not answer as it should: a timeout, a signal, another frame.
     #[error("{0}")]
     Live(String),
+    #[error(transparent)]
+    Config(#[from] ipc_link::ConfigError),
+    /// A section of the config that the stages would refuse, found before any stage starts.
+    #[error("{}", path.display())]
+    InConfig {
+        path: PathBuf,
+        #[source]
+        source: Box<LauncherError>,
+    },
+    #[error("{what} {} does not exist", path.display())]
+    Missing { what: &'static str, path: PathBuf },
+    #[error("--record needs {}: `cargo build --release -p recorder`", .0.display())]
+    MissingRecorder(PathBuf),
+    #[error("{what} {}", path.display())]
+    Io {
+        what: &'static str,
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("registering the signal handlers")]
+    Signals(#[source] std::io::Error),
+    #[error("scenario {id}")]
+    Scenario {
+        id: String,
+        #[source]
+        source: perception_adapter::BuildError,
+    },
+    /// The pipeline ended on a failure: a stage out of restarts, the feed failing, ... (the
+    /// message names the stage).
+    #[error("{0}")]
+    Pipeline(String),
 }

@@ -7,8 +7,8 @@
 
 use std::cell::Cell;
 
+use crate::LauncherError;
 use crate::live_client::{SEND_TIMEOUT, live_pipeline_ready, wait_for_live_pipeline};
-use anyhow::{Context, bail};
 use ipc_link::{Ipc, IpcSettings, LoopControl, LoopExit, PlannerConfig, run_event_loop};
 use ipc_types::{EgoStatus, ObjectList, SafeTrajectory, Zeroable, monotonic_ns};
 use perception_adapter::{
@@ -59,9 +59,14 @@ pub fn run_replay_feed(
     scenario: &Scenario,
     options: ReplayFeedOptions,
     mut on_plan: impl FnMut(&SafeTrajectory),
-) -> anyhow::Result<ReplayFeedReport> {
-    let mut inputs = ReplayInputs::new(scenario, FrameBuilderConfig::default())
-        .with_context(|| format!("scenario {}", scenario.id))?;
+) -> Result<ReplayFeedReport, LauncherError> {
+    let mut inputs =
+        ReplayInputs::new(scenario, FrameBuilderConfig::default()).map_err(|source| {
+            LauncherError::Scenario {
+                id: scenario.id.clone(),
+                source,
+            }
+        })?;
     let ego = scenario.ego();
     // a vehicle without localisation sends nothing: steps without the ego are skipped
     let mut steps: Vec<usize> = (0..scenario.num_steps)
@@ -171,10 +176,12 @@ pub fn run_replay_feed(
         "sent {published} of {total} steps, {plans} plans back"
     );
     if let Some(p) = problem {
-        bail!("{p}");
+        return Err(LauncherError::Live(p));
     }
     if exit != LoopExit::Stopped {
-        bail!("stopped by a signal after {published} steps and {plans} plans");
+        return Err(LauncherError::Live(format!(
+            "stopped by a signal after {published} steps and {plans} plans"
+        )));
     }
     Ok(ReplayFeedReport {
         steps: published,

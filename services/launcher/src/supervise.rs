@@ -16,7 +16,7 @@ use std::path::PathBuf;
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, bail};
+use crate::LauncherError;
 use ipc_link::{Ipc, PlannerConfig, RunEvent, append_run_event};
 use signal_hook::consts::{SIGCHLD, SIGINT, SIGTERM, SIGUSR1};
 use signal_hook::iterator::Signals;
@@ -157,16 +157,28 @@ fn wake_after(delay: Duration) {
 /// a signal, a stage that keeps dying or the feed failing (an error naming the stage). A stage
 /// that dies is restarted within its budget. Children are always reaped and the iceoryx2
 /// domain cleaned before this returns.
-pub fn launch(bins: &StageBinaries, options: &LaunchOptions) -> anyhow::Result<LaunchOutcome> {
-    let config_path = std::path::absolute(&options.config)
-        .with_context(|| format!("config {}", options.config.display()))?;
+pub fn launch(
+    bins: &StageBinaries,
+    options: &LaunchOptions,
+) -> Result<LaunchOutcome, LauncherError> {
+    let config_path = std::path::absolute(&options.config).map_err(|source| LauncherError::Io {
+        what: "config",
+        path: options.config.clone(),
+        source,
+    })?;
     let config = PlannerConfig::load(&config_path)?;
     // [safety] is checked here, before any stage starts: a bad limit is one line naming the key,
     // not a safety stage that dies at start and is restarted until its budget is spent
-    safety::Supervisor::new(safety::safety_config_from_section(&config.safety)?)
-        .with_context(|| format!("{}: [safety]", config_path.display()))?;
+    let in_config = |source: LauncherError| LauncherError::InConfig {
+        path: config_path.clone(),
+        source: Box::new(source),
+    };
+    safety::safety_config_from_section(&config.safety)
+        .map_err(LauncherError::from)
+        .and_then(|c| safety::Supervisor::new(c).map_err(LauncherError::Safety))
+        .map_err(in_config)?;
     tensorizer::TensorizerConfig::from_section(&config.tensorizer)
-        .with_context(|| config_path.display().to_string())?;
+        .map_err(|e| in_config(e.into()))?;
     let ipc = config.ipc_for(options.prefix.as_deref());
     let run_file = match &options.run_file {
         Some(p) => p.clone(),
@@ -175,20 +187,34 @@ pub fn launch(bins: &StageBinaries, options: &LaunchOptions) -> anyhow::Result<L
     if let Feed::Replay(s) = &options.feed
         && !s.is_file()
     {
-        bail!("scenario {} does not exist", s.display());
+        return Err(LauncherError::Missing {
+            what: "scenario",
+            path: s.clone(),
+        });
     }
     if let Feed::Live { map, route, .. } = &options.feed {
         for f in std::iter::once(map).chain(route) {
             if !f.is_file() {
-                bail!("live feed: {} does not exist", f.display());
+                return Err(LauncherError::Missing {
+                    what: "live feed input",
+                    path: f.clone(),
+                });
             }
         }
     }
     // The run's file starts empty; the safety stage appends to it (a restarted one goes on).
     if let Some(dir) = run_file.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("run directory {}", dir.display()))?;
+        std::fs::create_dir_all(dir).map_err(|source| LauncherError::Io {
+            what: "run directory",
+            path: dir.to_path_buf(),
+            source,
+        })?;
     }
-    std::fs::File::create(&run_file).with_context(|| format!("run file {}", run_file.display()))?;
+    std::fs::File::create(&run_file).map_err(|source| LauncherError::Io {
+        what: "run file",
+        path: run_file.clone(),
+        source,
+    })?;
 
     // Whatever an earlier run killed with SIGKILL left in this domain is removed, and a link
     // service an outside client opened first with settings the stages cannot use is refused
@@ -200,10 +226,11 @@ pub fn launch(bins: &StageBinaries, options: &LaunchOptions) -> anyhow::Result<L
             dead_nodes = n,
             "removed what processes that died left in this iceoryx2 domain"
         ),
-        Err(e) => bail!("{}", e.chain()),
+        Err(e) => return Err(e.into()),
     }
     // Registered before the first child starts, so no exit or Ctrl-C can slip through.
-    let mut signals = Signals::new([SIGCHLD, SIGINT, SIGTERM, SIGUSR1])?;
+    let mut signals =
+        Signals::new([SIGCHLD, SIGINT, SIGTERM, SIGUSR1]).map_err(LauncherError::Signals)?;
     let common = |cmd: &mut Command| {
         cmd.arg("--config")
             .arg(&config_path)
@@ -216,10 +243,7 @@ pub fn launch(bins: &StageBinaries, options: &LaunchOptions) -> anyhow::Result<L
     if let Some(out) = &options.record {
         let program = bins.path(RECORDER);
         if !program.is_file() {
-            bail!(
-                "--record needs {}: `cargo build --release -p recorder`",
-                program.display()
-            );
+            return Err(LauncherError::MissingRecorder(program));
         }
         let mut recorder = Command::new(program);
         common(&mut recorder);
@@ -239,8 +263,11 @@ pub fn launch(bins: &StageBinaries, options: &LaunchOptions) -> anyhow::Result<L
     let stage_log = match &options.record {
         Some(out) => {
             let path = stage_log_path(out);
-            let f = std::fs::File::create(&path)
-                .with_context(|| format!("stage log {}", path.display()))?;
+            let f = std::fs::File::create(&path).map_err(|source| LauncherError::Io {
+                what: "stage log",
+                path: path.clone(),
+                source,
+            })?;
             Some(std::sync::Arc::new(std::sync::Mutex::new(f)))
         }
         None => None,
@@ -522,7 +549,7 @@ pub fn launch(bins: &StageBinaries, options: &LaunchOptions) -> anyhow::Result<L
         }
     }
     if let Some(f) = failure {
-        bail!("{f}");
+        return Err(LauncherError::Pipeline(f));
     }
     Ok(LaunchOutcome {
         run_file,
