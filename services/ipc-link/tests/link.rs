@@ -268,7 +268,7 @@ fn a_control_request_is_held_until_answered_and_the_client_wakes_for_the_reply()
         let err = client
             .wait(&pending, Duration::from_secs(5))
             .expect_err("no reply");
-        assert!(err.to_string().contains("without a reply"), "{err}");
+        assert!(err.chain().contains("without a reply"), "{}", err.chain());
     }
     assert_domain_gone(&settings);
 }

@@ -33,6 +33,10 @@ pub struct EmoePlannerConfig {
     /// "with post-processing") or "top1" (the most probable candidate unchecked, a diagnostic:
     /// see [`crate::TopProbability`]).
     pub post_processor: String,
+    /// The rest of the safety stage's tuning (limits, stop profile, scoring); its
+    /// `post_processor` is replaced by the field above. Default: `SafetyConfig::default()`, what
+    /// an empty `[safety]` gives.
+    pub safety: SafetyConfig,
     /// Other candidates drawn in renders (most probable first, after the chosen one).
     pub candidates_kept: usize,
     pub frame: FrameBuilderConfig,
@@ -48,6 +52,7 @@ impl EmoePlannerConfig {
             ort_dylib_path: None,
             intra_threads: 1,
             post_processor: "basic".into(),
+            safety: SafetyConfig::default(),
             candidates_kept: 5,
             frame: FrameBuilderConfig::default(),
             tensorizer: TensorizerConfig {
@@ -199,7 +204,7 @@ impl EmoePlanner {
             .map_err(|e| EmoePlannerError::Tensorizer(e.to_string()))?;
         let safety = SafetyConfig {
             post_processor: config.post_processor.clone(),
-            ..SafetyConfig::default()
+            ..config.safety.clone()
         };
         let supervisor = new_supervisor(&safety)?;
         let mut ic = InferenceConfig::new(&config.model_path);

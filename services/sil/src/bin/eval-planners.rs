@@ -44,6 +44,11 @@ struct Cli {
     /// publish the fallback instead of the model's plan).
     #[arg(long, default_value_t = 10_000.0)]
     ipc_deadline_ms: f64,
+    /// The in-process emoe planners take the safety tuning of --config's [safety] (limits,
+    /// stop, scoring; each planner keeps its own post-processor), as the pipeline would. Off:
+    /// the library defaults, which the shipped config.toml's [safety] leaves as they are.
+    #[arg(long)]
+    safety_from_config: bool,
     /// The ONNX model of the emoe planners.
     #[arg(long, default_value = DEFAULT_MODEL_PATH)]
     model: PathBuf,
@@ -92,9 +97,17 @@ fn names(list: &str) -> Vec<String> {
         .collect()
 }
 
-fn spec(name: &str, cli: &Cli, sil: &Arc<Mutex<SilStats>>) -> PlannerSpec {
+fn spec(
+    name: &str,
+    cli: &Cli,
+    safety: Option<&safety::SafetyConfig>,
+    sil: &Arc<Mutex<SilStats>>,
+) -> PlannerSpec {
     let learned = |post: &str| {
         let mut c = EmoePlannerConfig::new(&cli.model);
+        if let Some(s) = safety {
+            c.safety = s.clone();
+        }
         c.name = name.to_string();
         c.post_processor = post.to_string();
         c.ort_dylib_path = cli.ort_dylib.clone();
@@ -357,7 +370,19 @@ fn main() -> Result<()> {
         }
     }
     let sil = Arc::new(Mutex::new(SilStats::default()));
-    let specs: Vec<PlannerSpec> = planners.iter().map(|n| spec(n, &cli, &sil)).collect();
+    let safety = if cli.safety_from_config {
+        let config = ipc_link::PlannerConfig::load(&cli.config)?;
+        let s = safety::safety_config_from_section(&config.safety)
+            .with_context(|| format!("{}: [safety]", cli.config.display()))?;
+        tracing::info!(config = %cli.config.display(), "emoe planners take this [safety] tuning");
+        Some(s)
+    } else {
+        None
+    };
+    let specs: Vec<PlannerSpec> = planners
+        .iter()
+        .map(|n| spec(n, &cli, safety.as_ref(), &sil))
+        .collect();
     let mut files = scenario_files(&cli.scenarios)?;
     if cli.limit > 0 {
         files.truncate(cli.limit);
