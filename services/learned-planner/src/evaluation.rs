@@ -46,8 +46,9 @@ impl PartialEq for CustomPlanner {
 pub enum PlannerSpec {
     /// One of `sim::planners::BASELINES`, built fresh per scenario as `sim eval` does.
     Baseline(String),
-    /// The EMoE network; one instance per worker thread, reused across scenarios.
-    Emoe(EmoePlannerConfig),
+    /// The EMoE network; one instance per worker thread, reused across scenarios (boxed: the
+    /// config carries the whole safety tuning).
+    Emoe(Box<EmoePlannerConfig>),
     /// Any other planner; one instance per worker thread, reused across scenarios.
     Custom(CustomPlanner),
 }
@@ -223,7 +224,7 @@ pub fn check_specs(specs: &[PlannerSpec]) -> Result<(), EvalError> {
             }
             PlannerSpec::Baseline(_) => {}
             PlannerSpec::Emoe(c) => {
-                EmoePlanner::new(c.clone()).map_err(|error| EvalError::Learned {
+                EmoePlanner::new((**c).clone()).map_err(|error| EvalError::Learned {
                     name: c.name.clone(),
                     error,
                 })?;
@@ -244,7 +245,7 @@ fn build_slots(specs: &[PlannerSpec]) -> Result<Vec<Slot>, EvalError> {
         .iter()
         .map(|s| match s {
             PlannerSpec::Baseline(n) => Ok(Slot::Baseline(n.clone())),
-            PlannerSpec::Emoe(c) => EmoePlanner::new(c.clone())
+            PlannerSpec::Emoe(c) => EmoePlanner::new((**c).clone())
                 .map(|p| Slot::Learned(Box::new(p)))
                 .map_err(|error| EvalError::Learned {
                     name: c.name.clone(),

@@ -112,7 +112,7 @@ fn spec(
         c.post_processor = post.to_string();
         c.ort_dylib_path = cli.ort_dylib.clone();
         c.intra_threads = cli.ort_threads;
-        PlannerSpec::Emoe(c)
+        PlannerSpec::Emoe(Box::new(c))
     };
     match name {
         "emoe" => learned("basic"),
