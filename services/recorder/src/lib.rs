@@ -62,6 +62,9 @@ pub struct Recorder {
     counts: RecordCounts,
     frames: VecDeque<Box<PerceptionFrame>>,
     candidates: VecDeque<Box<PlanCandidates>>,
+    /// Plans that came before their frame reached the recorder (its frame queue was full while
+    /// the chain ran ahead): their scene is written when the frame comes.
+    early_plans: VecDeque<Box<SafeTrajectory>>,
 }
 
 /// The raw bytes of a message in shared memory.
@@ -131,6 +134,7 @@ impl Recorder {
             counts: RecordCounts::default(),
             frames: VecDeque::with_capacity(KEEP),
             candidates: VecDeque::with_capacity(KEEP),
+            early_plans: VecDeque::with_capacity(KEEP),
         })
     }
 
@@ -164,8 +168,8 @@ impl Recorder {
         self.write(topic, time_us.max(0) as u64 * 1000, bytes_of(message))
     }
 
-    /// Keeps a frame until its plan comes.
-    pub fn hold_frame(&mut self, frame: &PerceptionFrame) {
+    /// Keeps a frame until its plan comes; writes the scene of a plan that came before it.
+    pub fn hold_frame(&mut self, frame: &PerceptionFrame) -> anyhow::Result<()> {
         let mut b = if self.frames.len() >= KEEP {
             self.frames
                 .pop_front()
@@ -175,6 +179,16 @@ impl Recorder {
         };
         *b = *frame;
         self.frames.push_back(b);
+        let id = frame.header.frame_id;
+        if let Some(i) = self
+            .early_plans
+            .iter()
+            .position(|p| p.header.frame_id == id)
+            && let Some(plan) = self.early_plans.remove(i)
+        {
+            self.write_scene(&plan)?;
+        }
+        Ok(())
     }
 
     /// Keeps the candidates until their plan comes.
@@ -190,7 +204,8 @@ impl Recorder {
         self.candidates.push_back(b);
     }
 
-    /// The scene, transform and status of a plan whose frame is held.
+    /// The status of a plan, and its scene and transform once its frame is held (now, or when
+    /// the frame comes: see [`Recorder::hold_frame`]).
     pub fn on_plan(&mut self, plan: &SafeTrajectory) -> anyhow::Result<()> {
         let id = plan.header.frame_id;
         let time_ns = plan.header.scenario_time_us.max(0) as u64 * 1000;
@@ -200,20 +215,44 @@ impl Recorder {
             .find(|c| c.header.frame_id == id)
             .map(|c| &**c);
         let status = serde_json::to_vec(&scene::status(plan, candidates))?;
+        self.write(STATUS_TOPIC, time_ns, &status)?;
+        if self.frames.iter().any(|f| f.header.frame_id == id) {
+            return self.write_scene(plan);
+        }
+        if self.early_plans.len() >= KEEP {
+            // the oldest early plan's frame is not coming
+            self.early_plans.pop_front();
+            self.counts.plans_without_frame += 1;
+        }
+        self.early_plans.push_back(Box::new(*plan));
+        Ok(())
+    }
+
+    /// The scene and transform of `plan`, whose frame is held.
+    fn write_scene(&mut self, plan: &SafeTrajectory) -> anyhow::Result<()> {
+        let id = plan.header.frame_id;
+        let time_ns = plan.header.scenario_time_us.max(0) as u64 * 1000;
         let Some(frame) = self.frames.iter().find(|f| f.header.frame_id == id) else {
             self.counts.plans_without_frame += 1;
-            return self.write(STATUS_TOPIC, time_ns, &status);
+            return Ok(());
         };
+        let candidates = self
+            .candidates
+            .iter()
+            .find(|c| c.header.frame_id == id)
+            .map(|c| &**c);
         let scene = serde_json::to_vec(&scene::scene_update(frame, candidates, plan))?;
         let tf = serde_json::to_vec(&scene::transform(frame))?;
         self.write(SCENE_TOPIC, time_ns, &scene)?;
-        self.write(TF_TOPIC, time_ns, &tf)?;
-        self.write(STATUS_TOPIC, time_ns, &status)
+        self.write(TF_TOPIC, time_ns, &tf)
     }
 
     /// Attaches files (name, media type, path; a missing one is skipped with a warning) and
     /// writes the summary.
     pub fn finish(mut self, attachments: &[(&str, &str, &Path)]) -> anyhow::Result<RecordCounts> {
+        // plans whose frame never reached the recorder: recorded raw and with a status only
+        self.counts.plans_without_frame += self.early_plans.len() as u64;
+        self.early_plans.clear();
         for (name, media_type, p) in attachments {
             match std::fs::read(p) {
                 Ok(data) => self.writer.attach(&mcap::Attachment {
@@ -313,10 +352,7 @@ pub fn run(
             &frames,
             rec,
             |m| m.header.scenario_time_us,
-            |r, m| {
-                r.hold_frame(m);
-                Ok(())
-            },
+            |r, m| r.hold_frame(m),
             problem,
         )?;
         drain_raw(
@@ -379,4 +415,47 @@ pub fn run(
     let counts = rec.finish(&attachments)?;
     tracing::info!(?counts, out = %options.out.display(), "recording closed");
     Ok(counts)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frame(id: u64) -> Box<PerceptionFrame> {
+        let mut f = PerceptionFrame::boxed_zeroed();
+        f.header.frame_id = id;
+        f.header.scenario_time_us = id as i64 * 100_000;
+        f
+    }
+
+    fn plan(id: u64) -> Box<SafeTrajectory> {
+        let mut p = SafeTrajectory::boxed_zeroed();
+        p.header.frame_id = id;
+        p.header.scenario_time_us = id as i64 * 100_000;
+        p
+    }
+
+    #[test]
+    fn a_plan_that_overtakes_its_frame_still_gets_its_scene() {
+        let dir = std::env::temp_dir().join(format!("emoe-rec-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let links = [
+            ("emoe/perception_frame", "PerceptionFrame"),
+            ("emoe/safe_trajectory", "SafeTrajectory"),
+        ];
+        let mut rec = Recorder::create(&dir.join("r.mcap"), &links).expect("create");
+        // frame 1 in order; plan 2 before its frame (the recorder's frame queue was full); plan 3
+        // whose frame never comes
+        rec.hold_frame(&frame(1)).expect("frame 1");
+        rec.on_plan(&plan(1)).expect("plan 1");
+        rec.on_plan(&plan(2)).expect("plan 2");
+        rec.hold_frame(&frame(2)).expect("frame 2");
+        rec.on_plan(&plan(3)).expect("plan 3");
+        let counts = rec.finish(&[]).expect("finish");
+        assert_eq!(counts.messages.get(SCENE_TOPIC), Some(&2));
+        assert_eq!(counts.messages.get(TF_TOPIC), Some(&2));
+        assert_eq!(counts.messages.get(STATUS_TOPIC), Some(&3));
+        assert_eq!(counts.plans_without_frame, 1);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
