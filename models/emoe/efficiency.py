@@ -141,12 +141,16 @@ def params(model: torch.nn.Module) -> dict[str, int]:
     return {"total": total, "active": total - idle}
 
 
-def _session(path: str | Path, threads: int) -> ort.InferenceSession:
+def _session(path: str | Path, threads: int, spinning: bool = True) -> ort.InferenceSession:
+    """A CPU session: sequential, all optimisations at load; idle intra-op threads spin unless
+    ``spinning`` is off (the inference stage's setting)."""
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = threads
     opts.inter_op_num_threads = 1
     opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    if not spinning:
+        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
     return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
 
 

@@ -130,15 +130,9 @@ def optimize_offline(src: Path, dst: Path) -> None:
 def session(path: Path | str, threads: int = 1):
     """A CPU session with the inference stage's options (sequential, no spinning, all
     optimisations at load)."""
-    import onnxruntime as ort
+    from .efficiency import _session
 
-    opts = ort.SessionOptions()
-    opts.intra_op_num_threads = threads
-    opts.inter_op_num_threads = 1
-    opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-    opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
-    return ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+    return _session(path, threads, spinning=False)
 
 
 def random_check(src: Path, out: Path, contract: Contract, exact: bool, tolerance: float, samples: int = 4) -> float:

@@ -214,21 +214,18 @@ fn deployment_variants_load_and_plan_like_their_source() {
     b1.infer(&golden_features(), &mut got)
         .expect("batch-1 variant runs");
     assert_eq!(validate_plan_candidates(&got, None), Ok(()));
-    let worst = want
-        .trajectories
-        .iter()
-        .flatten()
-        .flatten()
-        .zip(got.trajectories.iter().flatten().flatten())
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0f32, f32::max);
+    let max_abs = |a: &[f32], b: &[f32]| {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0f32, f32::max)
+    };
+    let worst = max_abs(
+        want.trajectories.as_flattened().as_flattened(),
+        got.trajectories.as_flattened().as_flattened(),
+    );
     assert!(worst <= 1e-3, "batch-1 variant differs by {worst}");
-    let worst_p = want
-        .probabilities
-        .iter()
-        .zip(&got.probabilities)
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0f32, f32::max);
+    let worst_p = max_abs(&want.probabilities, &got.probabilities);
     assert!(worst_p <= 1e-4, "batch-1 probabilities differ by {worst_p}");
 
     // INT8 encoders: loads through the same checks, says so in its version, plans validly
