@@ -11,6 +11,16 @@ Open loop, on the dataset split (the same samples training validates on):
 - per sample kind (logged, perturbed start, other vehicle as ego, visited state) where the
   dataset says (``sample_kind``), the same ADE/FDE: does the model get back from a perturbed start?
 
+With ``--input-ablations``, on the same samples: what the scene around the ego does to the
+choice of speed. For the samples where the logged ego drives (faster than 3 m/s at 3 s), the
+speed at 3 s of the chosen mode, the probability-weighted speed and the median over the K modes,
+against the log's, with the input as it is and with parts of it masked out (the lanes off the
+route, the agents, the static objects, all three, the speed limits). A choice that falls while
+the modes stay is the score head reading the context (session 17: on the five real scenes the
+chosen mode drove at 2.6 m/s against the log's 5.5 and the modes' median 6.0; with the route's
+lanes alone and no agents or static objects, 5.3; on the generated world 7.5 against 7.6 either
+way).
+
 Closed loop, from ``eval-planners`` JSON files (their ``records`` and ``learned`` counters):
 - per planner and scene type: score, drivable-area compliance, no-at-fault-collision rate;
 - the kinematic-check pass rate of the basic validator (steps whose candidate passed the Rust
@@ -93,6 +103,71 @@ def open_loop(model, cfg, ds: ShardDataset, limit: int, batch_size: int = 64) ->
     }
 
 
+def _masked(inputs: dict[str, torch.Tensor], c, what: tuple[str, ...]) -> dict[str, torch.Tensor]:
+    x = {k: v.clone() for k, v in inputs.items()}
+    if "off_route_lanes" in what:
+        off = x["map_attrs"][..., c.channel("map_attr", "on_route")] < 0.5
+        x["map_mask"][off] = 0
+        x["map_points_mask"][off] = 0
+    if "agents" in what:
+        x["agents_mask"][:] = 0
+        x["agents"][:] = 0
+    if "static_objects" in what:
+        x["static_mask"][:] = 0
+        x["static_objects"][:] = 0
+    if "speed_limits" in what:
+        x["map_attrs"][..., c.channel("map_attr", "speed_limit")] = 0
+        x["map_attrs"][..., c.channel("map_attr", "has_speed_limit")] = 0
+    return x
+
+
+INPUT_ABLATIONS: dict[str, tuple[str, ...]] = {
+    "as is": (),
+    "no lanes off the route": ("off_route_lanes",),
+    "no agents": ("agents",),
+    "no static objects": ("static_objects",),
+    "route lanes only, no agents, no static objects": ("off_route_lanes", "agents", "static_objects"),
+    "no speed limits": ("speed_limits",),
+}
+
+
+@torch.no_grad()
+def input_ablations(model, ds: ShardDataset, limit: int, at_step: int = 30, min_speed_mps: float = 3.0) -> dict[str, Any]:
+    """The chosen mode's speed at ``at_step`` (0.1 s steps) against the log's and the modes'
+    median, with parts of the input masked out (:data:`INPUT_ABLATIONS`), over the samples whose
+    logged speed there is above ``min_speed_mps``. Also the scene's density (polylines, agents and
+    static objects valid), to compare datasets."""
+    c = ds.contract
+    n = min(limit, len(ds)) if limit else len(ds)
+    idx = np.linspace(0, len(ds) - 1, n).astype(np.int64) if n < len(ds) else np.arange(len(ds))
+    inputs, targets = ds.batch(idx)
+    gt = targets["gt_ego_future"][..., :2]
+    ok = targets["gt_ego_future_mask"].bool()
+    log_v = (gt[:, at_step] - gt[:, at_step - 1]).norm(dim=-1) / c.dt_s
+    sel = ok[:, at_step] & ok[:, at_step - 1] & (log_v > min_speed_mps)
+    density = {
+        "polylines": float(inputs["map_mask"].float().sum(1).mean()),
+        "agents": float(inputs["agents_mask"][:, :, -1].float().sum(1).mean()),
+        "static_objects": float(inputs["static_mask"].float().sum(1).mean()),
+    }
+    out: dict[str, Any] = {"samples": int(sel.sum()), "of": n, "at_s": at_step * c.dt_s, "log_speed_mps": float(log_v[sel].mean()) if sel.any() else math.nan,
+                           "density": density, "rows": {}}
+    if not sel.any():
+        return out
+    for name, what in INPUT_ABLATIONS.items():
+        o = model(**_masked(inputs, c, what))
+        tr = o["trajectories"][..., :2]
+        v = (tr[:, :, at_step] - tr[:, :, at_step - 1]).norm(dim=-1) / c.dt_s  # [B, K]
+        p = o["probabilities"]
+        chosen = v.gather(1, p.argmax(-1, keepdim=True))[:, 0]
+        out["rows"][name] = {
+            "chosen_mps": float(chosen[sel].mean()),
+            "probability_weighted_mps": float((p * v).sum(-1)[sel].mean()),
+            "median_mode_mps": float(v.median(dim=1).values[sel].mean()),
+        }
+    return out
+
+
 def closed_loop(path: Path) -> dict[str, Any]:
     r = json.loads(path.read_text(encoding="utf-8"))
     groups: dict[tuple[str, str], list[dict]] = defaultdict(list)
@@ -127,6 +202,15 @@ def report_text(result: dict[str, Any]) -> str:
         lines.append("  kind                      n   ADE top-1  minADE   FDE top-1  minFDE")
         for k, v in ol["by_kind"].items():
             lines.append(f"  {k:22s} {v['samples']:5d}   {v['ade_top1_m']:7.2f}  {v['min_ade_m']:7.2f}   {v['fde_top1_m']:7.2f}  {v['min_fde_m']:7.2f}")
+    ab = result.get("input_ablations")
+    if ab:
+        d = ab["density"]
+        lines.append(f"input ablations ({result['data']} {result['split']}: {ab['samples']} of {ab['of']} samples driving, "
+                     f"log {ab['log_speed_mps']:.2f} m/s at {ab['at_s']:.1f} s; on average {d['polylines']:.1f} polylines, "
+                     f"{d['agents']:.1f} agents, {d['static_objects']:.1f} static objects)")
+        lines.append("  input                                              chosen  prob-weighted  median mode (m/s)")
+        for k, v in ab["rows"].items():
+            lines.append(f"  {k:48s} {v['chosen_mps']:7.2f}  {v['probability_weighted_mps']:13.2f}  {v['median_mode_mps']:11.2f}")
     for cl in result.get("closed_loop", []):
         lines.append(f"closed loop ({cl['file']})")
         for planner, rows in cl["per_scene"].items():
@@ -138,10 +222,12 @@ def report_text(result: dict[str, Any]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m emoe.diagnose", description=__doc__.split("\n\n")[0])
-    ap.add_argument("run", nargs="?", help="emoe.train run folder (open-loop part)")
+    ap.add_argument("run", nargs="?", help="emoe.train run folder, or a checkpoint file (e.g. models/release/emoe-full.pt), for the open-loop part")
     ap.add_argument("--data", help="dataset folder")
     ap.add_argument("--split", default="val", choices=("train", "val", "test"))
     ap.add_argument("--limit", type=int, default=640, help="samples, spread over the split (0: all)")
+    ap.add_argument("--input-ablations", action="store_true",
+                    help="also: the chosen mode's speed with parts of the input masked out (the context's pull on the choice)")
     ap.add_argument("--closed-loop", nargs="*", default=[], help="eval-planners JSON files")
     ap.add_argument("--out", help="also write the report as JSON")
     ap.add_argument("--threads", type=int, default=2)
@@ -155,7 +241,10 @@ def main(argv: list[str] | None = None) -> int:
             contract = load_contract()
             model, cfg, _ = load_run(Path(args.run), contract)
             result["run"] = args.run
-            result["open_loop"] = open_loop(model, cfg, ShardDataset(args.data, args.split, contract), args.limit)
+            ds = ShardDataset(args.data, args.split, contract)
+            result["open_loop"] = open_loop(model, cfg, ds, args.limit)
+            if args.input_ablations:
+                result["input_ablations"] = input_ablations(model, ds, args.limit)
         result["closed_loop"] = [closed_loop(Path(p)) for p in args.closed_loop]
         if not args.run and not args.closed_loop:
             raise ConfigError("nothing to diagnose: give a run folder (with --data) and/or --closed-loop files")

@@ -26,12 +26,17 @@ from .train import evaluate
 
 
 def load_run(run: Path, contract) -> tuple[torch.nn.Module, Config, Path]:
-    for name in ("best.pt", "last.pt"):
-        path = run / name
-        if path.is_file():
-            break
+    """The model of an emoe.train run folder (its best.pt, else last.pt), or of a checkpoint
+    file given directly."""
+    if run.is_file():
+        path = run
     else:
-        raise ConfigError(f"{run}: no best.pt or last.pt (is it an emoe.train run folder?)")
+        for name in ("best.pt", "last.pt"):
+            path = run / name
+            if path.is_file():
+                break
+        else:
+            raise ConfigError(f"{run}: no best.pt or last.pt (is it an emoe.train run folder?)")
     ckpt = torch.load(path, map_location="cpu", weights_only=False)
     if not isinstance(ckpt, dict) or "state_dict" not in ckpt or "config" not in ckpt:
         raise ConfigError(f"{path}: not an emoe.train checkpoint (needs 'state_dict' and 'config')")

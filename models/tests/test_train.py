@@ -244,6 +244,27 @@ def test_diagnose_reports_the_mode_gap_and_closed_loop_counters(tmp_path: Path, 
     assert r["closed_loop"][0]["per_scene"]["emoe_top1"]["straight"] == {"n": 1, "score": 50.0, "dac": 100.0, "nc": 0.0}
     assert abs(r["closed_loop"][0]["learned"]["emoe"]["candidate_step_rate"] - 0.7) < 1e-9
     assert "70.0 % of steps" in capsys.readouterr().out
+    # the input ablations: every sample counted (no speed floor), "as is" is the model's own
+    # choice, and masking what a sample does not have changes nothing
+    from emoe.diagnose import INPUT_ABLATIONS, input_ablations
+    from emoe.evaluate import load_run
+    contract = load_contract()
+    model, _, _ = load_run(out, contract)
+    ds = ShardDataset(data, "val", contract)
+    ab = input_ablations(model, ds, 0, min_speed_mps=-1.0)
+    assert ab["samples"] == ab["of"] == len(ds)
+    assert set(ab["rows"]) == set(INPUT_ABLATIONS)
+    inputs, _ = ds.batch(np.arange(len(ds)))
+    with torch.no_grad():
+        o = model(**inputs)
+    tr = o["trajectories"][..., :2]
+    v = (tr[:, :, 30] - tr[:, :, 29]).norm(dim=-1) / contract.dt_s
+    own = float(v.gather(1, o["probabilities"].argmax(-1, keepdim=True)).mean())
+    assert abs(ab["rows"]["as is"]["chosen_mps"] - own) < 1e-5
+    if not (inputs["static_mask"] > 0).any():
+        assert ab["rows"]["no static objects"] == ab["rows"]["as is"]
+    assert diagnose_main([str(out / "last.pt"), "--data", str(data), "--split", "val", "--input-ablations", "--threads", "1"]) == 0
+    assert "route lanes only, no agents, no static objects" in capsys.readouterr().out
     # nothing to diagnose is a clear error
     assert diagnose_main([]) == 2
 

@@ -46,6 +46,25 @@ pub struct AugmentConfig {
     /// A demonstrator must reach this speed somewhere in its 8 s future (parked and queued
     /// vehicles teach nothing about driving).
     pub agent_demo_min_speed_mps: f64,
+    /// Probability that a sample's map gets distractor content ([`Clutter`]): real city maps
+    /// put 5x the lanes and 25x the static objects of the generated world around the ego, and
+    /// a model trained on the sparse world chose its slowest modes there (0 disables).
+    pub clutter_probability: f64,
+    /// With clutter: at most this many lanes added, copies of the frame's own lanes moved by
+    /// a rigid motion (beside the ego's road, parallel or against it, or anywhere around).
+    pub clutter_lanes: usize,
+    /// With clutter: at most this many parked vehicles added beside the lanes.
+    pub clutter_statics: usize,
+    /// With clutter: at most this many road users added, copies of the frame's own (history
+    /// and all) moved with the lane copies, kept only where their history and 8 s at constant
+    /// velocity stay clear of the ego's path and the route (their futures are not targets).
+    pub clutter_agents: usize,
+    /// With clutter: nothing added comes closer than this to the ego's logged 8-s path or a
+    /// route lane's centreline (centre to centre; a lane beside the ego's is ~3.5 m away).
+    pub clutter_clearance_m: f64,
+    /// Probability that a sample's lanes lose their speed limits (`has_speed_limit` 0: the
+    /// Argoverse 2 maps have none, the generated world always has them; 0 disables).
+    pub drop_speed_limit_probability: f64,
 }
 
 impl Default for AugmentConfig {
@@ -65,6 +84,12 @@ impl Default for AugmentConfig {
             agent_demos_per_step: 0,
             agent_demo_length_m: [3.5, 6.5],
             agent_demo_min_speed_mps: 2.0,
+            clutter_probability: 0.0,
+            clutter_lanes: 64,
+            clutter_statics: 12,
+            clutter_agents: 32,
+            clutter_clearance_m: 3.5,
+            drop_speed_limit_probability: 0.0,
         }
     }
 }
@@ -92,17 +117,41 @@ impl AugmentConfig {
             ("refit_s", self.refit_s),
             ("collision_margin_m", self.collision_margin_m),
             ("agent_demo_min_speed_mps", self.agent_demo_min_speed_mps),
+            ("clutter_clearance_m", self.clutter_clearance_m),
         ];
         for (name, v) in nonneg {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(format!("augment.{name} = {v}: must be finite and >= 0"));
             }
         }
-        if !(0.0..=1.0).contains(&self.perturb_probability) {
-            return Err(format!(
-                "augment.perturb_probability = {}: must be in [0, 1]",
-                self.perturb_probability
-            ));
+        for (name, p) in [
+            ("perturb_probability", self.perturb_probability),
+            ("clutter_probability", self.clutter_probability),
+            (
+                "drop_speed_limit_probability",
+                self.drop_speed_limit_probability,
+            ),
+        ] {
+            if !(0.0..=1.0).contains(&p) {
+                return Err(format!("augment.{name} = {p}: must be in [0, 1]"));
+            }
+        }
+        for (name, n, cap) in [
+            ("clutter_lanes", self.clutter_lanes, ipc_types::FRAME_LANES),
+            (
+                "clutter_statics",
+                self.clutter_statics,
+                ipc_types::FRAME_STATICS,
+            ),
+            (
+                "clutter_agents",
+                self.clutter_agents,
+                ipc_types::FRAME_AGENTS,
+            ),
+        ] {
+            if n > cap {
+                return Err(format!("augment.{name} = {n}: at most the frame's {cap}"));
+            }
         }
         if self.perturb_yaw_rad > 1.0 {
             return Err(format!(
@@ -151,6 +200,271 @@ impl Stream {
     /// Uniform in [-half, half].
     pub(crate) fn symmetric(&mut self, half: f64) -> f64 {
         (2.0 * self.unit() - 1.0) * half
+    }
+}
+
+/// Distractor map content for one sample, drawn from its stream: what a real city map has
+/// around the ego and the generated world lacks (neighbouring and crossing roads, parked
+/// cars), kept clear of everything the ego's own drive depends on, so the expert's future
+/// stays the right answer. The copies are the frame's own lanes moved by rigid motions: beside
+/// the ego's road (parallel or against it, 3.5-15 m aside), or turned anywhere around it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Clutter {
+    seed: u64,
+    lanes: usize,
+    statics: usize,
+    agents: usize,
+    clearance_m: f64,
+    drop_speed_limits: bool,
+}
+
+/// Motions tried per sample (each copies every source lane once, the clear ones kept).
+const CLUTTER_MOTIONS: usize = 6;
+/// Lane ids of copies start here (above any map's own ids in the frames seen so far).
+const CLUTTER_LANE_ID_BASE: u64 = 1 << 60;
+
+impl Clutter {
+    /// Draws one from `stream`, or `None` when this sample gets neither clutter nor dropped
+    /// speed limits.
+    pub(crate) fn draw(cfg: &AugmentConfig, stream: &mut Stream) -> Option<Self> {
+        let clutter = cfg.clutter_probability > 0.0 && stream.unit() < cfg.clutter_probability;
+        let drop = cfg.drop_speed_limit_probability > 0.0
+            && stream.unit() < cfg.drop_speed_limit_probability;
+        if !clutter && !drop {
+            return None;
+        }
+        let (lanes, statics, agents) = if clutter {
+            // between a quarter and all of the configured counts
+            let share = 0.25 + 0.75 * stream.unit();
+            (
+                (cfg.clutter_lanes as f64 * share).round() as usize,
+                (cfg.clutter_statics as f64 * stream.unit()).round() as usize,
+                (cfg.clutter_agents as f64 * share).round() as usize,
+            )
+        } else {
+            (0, 0, 0)
+        };
+        Some(Self {
+            seed: stream.next_u64(),
+            lanes,
+            statics,
+            agents,
+            clearance_m: cfg.clutter_clearance_m,
+            drop_speed_limits: drop,
+        })
+    }
+
+    /// Adds the distractors to `frame` (map frame), keeping clear of `protected` (the ego's
+    /// logged path; the route lanes' centrelines are added here). Returns (lanes, statics,
+    /// agents) added.
+    pub fn apply(
+        &self,
+        frame: &mut ipc_types::PerceptionFrame,
+        protected: &[[f64; 2]],
+    ) -> (usize, usize, usize) {
+        use ipc_types::{FRAME_AGENTS, FRAME_LANES, FRAME_STATICS, FrameStatic, T_H, static_kind};
+        let mut rng = Stream::new(self.seed);
+        if self.drop_speed_limits {
+            let n = (frame.lane_count as usize).min(FRAME_LANES);
+            for lane in &mut frame.lanes[..n] {
+                lane.has_speed_limit = 0;
+                lane.speed_limit_mps = 0.0;
+            }
+        }
+        let source = (frame.lane_count as usize).min(FRAME_LANES);
+        if source == 0 || (self.lanes == 0 && self.statics == 0 && self.agents == 0) {
+            return (0, 0, 0);
+        }
+        let source_agents = (frame.agent_count as usize).min(FRAME_AGENTS);
+        // polylines nothing may come near: the ego's path and the route lanes' centrelines
+        let mut keep_out: Vec<Vec<[f64; 2]>> = vec![protected.to_vec()];
+        for lane in &frame.lanes[..source] {
+            if lane.on_route == 1 {
+                let c = &lane.centerline;
+                let n = (c.count as usize).min(c.points.len());
+                keep_out.push(
+                    c.points[..n]
+                        .iter()
+                        .map(|p| [f64::from(p[0]), f64::from(p[1])])
+                        .collect(),
+                );
+            }
+        }
+        let Some(&[ex, ey]) = protected.first() else {
+            return (0, 0, 0);
+        };
+        // the ego's heading from its path (the motions beside its road are relative to it)
+        let heading = protected
+            .iter()
+            .find(|p| (p[0] - ex).hypot(p[1] - ey) > 2.0)
+            .map_or(0.0, |p| (p[1] - ey).atan2(p[0] - ex));
+        let clear = |x: f64, y: f64, r: f64| {
+            let r2 = r * r;
+            keep_out.iter().all(|line| match line.as_slice() {
+                [] => true,
+                [p] => (p[0] - x).powi(2) + (p[1] - y).powi(2) >= r2,
+                _ => line
+                    .windows(2)
+                    .all(|w| kinematics::point_segment_distance2([x, y], w[0], w[1]).0 >= r2),
+            })
+        };
+        let mut added_lanes = 0;
+        let mut added_agents = 0;
+        let target = self.lanes.min(FRAME_LANES - source);
+        let target_agents = self.agents.min(FRAME_AGENTS - source_agents);
+        for m in 0..CLUTTER_MOTIONS {
+            if added_lanes >= target && added_agents >= target_agents {
+                break;
+            }
+            // a rigid motion about the ego: beside its road (parallel or against it) or anywhere
+            let (turn, shift) = if m % 2 == 0 {
+                let side = if rng.unit() < 0.5 { 1.0 } else { -1.0 };
+                let aside = side * (3.5 + 11.5 * rng.unit());
+                let along = rng.symmetric(20.0);
+                let against = rng.unit() < 0.5;
+                let (s, c) = heading.sin_cos();
+                (
+                    if against { std::f64::consts::PI } else { 0.0 },
+                    [along * c - aside * s, along * s + aside * c],
+                )
+            } else {
+                let r = 10.0 + 40.0 * rng.unit();
+                let a = rng.symmetric(std::f64::consts::PI);
+                (
+                    rng.symmetric(std::f64::consts::PI),
+                    [r * a.cos(), r * a.sin()],
+                )
+            };
+            let (s, c) = turn.sin_cos();
+            let moved = |x: f64, y: f64| -> [f64; 2] {
+                let (dx, dy) = (x - ex, y - ey);
+                [
+                    ex + c * dx - s * dy + shift[0],
+                    ey + s * dx + c * dy + shift[1],
+                ]
+            };
+            for k in 0..source {
+                if added_lanes >= target {
+                    break;
+                }
+                let lane = frame.lanes[k];
+                let n = (lane.centerline.count as usize).min(lane.centerline.points.len());
+                if n < 2
+                    || !lane.centerline.points[..n].iter().all(|&p| {
+                        let q = moved(f64::from(p[0]), f64::from(p[1]));
+                        clear(q[0], q[1], self.clearance_m)
+                    })
+                {
+                    continue;
+                }
+                let mut copy = lane;
+                for poly in [
+                    &mut copy.centerline,
+                    &mut copy.left_boundary,
+                    &mut copy.right_boundary,
+                ] {
+                    let n = (poly.count as usize).min(poly.points.len());
+                    for p in &mut poly.points[..n] {
+                        let q = moved(f64::from(p[0]), f64::from(p[1]));
+                        *p = [q[0] as f32, q[1] as f32];
+                    }
+                }
+                copy.lane_id = CLUTTER_LANE_ID_BASE + (m * FRAME_LANES + k) as u64;
+                copy.on_route = 0;
+                frame.lanes[source + added_lanes] = copy;
+                added_lanes += 1;
+            }
+            // the road users moved with the lanes: traffic on the distractor roads
+            for k in 0..source_agents {
+                if added_agents >= target_agents {
+                    break;
+                }
+                let mut a = frame.agents[k];
+                let now = a.history[T_H - 1];
+                if a.history_valid[T_H - 1] != 1 {
+                    continue;
+                }
+                let (vx, vy) = (c * now.vx - s * now.vy, s * now.vx + c * now.vy);
+                let q = moved(now.x, now.y);
+                // clear over its history and 8 s ahead at constant velocity, body included
+                let r = self.clearance_m + 0.5 * f64::from(a.length_m.max(a.width_m));
+                let ahead_clear = (0..=16).all(|i| {
+                    let t = 0.5 * f64::from(i);
+                    clear(q[0] + vx * t, q[1] + vy * t, r)
+                });
+                let history_clear = (0..T_H).filter(|&i| a.history_valid[i] == 1).all(|i| {
+                    let h = moved(a.history[i].x, a.history[i].y);
+                    clear(h[0], h[1], r)
+                });
+                if !(ahead_clear && history_clear) {
+                    continue;
+                }
+                for (h, &valid) in a.history.iter_mut().zip(&a.history_valid) {
+                    if valid != 1 {
+                        continue;
+                    }
+                    let p = moved(h.x, h.y);
+                    let (hvx, hvy) = (c * h.vx - s * h.vy, s * h.vx + c * h.vy);
+                    *h = ipc_types::MapState {
+                        x: p[0],
+                        y: p[1],
+                        heading: kinematics::wrap_angle(h.heading + turn),
+                        vx: hvx,
+                        vy: hvy,
+                    };
+                }
+                // no scenario track has this id: its future is not a prediction target
+                a.track_id = CLUTTER_LANE_ID_BASE + (m * FRAME_AGENTS + k) as u64;
+                frame.agents[source_agents + added_agents] = a;
+                added_agents += 1;
+            }
+        }
+        frame.agent_count = (source_agents + added_agents) as u32;
+        frame.lane_count = (source + added_lanes) as u32;
+        // parked vehicles beside lanes (the frame's own or the copies), along their direction
+        let lanes = source + added_lanes;
+        let mut added_statics = 0;
+        let mut tries = 0;
+        while added_statics < self.statics
+            && (frame.static_count as usize) < FRAME_STATICS
+            && tries < 8 * self.statics
+        {
+            tries += 1;
+            let lane = &frame.lanes[(rng.next_u64() % lanes as u64) as usize];
+            let n = (lane.centerline.count as usize).min(lane.centerline.points.len());
+            if n < 2 {
+                continue;
+            }
+            let i = (rng.next_u64() % (n as u64 - 1)) as usize;
+            let (a, b) = (lane.centerline.points[i], lane.centerline.points[i + 1]);
+            let (dx, dy) = (f64::from(b[0] - a[0]), f64::from(b[1] - a[1]));
+            let len = dx.hypot(dy);
+            if len < 1e-3 {
+                continue;
+            }
+            let side = if rng.unit() < 0.5 { 2.6 } else { -2.6 };
+            let f = rng.unit();
+            let x = f64::from(a[0]) + f * dx - side * dy / len;
+            let y = f64::from(a[1]) + f * dy + side * dx / len;
+            // the car's half length beyond the clearance
+            if !clear(x, y, self.clearance_m + 2.3) {
+                continue;
+            }
+            let k = frame.static_count as usize;
+            frame.statics[k] = FrameStatic {
+                track_id: CLUTTER_LANE_ID_BASE + k as u64,
+                x,
+                y,
+                heading: dy.atan2(dx),
+                length_m: 4.6,
+                width_m: 1.9,
+                kind: static_kind::PARKED_VEHICLE,
+                _pad: [0; 7],
+            };
+            frame.static_count += 1;
+            added_statics += 1;
+        }
+        (added_lanes, added_statics, added_agents)
     }
 }
 
@@ -365,6 +679,129 @@ pub fn as_ego(s: &Scenario, agent: usize) -> Scenario {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A frame with a straight route lane along +x through the ego and a crossing lane 30 m
+    /// ahead (not on the route).
+    fn two_lane_frame() -> Box<ipc_types::PerceptionFrame> {
+        use ipc_types::Zeroable;
+        let mut f = ipc_types::PerceptionFrame::boxed_zeroed();
+        let zero = f.lanes[0];
+        let lane = |id: u64, a: [f32; 2], b: [f32; 2], on_route: u8| {
+            let mut l = zero;
+            l.lane_id = id;
+            l.centerline.count = 11;
+            for i in 0..11 {
+                let t = i as f32 / 10.0;
+                l.centerline.points[i] = [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])];
+            }
+            l.has_speed_limit = 1;
+            l.speed_limit_mps = 13.4;
+            l.on_route = on_route;
+            l
+        };
+        f.lanes[0] = lane(1, [-20.0, 0.0], [80.0, 0.0], 1);
+        f.lanes[1] = lane(2, [30.0, -40.0], [30.0, 40.0], 0);
+        f.lane_count = 2;
+        // a car ahead on the route and one on the crossing lane, 2 s of history at 5 m/s
+        for (k, (x0, y0, vx, vy)) in [(20.0, 0.0, 5.0, 0.0), (30.0, -30.0, 0.0, 5.0)]
+            .into_iter()
+            .enumerate()
+        {
+            let a = &mut f.agents[k];
+            a.track_id = k as u64 + 1;
+            a.length_m = 4.5;
+            a.width_m = 1.9;
+            for i in 0..ipc_types::T_H {
+                let back = (ipc_types::T_H - 1 - i) as f64 * 0.1;
+                a.history[i] = ipc_types::MapState {
+                    x: x0 - vx * back,
+                    y: y0 - vy * back,
+                    heading: vy.atan2(vx),
+                    vx,
+                    vy,
+                };
+                a.history_valid[i] = 1;
+            }
+        }
+        f.agent_count = 2;
+        f
+    }
+
+    #[test]
+    fn clutter_adds_lanes_and_parked_cars_clear_of_the_ego_path_and_route() {
+        let cfg = AugmentConfig {
+            clutter_probability: 1.0,
+            drop_speed_limit_probability: 1.0,
+            clutter_lanes: 40,
+            clutter_statics: 12,
+            ..AugmentConfig::default()
+        };
+        cfg.validate().expect("valid");
+        // the ego drives along the route lane: 0..40 m
+        let path: Vec<[f64; 2]> = (0..=40).map(|i| [f64::from(i), 0.0]).collect();
+        let mut total = (0, 0);
+        let mut total_agents = 0;
+        for seed in 0..20u64 {
+            let mut f = two_lane_frame();
+            let c = Clutter::draw(&cfg, &mut Stream::new(seed)).expect("p = 1");
+            let (lanes, statics, agents) = c.apply(&mut f, &path);
+            total = (total.0 + lanes, total.1 + statics);
+            total_agents += agents;
+            assert_eq!(f.agent_count as usize, 2 + agents);
+            for a in &f.agents[2..f.agent_count as usize] {
+                assert!(a.track_id >= CLUTTER_LANE_ID_BASE);
+                let now = a.history[ipc_types::T_H - 1];
+                // clear of the route line y = 0 over its history and 8 s ahead
+                for t in 0..=16 {
+                    let (x, y) = (
+                        now.x + now.vx * 0.5 * f64::from(t),
+                        now.y + now.vy * 0.5 * f64::from(t),
+                    );
+                    let dx = (x - x.clamp(-20.0, 80.0)).abs();
+                    assert!(
+                        dx.hypot(y) >= cfg.clutter_clearance_m + 2.25 - 1e-3,
+                        "agent at ({x}, {y})"
+                    );
+                }
+                assert!((now.vx.hypot(now.vy) - 5.0).abs() < 1e-9, "moved rigidly");
+            }
+            assert_eq!(f.lane_count as usize, 2 + lanes);
+            assert_eq!(f.static_count as usize, statics);
+            // the originals are untouched but for the speed limits, which are gone everywhere
+            assert_eq!((f.lanes[0].lane_id, f.lanes[0].on_route), (1, 1));
+            assert!(
+                f.lanes[..f.lane_count as usize]
+                    .iter()
+                    .all(|l| l.has_speed_limit == 0)
+            );
+            for l in &f.lanes[2..f.lane_count as usize] {
+                assert_eq!(l.on_route, 0, "a copy is never on the route");
+                assert!(l.lane_id >= CLUTTER_LANE_ID_BASE);
+                for p in &l.centerline.points[..l.centerline.count as usize] {
+                    // the ego path and the route lane both lie on y = 0, x in -20..80
+                    let (x, y) = (f64::from(p[0]), f64::from(p[1]));
+                    let dx = (x - x.clamp(-20.0, 80.0)).abs();
+                    assert!(dx.hypot(y) >= cfg.clutter_clearance_m - 1e-3, "({x}, {y})");
+                }
+            }
+            for s in &f.statics[..f.static_count as usize] {
+                let dx = (s.x - s.x.clamp(-20.0, 80.0)).abs();
+                assert!(dx.hypot(s.y) >= cfg.clutter_clearance_m + 2.3 - 1e-3);
+                assert_eq!(s.kind, ipc_types::static_kind::PARKED_VEHICLE);
+            }
+        }
+        assert!(
+            total.0 > 20 && total.1 > 20,
+            "clutter added {total:?} over 20 draws"
+        );
+        assert!(
+            total_agents > 5,
+            "{total_agents} road users copied over 20 draws"
+        );
+        // nothing drawn at p = 0
+        let off = AugmentConfig::default();
+        assert!(Clutter::draw(&off, &mut Stream::new(1)).is_none());
+    }
 
     #[test]
     fn quintic_meets_its_end_conditions() {

@@ -16,7 +16,7 @@
 
 pub mod augment;
 
-use augment::{AugmentConfig, Perturbation, Stream};
+use augment::{AugmentConfig, Clutter, Perturbation, Stream};
 use ipc_types::{
     EGO_CH, FeatureTensors, MapState, N_A, N_SCENE, PerceptionFrame, SCENE_NAMES, T_F, TRAJ_CH,
     Zeroable, contract_hash_hex,
@@ -365,7 +365,7 @@ impl<'a> SampleBuilder<'a> {
         frame_id: u64,
         out: &mut Sample,
     ) -> Result<TensorizeStats, DatasetError> {
-        self.build_with(t, frame_id, None, out)
+        self.build_with(t, frame_id, None, None, out)
     }
 
     /// [`SampleBuilder::build`] with the ego's start moved by `perturbation`: the frame is
@@ -374,11 +374,14 @@ impl<'a> SampleBuilder<'a> {
     /// expert's logged future in that frame, its first `refit_s` refitted from the perturbed
     /// start (see [`AugmentConfig`]). Not applied (and `out.kind` says so) when the logged
     /// speed is below `perturb_min_speed_mps` or the moved box would touch another box.
+    /// `clutter` adds distractor lanes and parked vehicles to the frame before it is
+    /// tensorized, clear of the ego's logged 8-s path and the route (see [`Clutter`]).
     pub fn build_with(
         &mut self,
         t: usize,
         frame_id: u64,
         perturbation: Option<&Perturbation>,
+        clutter: Option<&Clutter>,
         out: &mut Sample,
     ) -> Result<TensorizeStats, DatasetError> {
         self.frames.build_logged(t, frame_id, &mut self.frame)?;
@@ -399,6 +402,14 @@ impl<'a> SampleBuilder<'a> {
                 dynamics.ax_mps2,
                 dynamics.yaw_rate_radps,
             ]);
+        }
+        if let Some(c) = clutter {
+            let s = self.scenario;
+            let path: Vec<[f64; 2]> = (0..=T_F)
+                .filter_map(|k| logged_state(s, s.ego_index, t + k))
+                .map(|m| [m.x, m.y])
+                .collect();
+            c.apply(&mut self.frame, &path);
         }
         let stats = self.tensorizer.tensorize(&self.frame, &mut out.features)?;
         let s = self.scenario;
@@ -769,6 +780,9 @@ pub struct Augmented {
     /// Samples from closed-loop states labelled by the expert (DAgger).
     #[serde(default)]
     pub visited: usize,
+    /// Samples whose map got distractor lanes and parked vehicles, or lost its speed limits.
+    #[serde(default)]
+    pub cluttered: usize,
 }
 
 /// `manifest.json`.
@@ -869,8 +883,18 @@ fn build_scenario(
             }
             let mut stream = sample_stream(&s.id, cut);
             let perturbation = Perturbation::draw(&config.augment, &mut stream);
-            match builder.build_with(t, t as u64 + 1, perturbation.as_ref(), &mut sample) {
+            let clutter = Clutter::draw(&config.augment, &mut stream);
+            match builder.build_with(
+                t,
+                t as u64 + 1,
+                perturbation.as_ref(),
+                clutter.as_ref(),
+                &mut sample,
+            ) {
                 Ok(_) => {
+                    if clutter.is_some() {
+                        aug.cluttered += 1;
+                    }
                     if demo.is_some() {
                         sample.kind |= sample_kind::AGENT_DEMO;
                         aug.agent_demos += 1;
@@ -1122,6 +1146,7 @@ pub fn build_dataset(
             augmented.perturb_collision += aug.perturb_collision;
             augmented.agent_demos += aug.agent_demos;
             augmented.visited += aug.visited;
+            augmented.cluttered += aug.cluttered;
             let split = entries[si].split;
             for sample in &samples {
                 dropped.interactions_unaligned += sample.interactions_unaligned as usize;

@@ -189,9 +189,19 @@ fn allocations_per_frame_after_warm_up() {
             panic!("frame {i} allocates {b} bytes, the size of a model input or output");
         }
     }
-    // nothing accumulates: the last frame allocates no more than the first
+    // nothing accumulates: the last ten frames allocate no more than the first ten, by their
+    // medians (ONNX Runtime's arena allocates a chunk anew in an odd frame, seen once in about
+    // eleven runs as the last frame's count above the first's; a leak moves the median)
+    let median = |v: &[u64]| {
+        let mut v = v.to_vec();
+        v.sort_unstable();
+        v[v.len() / 2]
+    };
+    let counts64: Vec<u64> = counts.iter().map(|&c| c as u64).collect();
+    let n = FRAMES as usize;
     assert!(
-        counts[FRAMES as usize - 1] <= counts[0] && bytes[FRAMES as usize - 1] <= bytes[0],
-        "allocations grow over frames: {counts:?}"
+        median(&counts64[n - 10..]) <= median(&counts64[..10])
+            && median(&bytes[n - 10..]) <= median(&bytes[..10]),
+        "allocations grow over frames: {counts:?}, bytes {bytes:?}"
     );
 }

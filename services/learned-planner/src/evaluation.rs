@@ -76,6 +76,61 @@ pub struct EvalOptions {
     /// Where the PNGs go (`{scenario}__{planner}.png`); no renders when `None`.
     pub render_dir: Option<PathBuf>,
     pub render: RenderConfig,
+    /// Where each run's drive is written (`{scenario}__{planner}.json`: the simulated ego and
+    /// the logged one, step by step, see [`DriveTrace`]); none when `None`.
+    pub trace_dir: Option<PathBuf>,
+}
+
+/// One run's drive, step by step from the first simulated step: what `--trace-dir` writes, to
+/// see where a planner falls behind the log (progress) or brakes (comfort).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct DriveTrace {
+    pub scenario_id: String,
+    pub scene_type: String,
+    pub planner: String,
+    pub dt_s: f64,
+    /// Scenario step of the first entry.
+    pub start_step: usize,
+    /// The simulated ego (rear axle): x, y, heading, speed, longitudinal acceleration.
+    pub ego: Vec<[f64; 5]>,
+    /// The logged ego (box centre) at the same steps: x, y, heading, speed; `None` where the
+    /// log has no state.
+    pub logged: Vec<Option<[f64; 4]>>,
+}
+
+impl DriveTrace {
+    /// The trace of `result`'s drive of `world`.
+    pub fn of(world: &World, planner: &str, result: &sim::SimResult) -> Self {
+        let h = &result.history;
+        DriveTrace {
+            scenario_id: world.scenario.id.clone(),
+            scene_type: world.scene_type.clone(),
+            planner: planner.to_string(),
+            dt_s: h.dt_s,
+            start_step: h.start_step,
+            ego: h
+                .ego
+                .iter()
+                .map(|e| {
+                    [
+                        e.pose.x_m,
+                        e.pose.y_m,
+                        e.pose.heading_rad,
+                        e.speed_mps,
+                        e.accel_mps2,
+                    ]
+                })
+                .collect(),
+            logged: (0..h.ego.len())
+                .map(|i| {
+                    world
+                        .ego_log
+                        .state(h.start_step + i)
+                        .map(|s| [s.x_m, s.y_m, s.heading_rad, s.speed_mps()])
+                })
+                .collect(),
+        }
+    }
 }
 
 /// Time spent in one planner's simulations (planner, tracker, bicycle, scoring).
@@ -270,7 +325,10 @@ pub fn evaluate_set(
     options: &EvalOptions,
 ) -> Result<EvalOutcome, EvalError> {
     check_specs(specs)?;
-    if let Some(dir) = &options.render_dir {
+    for dir in [&options.render_dir, &options.trace_dir]
+        .into_iter()
+        .flatten()
+    {
         std::fs::create_dir_all(dir).map_err(|e| EvalError::Io {
             path: dir.display().to_string(),
             reason: e.to_string(),
@@ -482,6 +540,12 @@ fn run_scenario(
             (Some(a), Some(b)) => b - a,
             _ => f64::NAN,
         };
+        if let Some(dir) = &options.trace_dir {
+            let trace = DriveTrace::of(&world, &name, &result);
+            let file = dir.join(format!("{}__{}.json", safe_name(&world.scenario.id), name));
+            let text = serde_json::to_string(&trace).map_err(|e| format!("tracing {name}: {e}"))?;
+            std::fs::write(&file, text).map_err(|e| format!("writing {}: {e}", file.display()))?;
+        }
         if draw && let Some(dir) = &options.render_dir {
             let snap = default_snapshot(&result, &record.report);
             let title = render_title(&world, &name, record.report.score);

@@ -135,3 +135,66 @@ fn the_closed_loop_ego_reaches_the_model_at_the_logged_point() {
         assert!(sim::wrap_angle(m.heading - log.heading_rad).abs() < 1e-9);
     }
 }
+
+#[test]
+fn the_trace_holds_every_step_of_the_drive_beside_the_log() {
+    // log_replay drives the logged ego: its trace runs beside the logged one step for step
+    let dir = std::env::temp_dir().join(format!("emoe-trace-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let scenario = workspace_root().join(
+        "../shared/data/real/argoverse2-motion-forecasting__0a1e6f0a-1817-4a98-b02e-db8c9327d151.json",
+    );
+    let options = learned_planner::EvalOptions {
+        threads: 1,
+        trace_dir: Some(dir.clone()),
+        ..Default::default()
+    };
+    let outcome = learned_planner::evaluate_set(
+        &[learned_planner::PlannerSpec::Baseline("log_replay".into())],
+        std::slice::from_ref(&scenario),
+        &options,
+    )
+    .expect("evaluation");
+    let record = &outcome.records[0];
+    let file = dir.join(format!(
+        "{}__log_replay.json",
+        learned_planner::safe_name(&record.scenario_id)
+    ));
+    let text = std::fs::read_to_string(&file).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
+    let trace: serde_json::Value = serde_json::from_str(&text).expect("JSON");
+    let ego = trace["ego"].as_array().expect("ego");
+    let logged = trace["logged"].as_array().expect("logged");
+    let dt = trace["dt_s"].as_f64().expect("dt_s");
+    assert_eq!(ego.len(), logged.len());
+    assert_eq!(
+        ego.len(),
+        (record.simulated_s / dt).round() as usize + 1,
+        "one entry per simulated step"
+    );
+    // the logged entries are the scenario's own ego track from the first simulated step on
+    let raw: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&scenario).expect("scenario")).expect("JSON");
+    let track = &raw["agents"][raw["ego_index"].as_u64().expect("ego_index") as usize];
+    let start = trace["start_step"].as_u64().expect("start_step") as usize;
+    let mut speed_gap = 0.0;
+    for (i, (e, l)) in ego.iter().zip(logged).enumerate() {
+        let l = l.as_array().expect("the real ego is logged throughout");
+        let x = track["x"][start + i].as_f64().expect("x");
+        let y = track["y"][start + i].as_f64().expect("y");
+        assert!(
+            (l[0].as_f64().expect("x") - x).abs() < 1e-9
+                && (l[1].as_f64().expect("y") - y).abs() < 1e-9,
+            "step {i}"
+        );
+        // the drive is the rear axle's, about 1.4 m behind the logged box centre
+        let e = e.as_array().expect("ego state");
+        let gap = (e[0].as_f64().expect("x") - x).hypot(e[1].as_f64().expect("y") - y);
+        assert!(gap < 3.0, "step {i}: log replay {gap} m from the log");
+        speed_gap += (e[3].as_f64().expect("speed") - l[3].as_f64().expect("speed")).abs();
+    }
+    assert!(
+        speed_gap / (ego.len() as f64) < 0.6,
+        "log replay's speed off the log's"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

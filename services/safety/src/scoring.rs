@@ -743,6 +743,21 @@ fn choose(
             reasons: reasons | reason::COLLISION_RISK,
         });
     }
+    if tracing::enabled!(tracing::Level::DEBUG) {
+        let collide = scored.iter().filter(|s| s.rollout.collision_step.is_some());
+        tracing::debug!(
+            candidates = scored.len(),
+            colliding = collide.clone().count(),
+            earliest_collision_step = collide.filter_map(|s| s.rollout.collision_step).min(),
+            off_road = scored.iter().filter(|s| s.rollout.off_road).count(),
+            wrong_way = scored
+                .iter()
+                .filter(|s| s.rollout.direction_multiplier == 0.0)
+                .count(),
+            brake_collides = brake.map(|(_, r)| r.collision_step.is_some()),
+            "no candidate's rollout is safe"
+        );
+    }
     let imminent = (config.emergency_horizon_s / DT_S).round() as usize;
     if scored
         .iter()

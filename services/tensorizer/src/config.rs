@@ -1,8 +1,12 @@
-//! What the tensorizer keeps: radii around the ego. Capacities are the contract's (`N_A`, ...).
+//! What the tensorizer keeps: radii around the ego and how many of each kind, nearest first.
+//! Capacities are the contract's (`N_A`, ...).
 
-/// Radii that bound what enters the model. Everything is measured from the ego's reference
-/// point at the current step; counts beyond capacity are cut nearest-first and flagged
-/// `TRUNCATED`, while things beyond a radius are simply out of scope (not a truncation).
+use ipc_types::{N_A, N_M, N_S};
+
+/// Radii and counts that bound what enters the model. Everything is measured from the ego's
+/// reference point at the current step; counts beyond capacity are cut nearest-first and flagged
+/// `TRUNCATED`, while things beyond a radius or past a `max_*` count are simply out of scope
+/// (not a truncation: the model is given the nearest `max_*`, as configured).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct TensorizerConfig {
@@ -14,6 +18,16 @@ pub struct TensorizerConfig {
     pub agent_radius_m: f64,
     /// Static objects whose box centre is farther are left out.
     pub static_radius_m: f64,
+    /// At most this many agents are written, nearest first (1..=N_A; default N_A).
+    pub max_agents: usize,
+    /// At most this many static objects are written, nearest first (1..=N_S).
+    pub max_static_objects: usize,
+    /// At most this many polylines (lanes and crosswalks) are written: the route's lanes
+    /// first, then the nearest (1..=N_M; default N_M). A cap near the generated world's
+    /// densest junction (32) shows the model a real city map (all 96 slots filled) as sparse
+    /// as its training world; what that does in closed loop is in
+    /// docs/results/map-density.md.
+    pub max_map_polylines: usize,
     /// Validate the input frame with `ipc_types::validate_perception_frame` before reading it.
     /// Leave on unless the caller has just validated the same frame.
     pub validate_input: bool,
@@ -26,6 +40,9 @@ impl Default for TensorizerConfig {
             map_radius_m: 80.0,
             agent_radius_m: 100.0,
             static_radius_m: 80.0,
+            max_agents: N_A,
+            max_static_objects: N_S,
+            max_map_polylines: N_M,
             validate_input: true,
         }
     }
@@ -53,16 +70,17 @@ impl TensorizerConfig {
 #[error("config key [tensorizer]: {0}")]
 pub struct SectionError(pub String);
 
-/// A radius that is not a positive finite number.
+/// A radius that is not a positive finite number, or a count outside 1..=capacity.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
-#[error("tensorizer config: {field} = {value} must be positive and finite")]
+#[error("tensorizer config: {field} = {value} must be {expected}")]
 pub struct ConfigError {
     pub field: &'static str,
     pub value: f64,
+    pub expected: &'static str,
 }
 
 impl TensorizerConfig {
-    /// Checks the radii. `Tensorizer::new` does not refuse a bad config (its signature is fixed
+    /// Checks the radii and counts. `Tensorizer::new` does not refuse a bad config (its signature is fixed
     /// by the interface), so binaries reading a config file call this first; with a NaN or
     /// negative radius the tensorizer keeps nothing of that kind.
     pub fn validate(&self) -> Result<(), ConfigError> {
@@ -72,7 +90,34 @@ impl TensorizerConfig {
             ("static_radius_m", self.static_radius_m),
         ] {
             if !(value.is_finite() && value > 0.0) {
-                return Err(ConfigError { field, value });
+                return Err(ConfigError {
+                    field,
+                    value,
+                    expected: "positive and finite",
+                });
+            }
+        }
+        for (field, value, expected, cap) in [
+            ("max_agents", self.max_agents, "in 1..=48 (N_A)", N_A),
+            (
+                "max_static_objects",
+                self.max_static_objects,
+                "in 1..=16 (N_S)",
+                N_S,
+            ),
+            (
+                "max_map_polylines",
+                self.max_map_polylines,
+                "in 1..=96 (N_M)",
+                N_M,
+            ),
+        ] {
+            if !(1..=cap).contains(&value) {
+                return Err(ConfigError {
+                    field,
+                    value: value as f64,
+                    expected,
+                });
             }
         }
         Ok(())
@@ -98,6 +143,23 @@ mod tests {
         let bad: toml::Table = toml::from_str("map_radius_m = -1.0").expect("toml");
         let e = TensorizerConfig::from_section(&bad).expect_err("negative radius");
         assert!(e.to_string().contains("map_radius_m"), "{e}");
+        let t: toml::Table = toml::from_str("max_map_polylines = 96").expect("toml");
+        assert_eq!(
+            TensorizerConfig::from_section(&t)
+                .expect("valid")
+                .max_map_polylines,
+            96
+        );
+        for bad in [
+            "max_map_polylines = 97",
+            "max_agents = 0",
+            "max_static_objects = 17",
+        ] {
+            let t: toml::Table = toml::from_str(bad).expect("toml");
+            let e = TensorizerConfig::from_section(&t).expect_err(bad);
+            let key = bad.split(' ').next().expect("key");
+            assert!(e.to_string().contains(key), "{e}");
+        }
         let unknown: toml::Table = toml::from_str("map_radius = 80.0").expect("toml");
         let e = TensorizerConfig::from_section(&unknown).expect_err("unknown key");
         assert!(e.to_string().contains("map_radius"), "{e}");

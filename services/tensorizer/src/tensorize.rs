@@ -19,7 +19,7 @@ use nalgebra::{Isometry2, Point2};
 pub struct TensorizeStats {
     /// Agents valid at the current step and inside `agent_radius_m`.
     pub agents_in_range: u32,
-    /// Agents written (`min(agents_in_range, N_A)`).
+    /// Agents written (`min(agents_in_range, max_agents)`).
     pub agents_kept: u32,
     /// Static objects inside `static_radius_m`.
     pub statics_in_range: u32,
@@ -238,7 +238,11 @@ impl Tensorizer {
         cands.sort_unstable_by(Candidate::cmp_key);
         stats.agents_in_range = cands.len() as u32;
         stats.truncated |= cands.len() > N_A;
-        for (slot, c) in cands.iter().take(N_A).enumerate() {
+        for (slot, c) in cands
+            .iter()
+            .take(self.config.max_agents.min(N_A))
+            .enumerate()
+        {
             let a = &frame.agents[c.index as usize];
             out.agent_track_ids[slot] = a.track_id;
             let one_hot = match a.agent_type {
@@ -300,7 +304,11 @@ impl Tensorizer {
         cands.sort_unstable_by(Candidate::cmp_key);
         stats.statics_in_range = cands.len() as u32;
         stats.truncated |= cands.len() > N_S;
-        for (slot, c) in cands.iter().take(N_S).enumerate() {
+        for (slot, c) in cands
+            .iter()
+            .take(self.config.max_static_objects.min(N_S))
+            .enumerate()
+        {
             let s = &frame.statics[c.index as usize];
             let e = to_ego_frame(
                 ego_from_map,
@@ -393,7 +401,7 @@ impl Tensorizer {
         // pass 2: resample the kept ones
         let mut pos = [[0.0f64; 2]; L_P];
         let mut dir = [[0.0f64; 2]; L_P];
-        for slot in 0..sc.map.len().min(N_M) {
+        for slot in 0..sc.map.len().min(self.config.max_map_polylines.min(N_M)) {
             let c = sc.map[slot];
             let idx = c.index as usize;
             let is_crosswalk = c.kind == 1;

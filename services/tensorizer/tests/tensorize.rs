@@ -161,6 +161,56 @@ fn truncation_when_the_scene_holds_more_than_capacity() {
 }
 
 #[test]
+fn the_max_counts_keep_the_nearest_and_are_not_a_truncation() {
+    let mut f = frame_with_ego(0.0, 0.0, 0.0, 0.0, 0.0);
+    for k in (1..=30u64).rev() {
+        push_agent(&mut f, 1000 + k, k as f64, 0.0, 0.0);
+    }
+    for k in 1..=10u64 {
+        push_static(&mut f, k, 0.0, k as f64, static_kind::OTHER);
+    }
+    for k in 0..40u64 {
+        let y = k as f32 - 20.0;
+        push_lane(&mut f, k, [-5.0, y], [5.0, y], 2, 0.5);
+    }
+    let config = TensorizerConfig {
+        max_agents: 8,
+        max_static_objects: 3,
+        max_map_polylines: 12,
+        ..TensorizerConfig::default()
+    };
+    config.validate().expect("valid caps");
+    let mut t = Tensorizer::new(config);
+    let mut out = FeatureTensors::boxed_zeroed();
+    let stats = t.tensorize(&f, &mut out).expect("valid frame");
+    // all within capacity: what the caps leave out is out of scope, not a truncation
+    assert!(!stats.truncated);
+    assert_eq!(out.header.flags & flags::TRUNCATED, 0);
+    assert_eq!((stats.agents_in_range, stats.agents_kept), (30, 8));
+    assert_eq!(out.agent_count, 8);
+    for (a, id) in out.agent_track_ids.iter().enumerate() {
+        assert_eq!(*id, if a < 8 { 1001 + a as u64 } else { 0 }, "slot {a}");
+    }
+    assert_eq!(out.static_count, 3);
+    assert_eq!(out.static_mask.iter().filter(|&&m| m == 1).count(), 3);
+    assert_eq!(out.map_count, 12);
+    assert_eq!(out.map_mask.iter().filter(|&&m| m == 1).count(), 12);
+    // the nearest twelve lanes: |y| <= 6
+    let max_abs_y = (0..12)
+        .map(|m| out.map_points[m][0][1].abs())
+        .fold(0.0f32, f32::max);
+    assert_eq!(max_abs_y, 6.0);
+    // a cap above capacity is refused, naming the key
+    let e = TensorizerConfig {
+        max_agents: N_A + 1,
+        ..TensorizerConfig::default()
+    }
+    .validate()
+    .expect_err("above N_A");
+    assert!(e.to_string().contains("max_agents"), "{e}");
+}
+
+#[test]
 fn nothing_truncated_at_exact_capacity() {
     let mut f = frame_with_ego(0.0, 0.0, 0.0, 0.0, 0.0);
     for k in 0..N_A as u64 {

@@ -49,6 +49,10 @@ struct Cli {
     /// the library defaults, which the shipped config.toml's [safety] leaves as they are.
     #[arg(long)]
     safety_from_config: bool,
+    /// The in-process emoe planners take --config's [tensorizer] (radii, the counts kept), as
+    /// the pipeline would. Off: the library defaults.
+    #[arg(long)]
+    tensorizer_from_config: bool,
     /// The ONNX model of the emoe planners.
     #[arg(long, default_value = DEFAULT_MODEL_PATH)]
     model: PathBuf,
@@ -71,6 +75,10 @@ struct Cli {
     /// Directory for PNG renders (`{scenario}__{planner}.png`).
     #[arg(long)]
     render_dir: Option<PathBuf>,
+    /// Directory for each run's drive, step by step (`{scenario}__{planner}.json`: the
+    /// simulated ego and the logged one).
+    #[arg(long)]
+    trace_dir: Option<PathBuf>,
     /// Render the first N scenarios reached of each scene type.
     #[arg(long, default_value_t = 0)]
     render_per_type: usize,
@@ -101,12 +109,20 @@ fn spec(
     name: &str,
     cli: &Cli,
     safety: Option<&safety::SafetyConfig>,
+    tensorizer: Option<&tensorizer::TensorizerConfig>,
     sil: &Arc<Mutex<SilStats>>,
 ) -> PlannerSpec {
     let learned = |post: &str| {
         let mut c = EmoePlannerConfig::new(&cli.model);
         if let Some(s) = safety {
             c.safety = s.clone();
+        }
+        if let Some(t) = tensorizer {
+            // FrameBuilder validates every frame it returns (EmoePlannerConfig::new's choice)
+            c.tensorizer = tensorizer::TensorizerConfig {
+                validate_input: false,
+                ..*t
+            };
         }
         c.name = name.to_string();
         c.post_processor = post.to_string();
@@ -379,9 +395,18 @@ fn main() -> Result<()> {
     } else {
         None
     };
+    let tensorizer = if cli.tensorizer_from_config {
+        let config = ipc_link::PlannerConfig::load(&cli.config)?;
+        let t = tensorizer::TensorizerConfig::from_section(&config.tensorizer)
+            .with_context(|| format!("{}: [tensorizer]", cli.config.display()))?;
+        tracing::info!(config = %cli.config.display(), "emoe planners take this [tensorizer] tuning");
+        Some(t)
+    } else {
+        None
+    };
     let specs: Vec<PlannerSpec> = planners
         .iter()
-        .map(|n| spec(n, &cli, safety.as_ref(), &sil))
+        .map(|n| spec(n, &cli, safety.as_ref(), tensorizer.as_ref(), &sil))
         .collect();
     let mut files = scenario_files(&cli.scenarios)?;
     if cli.limit > 0 {
@@ -393,6 +418,7 @@ fn main() -> Result<()> {
         render_per_type: cli.render_per_type,
         render_planners: names(&cli.render_planners),
         render_dir: cli.render_dir.clone(),
+        trace_dir: cli.trace_dir.clone(),
         render: RenderConfig {
             pixels_per_m: cli.render_px_per_m,
             max_side_px: cli.render_max_px,
