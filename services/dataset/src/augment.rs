@@ -55,6 +55,14 @@ pub struct AugmentConfig {
     pub clutter_lanes: usize,
     /// With clutter: at most this many parked vehicles added beside the lanes.
     pub clutter_statics: usize,
+    /// With clutter: the share of the parked vehicles that are tracked road users standing
+    /// still (vehicle agents at 0 m/s, as real perception logs them: 17.8 standing agents per
+    /// frame on the five Argoverse 2 scenarios, 0.2 in the generated world) instead of static
+    /// objects.
+    pub clutter_parked_as_agents: f64,
+    /// With clutter: a parked vehicle's centre and both ends stay this far from the ego's path
+    /// and the route lanes (default 2.6 m: at the kerb of the ego's own lane).
+    pub clutter_parked_clearance_m: f64,
     /// With clutter: at most this many road users added, copies of the frame's own (history
     /// and all) moved with the lane copies, kept only where their history and 8 s at constant
     /// velocity stay clear of the ego's path and the route (their futures are not targets).
@@ -87,6 +95,8 @@ impl Default for AugmentConfig {
             clutter_probability: 0.0,
             clutter_lanes: 64,
             clutter_statics: 12,
+            clutter_parked_as_agents: 0.0,
+            clutter_parked_clearance_m: 2.6,
             clutter_agents: 32,
             clutter_clearance_m: 3.5,
             drop_speed_limit_probability: 0.0,
@@ -118,6 +128,10 @@ impl AugmentConfig {
             ("collision_margin_m", self.collision_margin_m),
             ("agent_demo_min_speed_mps", self.agent_demo_min_speed_mps),
             ("clutter_clearance_m", self.clutter_clearance_m),
+            (
+                "clutter_parked_clearance_m",
+                self.clutter_parked_clearance_m,
+            ),
         ];
         for (name, v) in nonneg {
             if !(v.is_finite() && v >= 0.0) {
@@ -127,6 +141,7 @@ impl AugmentConfig {
         for (name, p) in [
             ("perturb_probability", self.perturb_probability),
             ("clutter_probability", self.clutter_probability),
+            ("clutter_parked_as_agents", self.clutter_parked_as_agents),
             (
                 "drop_speed_limit_probability",
                 self.drop_speed_limit_probability,
@@ -215,6 +230,8 @@ pub struct Clutter {
     statics: usize,
     agents: usize,
     clearance_m: f64,
+    parked_clearance_m: f64,
+    parked_as_agents: f64,
     drop_speed_limits: bool,
 }
 
@@ -250,6 +267,8 @@ impl Clutter {
             statics,
             agents,
             clearance_m: cfg.clutter_clearance_m,
+            parked_clearance_m: cfg.clutter_parked_clearance_m,
+            parked_as_agents: cfg.clutter_parked_as_agents,
             drop_speed_limits: drop,
         })
     }
@@ -425,10 +444,7 @@ impl Clutter {
         let lanes = source + added_lanes;
         let mut added_statics = 0;
         let mut tries = 0;
-        while added_statics < self.statics
-            && (frame.static_count as usize) < FRAME_STATICS
-            && tries < 8 * self.statics
-        {
+        while added_statics < self.statics && tries < 8 * self.statics {
             tries += 1;
             let lane = &frame.lanes[(rng.next_u64() % lanes as u64) as usize];
             let n = (lane.centerline.count as usize).min(lane.centerline.points.len());
@@ -442,26 +458,53 @@ impl Clutter {
             if len < 1e-3 {
                 continue;
             }
-            let side = if rng.unit() < 0.5 { 2.6 } else { -2.6 };
+            let side = if rng.unit() < 0.5 { 2.7 } else { -2.7 };
             let f = rng.unit();
             let x = f64::from(a[0]) + f * dx - side * dy / len;
             let y = f64::from(a[1]) + f * dy + side * dx / len;
-            // the car's half length beyond the clearance
-            if !clear(x, y, self.clearance_m + 2.3) {
+            // the centre and both ends of the car (4.6 m long, along its lane) stay clear
+            let (ux, uy) = (2.3 * dx / len, 2.3 * dy / len);
+            let r = self.parked_clearance_m;
+            if !(clear(x, y, r) && clear(x + ux, y + uy, r) && clear(x - ux, y - uy, r)) {
                 continue;
             }
-            let k = frame.static_count as usize;
-            frame.statics[k] = FrameStatic {
-                track_id: CLUTTER_LANE_ID_BASE + k as u64,
-                x,
-                y,
-                heading: dy.atan2(dx),
-                length_m: 4.6,
-                width_m: 1.9,
-                kind: static_kind::PARKED_VEHICLE,
-                _pad: [0; 7],
-            };
-            frame.static_count += 1;
+            let heading = dy.atan2(dx);
+            let as_agent = self.parked_as_agents > 0.0 && rng.unit() < self.parked_as_agents;
+            if as_agent && (frame.agent_count as usize) < FRAME_AGENTS {
+                let k = frame.agent_count as usize;
+                let mut a = frame.agents[0];
+                a.track_id = CLUTTER_LANE_ID_BASE + (FRAME_AGENTS * CLUTTER_MOTIONS + k) as u64;
+                let state = ipc_types::MapState {
+                    x,
+                    y,
+                    heading,
+                    vx: 0.0,
+                    vy: 0.0,
+                };
+                a.history = [state; T_H];
+                a.history_valid = [1; T_H];
+                a.agent_type = ipc_types::agent_type::VEHICLE;
+                a.size_is_default = 0;
+                a.length_m = 4.6;
+                a.width_m = 1.9;
+                frame.agents[k] = a;
+                frame.agent_count += 1;
+            } else if !as_agent && (frame.static_count as usize) < FRAME_STATICS {
+                let k = frame.static_count as usize;
+                frame.statics[k] = FrameStatic {
+                    track_id: CLUTTER_LANE_ID_BASE + k as u64,
+                    x,
+                    y,
+                    heading,
+                    length_m: 4.6,
+                    width_m: 1.9,
+                    kind: static_kind::PARKED_VEHICLE,
+                    _pad: [0; 7],
+                };
+                frame.static_count += 1;
+            } else {
+                continue;
+            }
             added_statics += 1;
         }
         (added_lanes, added_statics, added_agents)
@@ -766,7 +809,10 @@ mod tests {
                 assert!((now.vx.hypot(now.vy) - 5.0).abs() < 1e-9, "moved rigidly");
             }
             assert_eq!(f.lane_count as usize, 2 + lanes);
-            assert_eq!(f.static_count as usize, statics);
+            assert_eq!(
+                f.static_count as usize, statics,
+                "parked cars are static objects at share 0"
+            );
             // the originals are untouched but for the speed limits, which are gone everywhere
             assert_eq!((f.lanes[0].lane_id, f.lanes[0].on_route), (1, 1));
             assert!(
@@ -786,7 +832,7 @@ mod tests {
             }
             for s in &f.statics[..f.static_count as usize] {
                 let dx = (s.x - s.x.clamp(-20.0, 80.0)).abs();
-                assert!(dx.hypot(s.y) >= cfg.clutter_clearance_m + 2.3 - 1e-3);
+                assert!(dx.hypot(s.y) >= cfg.clutter_parked_clearance_m - 1e-3);
                 assert_eq!(s.kind, ipc_types::static_kind::PARKED_VEHICLE);
             }
         }
