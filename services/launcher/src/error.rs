@@ -4,8 +4,6 @@
 
 use std::path::PathBuf;
 
-use ipc_types::ValidationError;
-
 /// What went wrong in [`crate::launch`], [`crate::run_replay_feed`], [`crate::StageBinaries`],
 /// [`crate::InProcessChain`], [`crate::LiveClient`] or [`crate::read_run`].
 #[derive(Debug, thiserror::Error)]
@@ -33,27 +31,10 @@ pub enum LauncherError {
         #[source]
         source: inference::LoadError,
     },
-    /// A frame the stages would refuse (the pipeline answers those with a fallback; the
-    /// in-process chain is for valid input).
-    #[error("{what} of frame {frame_id}")]
-    Invalid {
-        what: &'static str,
-        frame_id: u64,
-        #[source]
-        source: ValidationError,
-    },
-    #[error("tensorize frame {frame_id}")]
-    Tensorize {
-        frame_id: u64,
-        #[source]
-        source: tensorizer::TensorizeError,
-    },
-    #[error("inference on frame {frame_id}")]
-    Inference {
-        frame_id: u64,
-        #[source]
-        source: inference::InferError,
-    },
+    /// A frame the in-process chain could not take through (the pipeline answers those with a
+    /// fallback; the in-process chain is for valid input).
+    #[error(transparent)]
+    Chain(#[from] chain::ChainError),
     #[error(transparent)]
     Link(#[from] ipc_link::LinkError),
     #[error("run file")]

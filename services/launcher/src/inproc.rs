@@ -1,38 +1,23 @@
-//! The chain in one process: the same library calls the stage binaries make (validation,
-//! `Tensorizer::tensorize`, `Model::infer`, `Supervisor::on_candidates`), on heap buffers
-//! instead of shared memory. The process tests compare the pipeline's SafeTrajectories with
+//! The chain in one process (`chain::Chain`): the same library calls the stage binaries make
+//! (validation, `Tensorizer::tensorize`, `Model::infer`, `Supervisor::on_candidates`), on heap
+//! buffers instead of shared memory. The process tests compare the pipeline's SafeTrajectories with
 //! this path's, byte for byte; the benchmark times both.
 
 use crate::LauncherError;
+use chain::{Chain, Validation};
 use inference::{InferenceConfig, Model};
 use ipc_link::PlannerConfig;
-use ipc_types::{
-    FeatureTensors, Header, PerceptionFrame, PlanCandidates, SafeTrajectory, Zeroable,
-    monotonic_ns, validate_feature_tensors, validate_perception_frame,
-};
+use ipc_types::{PerceptionFrame, SafeTrajectory};
 use safety::Supervisor;
 use tensorizer::{Tensorizer, TensorizerConfig};
 
 /// Wall time of each step of one frame, nanoseconds (`ort_us`: the ONNX Runtime call alone).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct InProcessTimes {
-    pub tensorizer_ns: u64,
-    pub inference_ns: u64,
-    pub ort_us: u32,
-    pub safety_ns: u64,
-    pub total_ns: u64,
-}
+pub type InProcessTimes = chain::ChainTimes;
 
-/// The three library stages in sequence, with the state the stage processes keep (previous
-/// headers, the supervisor's last safe plan).
+/// The three library stages in sequence (`chain::Chain`), built from the config as the stage
+/// binaries build theirs, validating between stages as they do.
 pub struct InProcessChain {
-    tensorizer: Tensorizer,
-    model: Model,
-    supervisor: Supervisor,
-    features: Box<FeatureTensors>,
-    candidates: Box<PlanCandidates>,
-    previous_frame: Option<Header>,
-    previous_features: Option<Header>,
+    chain: Chain,
 }
 
 impl InProcessChain {
@@ -47,18 +32,12 @@ impl InProcessChain {
         let supervisor = Supervisor::new(safety::safety_config_from_section(&config.safety)?)
             .map_err(LauncherError::Safety)?;
         Ok(Self {
-            tensorizer: Tensorizer::new(tc),
-            model,
-            supervisor,
-            features: FeatureTensors::boxed_zeroed(),
-            candidates: PlanCandidates::boxed_zeroed(),
-            previous_frame: None,
-            previous_features: None,
+            chain: Chain::new(Tensorizer::new(tc), model, supervisor, Validation::Stages),
         })
     }
 
     pub fn model_version(&self) -> &str {
-        self.model.version()
+        self.chain.model().version()
     }
 
     /// One frame through the chain into `out`. Refuses a frame the tensorizer stage would
@@ -68,43 +47,7 @@ impl InProcessChain {
         frame: &PerceptionFrame,
         out: &mut SafeTrajectory,
     ) -> Result<InProcessTimes, LauncherError> {
-        let t0 = monotonic_ns();
-        let frame_id = frame.header.frame_id;
-        validate_perception_frame(frame, self.previous_frame.as_ref()).map_err(|source| {
-            LauncherError::Invalid {
-                what: "PerceptionFrame",
-                frame_id,
-                source,
-            }
-        })?;
-        self.previous_frame = Some(frame.header);
-        self.tensorizer
-            .tensorize(frame, &mut self.features)
-            .map_err(|source| LauncherError::Tensorize { frame_id, source })?;
-        let t1 = monotonic_ns();
-        validate_feature_tensors(&self.features, self.previous_features.as_ref()).map_err(
-            |source| LauncherError::Invalid {
-                what: "FeatureTensors",
-                frame_id,
-                source,
-            },
-        )?;
-        self.previous_features = Some(self.features.header);
-        let stats = self
-            .model
-            .infer(&self.features, &mut self.candidates)
-            .map_err(|source| LauncherError::Inference { frame_id, source })?;
-        let t2 = monotonic_ns();
         // now_ns = 0: no deadline check (the pipeline runs with deadlines it meets)
-        self.supervisor
-            .on_candidates(&self.candidates, Some(frame), 0, out);
-        let t3 = monotonic_ns();
-        Ok(InProcessTimes {
-            tensorizer_ns: t1 - t0,
-            inference_ns: t2 - t1,
-            ort_us: stats.ort_us,
-            safety_ns: t3 - t2,
-            total_ns: t3 - t0,
-        })
+        Ok(self.chain.run(frame, 0, out)?)
     }
 }

@@ -1,11 +1,9 @@
 //! `EmoePlanner`: the pipeline's library stages behind `sim::Planner`.
 
 use crate::convert::{candidate_to_trajectory, logged_point_state, safe_to_trajectory};
+use chain::{Chain, ChainError, Validation};
 use inference::{InferenceConfig, LoadError, Model, ProviderChoice};
-use ipc_types::{
-    FeatureTensors, K_A, MapState, PerceptionFrame, PlanCandidates, SafeTrajectory, T_H, Zeroable,
-    plan_status,
-};
+use ipc_types::{K_A, MapState, PerceptionFrame, SafeTrajectory, T_H, Zeroable, plan_status};
 use perception_adapter::{EgoInput, FrameBuilder, FrameBuilderConfig, PreparedMap};
 use safety::{SafetyConfig, SafetyError, Supervisor};
 use sim::{Plan, PlanError, Planner, PlannerInput, Trajectory, World};
@@ -163,12 +161,10 @@ pub fn reason_name(bit: u32) -> &'static str {
 pub struct EmoePlanner {
     config: EmoePlannerConfig,
     safety: SafetyConfig,
-    model: Model,
-    tensorizer: Tensorizer,
-    supervisor: Supervisor,
+    /// The tensorizer, the model and the supervisor, run in sequence (the launcher's
+    /// in-process reference runs the same `chain::Chain`).
+    chain: Chain,
     frame: Box<PerceptionFrame>,
-    features: Box<FeatureTensors>,
-    candidates: Box<PlanCandidates>,
     safe: Box<SafeTrajectory>,
     ego_history: Vec<MapState>,
     /// The frame builder's per-scenario preparation, made at `reset` (or at the first step of
@@ -183,7 +179,7 @@ impl core::fmt::Debug for EmoePlanner {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.debug_struct("EmoePlanner")
             .field("name", &self.config.name)
-            .field("model", &self.model)
+            .field("model", self.chain.model())
             .field("post_processor", &self.config.post_processor)
             .finish_non_exhaustive()
     }
@@ -219,14 +215,17 @@ impl EmoePlanner {
             "EMoE planner ready"
         );
         Ok(EmoePlanner {
-            tensorizer: Tensorizer::new(config.tensorizer),
+            // the frame builder validates every frame it returns, and a new scenario's time
+            // starts over: no checks between the stages
+            chain: Chain::new(
+                Tensorizer::new(config.tensorizer),
+                model,
+                supervisor,
+                Validation::Off,
+            ),
             config,
             safety,
-            model,
-            supervisor,
             frame: PerceptionFrame::boxed_zeroed(),
-            features: FeatureTensors::boxed_zeroed(),
-            candidates: PlanCandidates::boxed_zeroed(),
             safe: SafeTrajectory::boxed_zeroed(),
             ego_history: Vec::with_capacity(T_H),
             map: None,
@@ -237,7 +236,7 @@ impl EmoePlanner {
 
     /// The loaded model's `emoe.model_version`.
     pub fn model_version(&self) -> &str {
-        self.model.version()
+        self.chain.model().version()
     }
 
     pub fn counters(&self) -> EmoeCounters {
@@ -283,17 +282,22 @@ impl EmoePlanner {
                 &mut self.frame,
             )
             .map_err(|e| PlanError::Failed(format!("frame at step {}: {e}", input.step)))?;
-        self.tensorizer
-            .tensorize(&self.frame, &mut self.features)
-            .map_err(|e| PlanError::Failed(format!("tensorize step {}: {e}", input.step)))?;
-        let stats = self
-            .model
-            .infer(&self.features, &mut self.candidates)
-            .map_err(|e| PlanError::Failed(format!("inference at step {}: {e}", input.step)))?;
-        self.counters.ort_us += u64::from(stats.ort_us);
         // now_ns = 0: simulated time has no deadline
-        self.supervisor
-            .on_candidates(&self.candidates, Some(&self.frame), 0, &mut self.safe);
+        let times = self
+            .chain
+            .run(&self.frame, 0, &mut self.safe)
+            .map_err(|e| match &e {
+                ChainError::Tensorize { source, .. } => {
+                    PlanError::Failed(format!("tensorize step {}: {source}", input.step))
+                }
+                ChainError::Inference { source, .. } => {
+                    PlanError::Failed(format!("inference at step {}: {source}", input.step))
+                }
+                ChainError::Invalid { .. } => {
+                    PlanError::Failed(format!("step {}: {e}", input.step))
+                }
+            })?;
+        self.counters.ort_us += u64::from(times.ort_us);
         Ok(())
     }
 
@@ -302,28 +306,27 @@ impl EmoePlanner {
         let dt_s = input.world.dt_s;
         let mut trajectory = Trajectory::default();
         safe_to_trajectory(&self.safe, input.params, dt_s, &mut trajectory);
-        let mut order: Vec<usize> = (0..(self.candidates.candidate_count as usize).min(K_A))
+        let candidates = self.chain.candidates();
+        let mut order: Vec<usize> = (0..(candidates.candidate_count as usize).min(K_A))
             .filter(|&k| k as i32 != self.safe.candidate_index)
             .collect();
-        order.sort_by(|&a, &b| {
-            self.candidates.probabilities[b].total_cmp(&self.candidates.probabilities[a])
-        });
+        order.sort_by(|&a, &b| candidates.probabilities[b].total_cmp(&candidates.probabilities[a]));
         let candidates = order
             .into_iter()
             .take(self.config.candidates_kept)
             .map(|k| {
                 candidate_to_trajectory(
-                    self.candidates.map_from_ego,
-                    &self.candidates.trajectories[k],
+                    candidates.map_from_ego,
+                    &candidates.trajectories[k],
                     input.params,
                     dt_s,
                 )
             })
             .collect();
-        let [x0, y0, h0] = self.features.map_from_ego;
+        let features = self.chain.features();
+        let [x0, y0, h0] = features.map_from_ego;
         let (s0, c0) = h0.sin_cos();
-        let reference = self
-            .features
+        let reference = features
             .reference_line
             .iter()
             .map(|p| {
@@ -350,7 +353,7 @@ impl Planner for EmoePlanner {
         self.map = prepare(world, self.config.frame).ok().map(Arc::new);
         // A new scenario: the last safe plan of the previous one must not be shifted into it.
         match new_supervisor(&self.safety) {
-            Ok(s) => self.supervisor = s,
+            Ok(s) => self.chain.set_supervisor(s),
             // the same config built one in `new`
             Err(e) => tracing::error!("cannot rebuild the supervisor: {e}"),
         }
