@@ -112,6 +112,12 @@ def _masked(inputs: dict[str, torch.Tensor], c, what: tuple[str, ...]) -> dict[s
     if "agents" in what:
         x["agents_mask"][:] = 0
         x["agents"][:] = 0
+    if "stationary_agents" in what:
+        now = x["agents"][:, :, -1]
+        v = torch.hypot(now[..., c.channel("agent", "vx")], now[..., c.channel("agent", "vy")])
+        standing = (v < 0.5) & (x["agents_mask"][:, :, -1] > 0)
+        x["agents_mask"][standing] = 0
+        x["agents"][standing] = 0
     if "static_objects" in what:
         x["static_mask"][:] = 0
         x["static_objects"][:] = 0
@@ -127,6 +133,10 @@ INPUT_ABLATIONS: dict[str, tuple[str, ...]] = {
     "no agents": ("agents",),
     "no static objects": ("static_objects",),
     "route lanes only, no agents, no static objects": ("off_route_lanes", "agents", "static_objects"),
+    "route lanes and agents (no static objects)": ("off_route_lanes", "static_objects"),
+    "route lanes and static objects (no agents)": ("off_route_lanes", "agents"),
+    "all lanes (no agents, no static objects)": ("agents", "static_objects"),
+    "no standing agents (< 0.5 m/s)": ("stationary_agents",),
     "no speed limits": ("speed_limits",),
 }
 
