@@ -237,7 +237,9 @@ pub struct Clutter {
 
 /// Motions tried per sample (each copies every source lane once, the clear ones kept).
 const CLUTTER_MOTIONS: usize = 6;
-/// Lane ids of copies start here (above any map's own ids in the frames seen so far).
+/// Lane ids (and track ids) of copies start here. A map's hashed text ids
+/// (`perception_adapter::lane_id_of`) can fall in this range too; nothing downstream needs lane
+/// ids to be unique (the tensorizer orders ties by the frame's index).
 const CLUTTER_LANE_ID_BASE: u64 = 1 << 60;
 
 impl Clutter {
