@@ -16,10 +16,10 @@ choice of speed. For the samples where the logged ego drives (faster than 3 m/s 
 speed at 3 s of the chosen mode, the probability-weighted speed and the median over the K modes,
 against the log's, with the input as it is and with parts of it masked out (the lanes off the
 route, the agents, the static objects, all three, the speed limits). A choice that falls while
-the modes stay is the score head reading the context (session 17: on the five real scenes the
-chosen mode drove at 2.6 m/s against the log's 5.5 and the modes' median 6.0; with the route's
-lanes alone and no agents or static objects, 5.3; on the generated world 7.5 against 7.6 either
-way).
+the modes stay is the score head reading the context (session 17, the release: on the five real scenes the
+chosen mode drove at 2.45 m/s against the log's 5.50 and the modes' median 5.31; with the
+route's lanes alone and no agents or static objects, 5.30; on the generated world 7.21 as is and
+7.44 so masked, against the log's 7.58).
 
 Closed loop, from ``eval-planners`` JSON files (their ``records`` and ``learned`` counters):
 - per planner and scene type: score, drivable-area compliance, no-at-fault-collision rate;
