@@ -142,39 +142,45 @@ INPUT_ABLATIONS: dict[str, tuple[str, ...]] = {
 
 
 @torch.no_grad()
-def input_ablations(model, ds: ShardDataset, limit: int, at_step: int = 30, min_speed_mps: float = 3.0) -> dict[str, Any]:
+def input_ablations(model, ds: ShardDataset, limit: int, at_step: int = 30, min_speed_mps: float = 3.0,
+                    batch_size: int = 64) -> dict[str, Any]:
     """The chosen mode's speed at ``at_step`` (0.1 s steps) against the log's and the modes'
     median, with parts of the input masked out (:data:`INPUT_ABLATIONS`), over the samples whose
     logged speed there is above ``min_speed_mps``. Also the scene's density (polylines, agents and
-    static objects valid), to compare datasets."""
+    static objects valid), to compare datasets. Batches of ``batch_size``, as :func:`open_loop`."""
     c = ds.contract
     n = min(limit, len(ds)) if limit else len(ds)
-    idx = np.linspace(0, len(ds) - 1, n).astype(np.int64) if n < len(ds) else np.arange(len(ds))
-    inputs, targets = ds.batch(idx)
-    gt = targets["gt_ego_future"][..., :2]
-    ok = targets["gt_ego_future_mask"].bool()
-    log_v = (gt[:, at_step] - gt[:, at_step - 1]).norm(dim=-1) / c.dt_s
-    sel = ok[:, at_step] & ok[:, at_step - 1] & (log_v > min_speed_mps)
-    density = {
-        "polylines": float(inputs["map_mask"].float().sum(1).mean()),
-        "agents": float(inputs["agents_mask"][:, :, -1].float().sum(1).mean()),
-        "static_objects": float(inputs["static_mask"].float().sum(1).mean()),
-    }
-    out: dict[str, Any] = {"samples": int(sel.sum()), "of": n, "at_s": at_step * c.dt_s, "log_speed_mps": float(log_v[sel].mean()) if sel.any() else math.nan,
-                           "density": density, "rows": {}}
-    if not sel.any():
-        return out
-    for name, what in INPUT_ABLATIONS.items():
-        o = model(**_masked(inputs, c, what))
-        tr = o["trajectories"][..., :2]
-        v = (tr[:, :, at_step] - tr[:, :, at_step - 1]).norm(dim=-1) / c.dt_s  # [B, K]
-        p = o["probabilities"]
-        chosen = v.gather(1, p.argmax(-1, keepdim=True))[:, 0]
-        out["rows"][name] = {
-            "chosen_mps": float(chosen[sel].mean()),
-            "probability_weighted_mps": float((p * v).sum(-1)[sel].mean()),
-            "median_mode_mps": float(v.median(dim=1).values[sel].mean()),
-        }
+    idx_all = np.linspace(0, len(ds) - 1, n).astype(np.int64) if n < len(ds) else np.arange(len(ds))
+    dens = {"polylines": 0.0, "agents": 0.0, "static_objects": 0.0}
+    sums = {name: np.zeros(3) for name in INPUT_ABLATIONS}
+    log_sum, driving = 0.0, 0
+    for start in range(0, n, batch_size):
+        inputs, targets = ds.batch(idx_all[start : start + batch_size])
+        gt = targets["gt_ego_future"][..., :2]
+        ok = targets["gt_ego_future_mask"].bool()
+        log_v = (gt[:, at_step] - gt[:, at_step - 1]).norm(dim=-1) / c.dt_s
+        sel = ok[:, at_step] & ok[:, at_step - 1] & (log_v > min_speed_mps)
+        dens["polylines"] += float(inputs["map_mask"].float().sum())
+        dens["agents"] += float(inputs["agents_mask"][:, :, -1].float().sum())
+        dens["static_objects"] += float(inputs["static_mask"].float().sum())
+        if not sel.any():
+            continue
+        driving += int(sel.sum())
+        log_sum += float(log_v[sel].sum())
+        for name, what in INPUT_ABLATIONS.items():
+            o = model(**_masked(inputs, c, what))
+            tr = o["trajectories"][..., :2]
+            v = (tr[:, :, at_step] - tr[:, :, at_step - 1]).norm(dim=-1) / c.dt_s  # [B, K]
+            p = o["probabilities"]
+            chosen = v.gather(1, p.argmax(-1, keepdim=True))[:, 0]
+            sums[name] += [float(chosen[sel].sum()), float((p * v).sum(-1)[sel].sum()), float(v.median(dim=1).values[sel].sum())]
+    out: dict[str, Any] = {"samples": driving, "of": n, "at_s": at_step * c.dt_s,
+                           "log_speed_mps": log_sum / driving if driving else math.nan,
+                           "density": {k: v / n for k, v in dens.items()}, "rows": {}}
+    if driving:
+        for name, (chosen, weighted, median) in sums.items():
+            out["rows"][name] = {"chosen_mps": chosen / driving, "probability_weighted_mps": weighted / driving,
+                                 "median_mode_mps": median / driving}
     return out
 
 

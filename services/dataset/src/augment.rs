@@ -357,12 +357,10 @@ impl Clutter {
                 )
             };
             let (s, c) = turn.sin_cos();
+            let turned = |x: f64, y: f64| [c * x - s * y, s * x + c * y];
             let moved = |x: f64, y: f64| -> [f64; 2] {
-                let (dx, dy) = (x - ex, y - ey);
-                [
-                    ex + c * dx - s * dy + shift[0],
-                    ey + s * dx + c * dy + shift[1],
-                ]
+                let d = turned(x - ex, y - ey);
+                [ex + d[0] + shift[0], ey + d[1] + shift[1]]
             };
             for k in 0..source {
                 if added_lanes >= target {
@@ -405,7 +403,7 @@ impl Clutter {
                 if a.history_valid[T_H - 1] != 1 {
                     continue;
                 }
-                let (vx, vy) = (c * now.vx - s * now.vy, s * now.vx + c * now.vy);
+                let [vx, vy] = turned(now.vx, now.vy);
                 let q = moved(now.x, now.y);
                 // clear over its history and 8 s ahead at constant velocity, body included
                 let r = self.clearance_m + 0.5 * f64::from(a.length_m.max(a.width_m));
@@ -425,13 +423,13 @@ impl Clutter {
                         continue;
                     }
                     let p = moved(h.x, h.y);
-                    let (hvx, hvy) = (c * h.vx - s * h.vy, s * h.vx + c * h.vy);
+                    let v = turned(h.vx, h.vy);
                     *h = ipc_types::MapState {
                         x: p[0],
                         y: p[1],
                         heading: kinematics::wrap_angle(h.heading + turn),
-                        vx: hvx,
-                        vy: hvy,
+                        vx: v[0],
+                        vy: v[1],
                     };
                 }
                 // no scenario track has this id: its future is not a prediction target

@@ -76,7 +76,26 @@ pub struct SectionError(pub String);
 pub struct ConfigError {
     pub field: &'static str,
     pub value: f64,
-    pub expected: &'static str,
+    pub expected: Expected,
+}
+
+/// What a [`ConfigError`]'s value should have been.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Expected {
+    PositiveFinite,
+    /// A count in 1..=`capacity` (the contract's `N_A`, `N_S` or `N_M`).
+    Count {
+        capacity: usize,
+    },
+}
+
+impl core::fmt::Display for Expected {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Expected::PositiveFinite => f.write_str("positive and finite"),
+            Expected::Count { capacity } => write!(f, "in 1..={capacity} (the capacity)"),
+        }
+    }
 }
 
 impl TensorizerConfig {
@@ -93,30 +112,20 @@ impl TensorizerConfig {
                 return Err(ConfigError {
                     field,
                     value,
-                    expected: "positive and finite",
+                    expected: Expected::PositiveFinite,
                 });
             }
         }
-        for (field, value, expected, cap) in [
-            ("max_agents", self.max_agents, "in 1..=48 (N_A)", N_A),
-            (
-                "max_static_objects",
-                self.max_static_objects,
-                "in 1..=16 (N_S)",
-                N_S,
-            ),
-            (
-                "max_map_polylines",
-                self.max_map_polylines,
-                "in 1..=96 (N_M)",
-                N_M,
-            ),
+        for (field, value, capacity) in [
+            ("max_agents", self.max_agents, N_A),
+            ("max_static_objects", self.max_static_objects, N_S),
+            ("max_map_polylines", self.max_map_polylines, N_M),
         ] {
-            if !(1..=cap).contains(&value) {
+            if !(1..=capacity).contains(&value) {
                 return Err(ConfigError {
                     field,
                     value: value as f64,
-                    expected,
+                    expected: Expected::Count { capacity },
                 });
             }
         }

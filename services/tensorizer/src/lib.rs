@@ -28,7 +28,7 @@ mod polyline;
 pub mod reference;
 mod tensorize;
 
-pub use config::{ConfigError, SectionError, TensorizerConfig};
+pub use config::{ConfigError, Expected, SectionError, TensorizerConfig};
 pub use error::TensorizeError;
 pub use frames::{EgoFrameState, map_from_ego_of, map_from_ego_pose, to_ego_frame};
 pub use future::{agent_futures_in_ego_frame, ego_future_in_ego_frame};

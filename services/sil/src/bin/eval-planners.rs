@@ -386,23 +386,29 @@ fn main() -> Result<()> {
         }
     }
     let sil = Arc::new(Mutex::new(SilStats::default()));
-    let safety = if cli.safety_from_config {
-        let config = ipc_link::PlannerConfig::load(&cli.config)?;
-        let s = safety::safety_config_from_section(&config.safety)
-            .with_context(|| format!("{}: [safety]", cli.config.display()))?;
-        tracing::info!(config = %cli.config.display(), "emoe planners take this [safety] tuning");
-        Some(s)
+    // the pipeline config, read once for the tuning the in-process planners take from it
+    let config = if cli.safety_from_config || cli.tensorizer_from_config {
+        Some(ipc_link::PlannerConfig::load(&cli.config)?)
     } else {
         None
     };
-    let tensorizer = if cli.tensorizer_from_config {
-        let config = ipc_link::PlannerConfig::load(&cli.config)?;
-        let t = tensorizer::TensorizerConfig::from_section(&config.tensorizer)
-            .with_context(|| format!("{}: [tensorizer]", cli.config.display()))?;
-        tracing::info!(config = %cli.config.display(), "emoe planners take this [tensorizer] tuning");
-        Some(t)
-    } else {
-        None
+    let safety = match &config {
+        Some(config) if cli.safety_from_config => {
+            let s = safety::safety_config_from_section(&config.safety)
+                .with_context(|| format!("{}: [safety]", cli.config.display()))?;
+            tracing::info!(config = %cli.config.display(), "emoe planners take this [safety] tuning");
+            Some(s)
+        }
+        _ => None,
+    };
+    let tensorizer = match &config {
+        Some(config) if cli.tensorizer_from_config => {
+            let t = tensorizer::TensorizerConfig::from_section(&config.tensorizer)
+                .with_context(|| format!("{}: [tensorizer]", cli.config.display()))?;
+            tracing::info!(config = %cli.config.display(), "emoe planners take this [tensorizer] tuning");
+            Some(t)
+        }
+        _ => None,
     };
     let specs: Vec<PlannerSpec> = planners
         .iter()
