@@ -70,6 +70,21 @@ pub struct AugmentConfig {
     /// With clutter: nothing added comes closer than this to the ego's logged 8-s path or a
     /// route lane's centreline (centre to centre; a lane beside the ego's is ~3.5 m away).
     pub clutter_clearance_m: f64,
+    /// With clutter: at most this many synthetic road users scattered anywhere within
+    /// `clutter_scatter_radius_m` of the ego (vehicles, pedestrians and cyclists, half of them
+    /// standing, on no lane in particular), kept only where their history and 8 s at constant
+    /// velocity stay `clutter_clearance_m` clear of the ego's path and the route. The five
+    /// Argoverse 2 scenarios carry 28 road users beyond 30 m per frame, the generated world
+    /// 2.5, and such a crowd alone pulled the release's choice from 7.2 to 3.4 m/s on
+    /// generated frames (session 18, `docs/results/map-density.md`).
+    pub clutter_scatter_agents: usize,
+    /// With clutter: at most this many synthetic lane segments scattered within
+    /// `clutter_scatter_radius_m` (5-40 m long, gently curved, any heading, a third of them in
+    /// a junction): the short, many-directioned segments of a real city map. They may cross
+    /// the route, as a junction's lanes do; lanes are context, never a target.
+    pub clutter_scatter_lanes: usize,
+    /// The radius of the scattered road users and lanes around the ego (m).
+    pub clutter_scatter_radius_m: f64,
     /// Probability that a sample's lanes lose their speed limits (`has_speed_limit` 0: the
     /// Argoverse 2 maps have none, the generated world always has them; 0 disables).
     pub drop_speed_limit_probability: f64,
@@ -99,6 +114,9 @@ impl Default for AugmentConfig {
             clutter_parked_clearance_m: 2.6,
             clutter_agents: 32,
             clutter_clearance_m: 3.5,
+            clutter_scatter_agents: 0,
+            clutter_scatter_lanes: 0,
+            clutter_scatter_radius_m: 100.0,
             drop_speed_limit_probability: 0.0,
         }
     }
@@ -128,6 +146,7 @@ impl AugmentConfig {
             ("collision_margin_m", self.collision_margin_m),
             ("agent_demo_min_speed_mps", self.agent_demo_min_speed_mps),
             ("clutter_clearance_m", self.clutter_clearance_m),
+            ("clutter_scatter_radius_m", self.clutter_scatter_radius_m),
             (
                 "clutter_parked_clearance_m",
                 self.clutter_parked_clearance_m,
@@ -162,6 +181,16 @@ impl AugmentConfig {
                 "clutter_agents",
                 self.clutter_agents,
                 ipc_types::FRAME_AGENTS,
+            ),
+            (
+                "clutter_scatter_agents",
+                self.clutter_scatter_agents,
+                ipc_types::FRAME_AGENTS,
+            ),
+            (
+                "clutter_scatter_lanes",
+                self.clutter_scatter_lanes,
+                ipc_types::FRAME_LANES,
             ),
         ] {
             if n > cap {
@@ -229,6 +258,9 @@ pub struct Clutter {
     lanes: usize,
     statics: usize,
     agents: usize,
+    scatter_agents: usize,
+    scatter_lanes: usize,
+    scatter_radius_m: f64,
     clearance_m: f64,
     parked_clearance_m: f64,
     parked_as_agents: f64,
@@ -252,22 +284,32 @@ impl Clutter {
         if !clutter && !drop {
             return None;
         }
-        let (lanes, statics, agents) = if clutter {
+        let (lanes, statics, agents, scatter_agents, scatter_lanes) = if clutter {
             // between a quarter and all of the configured counts
             let share = 0.25 + 0.75 * stream.unit();
+            let of = |n: usize| (n as f64 * share).round() as usize;
+            let statics = (cfg.clutter_statics as f64 * stream.unit()).round() as usize;
+            // the scattered crowd has its own share: a quiet suburb to a busy centre
+            let crowd = stream.unit();
+            let crowd_of = |n: usize| (n as f64 * crowd).round() as usize;
             (
-                (cfg.clutter_lanes as f64 * share).round() as usize,
-                (cfg.clutter_statics as f64 * stream.unit()).round() as usize,
-                (cfg.clutter_agents as f64 * share).round() as usize,
+                of(cfg.clutter_lanes),
+                statics,
+                of(cfg.clutter_agents),
+                crowd_of(cfg.clutter_scatter_agents),
+                crowd_of(cfg.clutter_scatter_lanes),
             )
         } else {
-            (0, 0, 0)
+            (0, 0, 0, 0, 0)
         };
         Some(Self {
             seed: stream.next_u64(),
             lanes,
             statics,
             agents,
+            scatter_agents,
+            scatter_lanes,
+            scatter_radius_m: cfg.clutter_scatter_radius_m,
             clearance_m: cfg.clutter_clearance_m,
             parked_clearance_m: cfg.clutter_parked_clearance_m,
             parked_as_agents: cfg.clutter_parked_as_agents,
@@ -293,7 +335,13 @@ impl Clutter {
             }
         }
         let source = (frame.lane_count as usize).min(FRAME_LANES);
-        if source == 0 || (self.lanes == 0 && self.statics == 0 && self.agents == 0) {
+        if source == 0
+            || (self.lanes == 0
+                && self.statics == 0
+                && self.agents == 0
+                && self.scatter_agents == 0
+                && self.scatter_lanes == 0)
+        {
             return (0, 0, 0);
         }
         let source_agents = (frame.agent_count as usize).min(FRAME_AGENTS);
@@ -507,9 +555,168 @@ impl Clutter {
             }
             added_statics += 1;
         }
-        (added_lanes, added_statics, added_agents)
+        let scattered_agents = self.scatter_agents(frame, &mut rng, [ex, ey], &clear);
+        let scattered_lanes = self.scatter_lanes(frame, &mut rng, [ex, ey], source);
+        (
+            added_lanes + scattered_lanes,
+            added_statics,
+            added_agents + scattered_agents,
+        )
+    }
+
+    /// Synthetic road users anywhere within the scatter radius (uniform over the annulus'
+    /// area beyond [`SCATTER_MIN_RADIUS_M`]), each clear of the protected lines over its
+    /// history and 8 s ahead at constant velocity. Returns how many were added.
+    fn scatter_agents(
+        &self,
+        frame: &mut ipc_types::PerceptionFrame,
+        rng: &mut Stream,
+        [ex, ey]: [f64; 2],
+        clear: &impl Fn(f64, f64, f64) -> bool,
+    ) -> usize {
+        use ipc_types::{FRAME_AGENTS, T_H, agent_type};
+        let start = (frame.agent_count as usize).min(FRAME_AGENTS);
+        let target = self.scatter_agents.min(FRAME_AGENTS - start);
+        let (r0, r1) = (
+            SCATTER_MIN_RADIUS_M,
+            self.scatter_radius_m.max(SCATTER_MIN_RADIUS_M),
+        );
+        let mut added = 0;
+        let mut tries = 0;
+        while added < target && tries < 8 * target {
+            tries += 1;
+            let r = (r0 * r0 + (r1 * r1 - r0 * r0) * rng.unit()).sqrt();
+            let bearing = rng.symmetric(std::f64::consts::PI);
+            let (x, y) = (ex + r * bearing.cos(), ey + r * bearing.sin());
+            let heading = rng.symmetric(std::f64::consts::PI);
+            // the Argoverse 2 mix of the five real scenarios: 66 % vehicles, 28 % pedestrians
+            let u = rng.unit();
+            let (kind, length, width, top_speed) = if u < 0.66 {
+                (
+                    agent_type::VEHICLE,
+                    4.0 + 1.5 * rng.unit(),
+                    1.8 + 0.3 * rng.unit(),
+                    12.0,
+                )
+            } else if u < 0.94 {
+                (agent_type::PEDESTRIAN, 0.6, 0.6, 1.8)
+            } else {
+                (agent_type::CYCLIST, 1.8, 0.6, 6.0)
+            };
+            let speed = if rng.unit() < 0.5 {
+                0.0
+            } else {
+                top_speed * (0.25 + 0.75 * rng.unit())
+            };
+            let (s, c) = heading.sin_cos();
+            let (vx, vy) = (speed * c, speed * s);
+            let reach = self.clearance_m + 0.5 * length.max(width);
+            let at = |t: f64| (x + vx * t, y + vy * t);
+            // its history and 8 s ahead, every 0.5 s
+            let history_s = (T_H - 1) as f64 * ipc_types::DT_S;
+            let path_clear = (0..=20).all(|i| {
+                let (px, py) = at(-history_s + 0.5 * f64::from(i));
+                clear(px, py, reach)
+            });
+            if !path_clear {
+                continue;
+            }
+            let k = start + added;
+            let mut history = [MapState::default(); T_H];
+            for (i, h) in history.iter_mut().enumerate() {
+                let (px, py) = at(-((T_H - 1 - i) as f64) * ipc_types::DT_S);
+                *h = MapState {
+                    x: px,
+                    y: py,
+                    heading,
+                    vx,
+                    vy,
+                };
+            }
+            frame.agents[k] = ipc_types::FrameAgent {
+                track_id: CLUTTER_LANE_ID_BASE + (FRAME_AGENTS * (CLUTTER_MOTIONS + 2) + k) as u64,
+                history,
+                history_valid: [1; T_H],
+                agent_type: kind,
+                size_is_default: 0,
+                _pad: [0; 2],
+                length_m: length as f32,
+                width_m: width as f32,
+            };
+            added += 1;
+        }
+        frame.agent_count = (start + added) as u32;
+        added
+    }
+
+    /// Synthetic lane segments within the scatter radius, their attributes (speed limit,
+    /// traffic light) those of one of the frame's own `source` lanes. Returns how many.
+    fn scatter_lanes(
+        &self,
+        frame: &mut ipc_types::PerceptionFrame,
+        rng: &mut Stream,
+        [ex, ey]: [f64; 2],
+        source: usize,
+    ) -> usize {
+        use ipc_types::{FRAME_LANES, LANE_POINTS, lane_kind, tristate};
+        let start = (frame.lane_count as usize).min(FRAME_LANES);
+        let target = self.scatter_lanes.min(FRAME_LANES - start);
+        if source == 0 {
+            return 0;
+        }
+        let r1 = self.scatter_radius_m;
+        for i in 0..target {
+            let mut lane = frame.lanes[(rng.next_u64() % source as u64) as usize];
+            let r = r1 * rng.unit().sqrt();
+            let bearing = rng.symmetric(std::f64::consts::PI);
+            let (mut x, mut y) = (ex + r * bearing.cos(), ey + r * bearing.sin());
+            let mut heading = rng.symmetric(std::f64::consts::PI);
+            let length = 5.0 + 35.0 * rng.unit();
+            let curvature = rng.symmetric(0.03);
+            let u = rng.unit();
+            let (kind, half_width) = if u < 0.88 {
+                (lane_kind::VEHICLE, 1.6 + 0.4 * rng.unit())
+            } else if u < 0.95 {
+                (lane_kind::BIKE, 0.9)
+            } else {
+                (lane_kind::BUS, 1.8)
+            };
+            let n = ((length / 2.0).ceil() as usize + 1).clamp(2, LANE_POINTS);
+            let step = length / (n - 1) as f64;
+            for k in 0..n {
+                let (s, c) = heading.sin_cos();
+                let (nx, ny) = (-s * half_width, c * half_width);
+                lane.centerline.points[k] = [x as f32, y as f32];
+                lane.left_boundary.points[k] = [(x + nx) as f32, (y + ny) as f32];
+                lane.right_boundary.points[k] = [(x - nx) as f32, (y - ny) as f32];
+                x += step * c;
+                y += step * s;
+                heading += curvature * step;
+            }
+            for poly in [
+                &mut lane.centerline,
+                &mut lane.left_boundary,
+                &mut lane.right_boundary,
+            ] {
+                poly.count = n as u32;
+            }
+            lane.kind = kind;
+            lane.is_intersection = if rng.unit() < 0.35 {
+                tristate::YES
+            } else {
+                tristate::NO
+            };
+            lane.on_route = 0;
+            lane.lane_id = CLUTTER_LANE_ID_BASE + ((CLUTTER_MOTIONS + 1) * FRAME_LANES + i) as u64;
+            frame.lanes[start + i] = lane;
+        }
+        frame.lane_count = (start + target) as u32;
+        target
     }
 }
+
+/// Scattered road users start this far from the ego (nearer ones are never clear of its path).
+const SCATTER_MIN_RADIUS_M: f64 = 8.0;
 
 /// One drawn perturbation, in the ego frame of the logged current state.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -847,6 +1054,91 @@ mod tests {
         // nothing drawn at p = 0
         let off = AugmentConfig::default();
         assert!(Clutter::draw(&off, &mut Stream::new(1)).is_none());
+    }
+
+    #[test]
+    fn the_scattered_crowd_and_lanes_stay_in_the_radius_and_the_crowd_clear_of_the_path() {
+        let cfg = AugmentConfig {
+            clutter_probability: 1.0,
+            clutter_lanes: 0,
+            clutter_statics: 0,
+            clutter_agents: 0,
+            clutter_scatter_agents: 40,
+            clutter_scatter_lanes: 60,
+            clutter_scatter_radius_m: 90.0,
+            ..AugmentConfig::default()
+        };
+        cfg.validate().expect("valid");
+        let path: Vec<[f64; 2]> = (0..=40).map(|i| [f64::from(i), 0.0]).collect();
+        let (mut agents, mut lanes, mut standing, mut pedestrians) = (0, 0, 0, 0);
+        for seed in 0..20u64 {
+            let mut f = two_lane_frame();
+            let c = Clutter::draw(&cfg, &mut Stream::new(seed)).expect("p = 1");
+            let (l, st, a) = c.apply(&mut f, &path);
+            assert_eq!(st, 0, "no parked cars asked for");
+            assert_eq!(
+                (f.agent_count as usize, f.lane_count as usize),
+                (2 + a, 2 + l)
+            );
+            agents += a;
+            lanes += l;
+            for ag in &f.agents[2..f.agent_count as usize] {
+                assert!(
+                    ag.track_id >= CLUTTER_LANE_ID_BASE,
+                    "not a prediction target"
+                );
+                assert!(ag.history_valid.iter().all(|&v| v == 1));
+                let now = ag.history[ipc_types::T_H - 1];
+                assert!(now.x.hypot(now.y) <= 90.0 + 1e-9, "inside the radius");
+                let speed = now.vx.hypot(now.vy);
+                standing += usize::from(speed == 0.0);
+                pedestrians += usize::from(ag.agent_type == ipc_types::agent_type::PEDESTRIAN);
+                // clear of the ego's path (y = 0, x in 0..40) and the route lane (x in
+                // -20..80) over its history and 8 s ahead, body included
+                let reach = cfg.clutter_clearance_m + 0.5 * f64::from(ag.length_m.max(ag.width_m));
+                for i in 0..=20 {
+                    let t = -1.9 + 0.5 * f64::from(i);
+                    let (x, y) = (now.x + now.vx * t, now.y + now.vy * t);
+                    let dx = (x - x.clamp(-20.0, 80.0)).abs();
+                    assert!(
+                        dx.hypot(y) >= reach - 1e-6,
+                        "road user at ({x}, {y}) at {t} s"
+                    );
+                }
+            }
+            for l in &f.lanes[2..f.lane_count as usize] {
+                assert_eq!(l.on_route, 0, "a scattered lane is never on the route");
+                let n = l.centerline.count as usize;
+                assert!(
+                    n >= 2
+                        && l.left_boundary.count as usize == n
+                        && l.right_boundary.count as usize == n
+                );
+                let p = l.centerline.points[0];
+                assert!(f64::from(p[0]).hypot(f64::from(p[1])) <= 90.0 + 1e-3);
+                let length: f64 = l.centerline.points[..n]
+                    .windows(2)
+                    .map(|w| f64::from(w[1][0] - w[0][0]).hypot(f64::from(w[1][1] - w[0][1])))
+                    .sum();
+                assert!(
+                    (5.0 - 1e-3..=40.0 + 1e-3).contains(&length),
+                    "length {length}"
+                );
+            }
+        }
+        assert!(
+            agents > 200 && lanes > 300,
+            "{agents} road users, {lanes} lanes over 20 draws"
+        );
+        // about half standing, about a quarter pedestrians
+        assert!(
+            standing * 10 > agents * 3 && standing * 10 < agents * 7,
+            "{standing} of {agents} standing"
+        );
+        assert!(
+            pedestrians * 10 > agents && pedestrians * 2 < agents,
+            "{pedestrians} of {agents} pedestrians"
+        );
     }
 
     #[test]

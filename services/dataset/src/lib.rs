@@ -428,12 +428,15 @@ impl<'a> SampleBuilder<'a> {
     /// visited ego history exactly as the closed loop builds it (`FrameBuilder::build`,
     /// dynamics derived from the history), the target `label` (the expert's plan from that
     /// state: map-frame logged-point states at steps t+1..=t+T_F) in its ego frame.
+    /// `clutter` adds distractors as [`SampleBuilder::build_with`] does, clear of the visited
+    /// pose and the expert's plan from it.
     pub fn build_visited(
         &mut self,
         t: usize,
         frame_id: u64,
         history: &[MapState],
         label: &[MapState],
+        clutter: Option<&Clutter>,
         out: &mut Sample,
     ) -> Result<TensorizeStats, DatasetError> {
         let ego = EgoInput {
@@ -442,6 +445,15 @@ impl<'a> SampleBuilder<'a> {
         };
         self.frames.build(t, frame_id, &ego, &mut self.frame)?;
         out.kind = sample_kind::VISITED;
+        if let Some(c) = clutter {
+            let path: Vec<[f64; 2]> = history
+                .last()
+                .into_iter()
+                .chain(label)
+                .map(|m| [m.x, m.y])
+                .collect();
+            c.apply(&mut self.frame, &path);
+        }
         let stats = self.tensorizer.tensorize(&self.frame, &mut out.features)?;
         ego_future_in_ego_frame(
             &out.features,
@@ -869,9 +881,20 @@ fn build_scenario(
                 let history: Vec<MapState> =
                     v.history.iter().map(VisitedState::map_state).collect();
                 let label: Vec<MapState> = v.label.iter().map(VisitedState::map_state).collect();
-                match builder.build_visited(t, t as u64 + 1, &history, &label, &mut sample) {
+                let clutter = Clutter::draw(&config.augment, &mut sample_stream(&s.id, cut));
+                match builder.build_visited(
+                    t,
+                    t as u64 + 1,
+                    &history,
+                    &label,
+                    clutter.as_ref(),
+                    &mut sample,
+                ) {
                     Ok(_) => {
                         aug.visited += 1;
+                        if clutter.is_some() {
+                            aug.cluttered += 1;
+                        }
                         out.push(sample);
                     }
                     Err(e) => {
