@@ -204,6 +204,24 @@ impl BoxGrid {
         out.dedup();
     }
 
+    /// The items a point query must test, without allocating: those listed in the cell holding
+    /// `p` (ascending), then the overflow list (ascending). Every item whose box contains `p`
+    /// is among them; callers test the box or the shape themselves.
+    pub fn at(&self, p: [f64; 2]) -> impl Iterator<Item = usize> + '_ {
+        let cell = self.cells_of(&[p[0], p[1], p[0], p[1]]);
+        let listed = match cell {
+            Some((x, _, y, _)) if !self.starts.is_empty() => {
+                let c = y * self.nx + x;
+                &self.items[self.starts[c] as usize..self.starts[c + 1] as usize]
+            }
+            _ => &[],
+        };
+        listed
+            .iter()
+            .chain(self.overflow.iter())
+            .map(|&i| i as usize)
+    }
+
     /// Items whose box comes within `radius_m` of `p` on each axis (a square around `p`).
     pub fn query_near(&self, p: [f64; 2], radius_m: f64, out: &mut Vec<usize>) {
         self.query(
@@ -228,6 +246,42 @@ mod tests {
             .wrapping_mul(6_364_136_223_846_793_005)
             .wrapping_add(1_442_695_040_888_963_407);
         (*seed >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    #[test]
+    fn a_point_lists_every_box_holding_it() {
+        let mut seed = 11;
+        let mut boxes: Vec<Aabb> = (0..400)
+            .map(|_| {
+                let (x, y) = (lcg(&mut seed) * 600.0 - 300.0, lcg(&mut seed) * 400.0);
+                let (w, h) = (lcg(&mut seed) * 80.0, lcg(&mut seed) * 25.0);
+                [x, y, x + w, y + h]
+            })
+            .collect();
+        boxes.push([f64::NEG_INFINITY, 0.0, 0.0, 1.0]);
+        boxes.push([-1e6, -1e6, 1e6, 1e6]);
+        let grid = BoxGrid::new(boxes.clone(), 10.0);
+        for _ in 0..2000 {
+            let p = [
+                lcg(&mut seed) * 800.0 - 400.0,
+                lcg(&mut seed) * 600.0 - 100.0,
+            ];
+            let listed: Vec<usize> = grid.at(p).collect();
+            let holding = (0..boxes.len()).filter(|&i| {
+                let b = &boxes[i];
+                b[0] <= p[0] && p[0] <= b[2] && b[1] <= p[1] && p[1] <= b[3]
+            });
+            for i in holding {
+                assert!(listed.contains(&i), "box {i} holds {p:?} but is not listed");
+            }
+            // no item twice
+            let mut sorted = listed.clone();
+            sorted.sort_unstable();
+            sorted.dedup();
+            assert_eq!(sorted.len(), listed.len());
+        }
+        // an empty grid lists nothing
+        assert_eq!(BoxGrid::new(Vec::new(), 10.0).at([0.0, 0.0]).count(), 0);
     }
 
     #[test]

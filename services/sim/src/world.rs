@@ -2,13 +2,16 @@
 //! queries the metrics and planners make (lanes at a point, drivable area, route line).
 
 use kinematics::{IndexedPolygon, OrientedBox, Polyline, Pose2, distance_to_polygon_border};
-use scenario::{AgentType, BoxGrid, LaneGraph, LaneIndex, LaneKind, Scenario};
+use scenario::{AgentType, BoxGrid, LaneGraph, LaneIndex, LaneKind, Scenario, aabb_of};
 use std::collections::HashMap;
 use std::sync::Arc;
 
 /// Half width given to a lane side whose boundary the source does not have.
 /// Cell size of the map's spatial hash.
 const GRID_CELL_M: f64 = 10.0;
+/// How far [`MapIndex::distance_outside_drivable_m`] looks for the drivable area (the lane grid
+/// it replaced looked at the 3 x 3 cells of 10 m around the point's, 10-20 m).
+const DRIVABLE_SEARCH_M: f64 = 20.0;
 
 /// An agent's state at one step: box centre, heading, velocity in the map frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -122,9 +125,9 @@ pub struct MapIndex {
     /// The scenario's road-surface polygons (`drivable_areas`: carriageways to the kerb,
     /// circulatory roadways), drivable as nuPlan's roadblock polygons are.
     pub road_areas: Vec<IndexedPolygon>,
-    /// Cells list lanes by index, then junctions as `lanes.len() + j`, then road areas after
-    /// the junctions.
-    grid: Grid,
+    /// Boxes of the lanes by index, then of the junctions as `lanes.len() + j`, then of the
+    /// road areas after the junctions.
+    grid: BoxGrid,
 }
 
 /// Convex hull (Andrew's monotone chain), counter-clockwise.
@@ -209,39 +212,11 @@ fn junction_hulls(lanes: &[MapLane]) -> Vec<IndexedPolygon> {
         .collect()
 }
 
-/// A dense grid of cells listing the lanes whose bounding box overlaps them (a hash map was
-/// measurably slower on the hot path of candidate scoring).
-#[derive(Debug, Clone, Default)]
-struct Grid {
-    x0: i64,
-    y0: i64,
-    nx: i64,
-    ny: i64,
-    cells: Vec<Vec<usize>>,
-}
-
-impl Grid {
-    fn get(&self, cell: (i64, i64)) -> Option<&Vec<usize>> {
-        let (cx, cy) = (cell.0 - self.x0, cell.1 - self.y0);
-        if cx < 0 || cy < 0 || cx >= self.nx || cy >= self.ny {
-            return None;
-        }
-        self.cells.get((cy * self.nx + cx) as usize)
-    }
-}
-
 /// Distance from `p` to an axis-aligned box (0 inside).
 fn aabb_distance(p: [f64; 2], aabb: &[f64; 4]) -> f64 {
     let dx = (aabb[0] - p[0]).max(p[0] - aabb[2]).max(0.0);
     let dy = (aabb[1] - p[1]).max(p[1] - aabb[3]).max(0.0);
     (dx * dx + dy * dy).sqrt()
-}
-
-fn cell_of(p: [f64; 2]) -> (i64, i64) {
-    (
-        (p[0] / GRID_CELL_M).floor() as i64,
-        (p[1] / GRID_CELL_M).floor() as i64,
-    )
 }
 
 impl MapIndex {
@@ -311,59 +286,22 @@ impl MapIndex {
             .filter(|a| a.len() >= 3)
             .map(|a| IndexedPolygon::new(a.clone()))
             .collect();
-        // (lane or junction, lowest cell, highest cell).
-        type CellSpan = (usize, (i64, i64), (i64, i64));
-        let mut spans: Vec<CellSpan> = Vec::new();
-        let polygons = lanes
+        // one box per grid entry; an area with fewer than three points or a non-finite box is
+        // left out (an empty box is not indexed), as nothing can lie in it
+        let boxes = lanes
             .iter()
             .map(|l| &l.area)
             .chain(junctions.iter())
-            .chain(road_areas.iter());
-        for (i, area) in polygons.enumerate() {
-            let aabb = &area.aabb;
-            if area.points.len() < 3 || !aabb.iter().all(|v| v.is_finite()) {
-                continue;
-            }
-            let lo = cell_of([aabb[0], aabb[1]]);
-            let hi = cell_of([aabb[2], aabb[3]]);
-            // A lane spanning a huge box is malformed; skip it rather than fill the grid.
-            if (hi.0 - lo.0 + 1) * (hi.1 - lo.1 + 1) > 10_000 {
-                continue;
-            }
-            spans.push((i, lo, hi));
-        }
-        let mut grid = Grid::default();
-        if let (Some(x0), Some(y0), Some(x1), Some(y1)) = (
-            spans.iter().map(|s| s.1.0).min(),
-            spans.iter().map(|s| s.1.1).min(),
-            spans.iter().map(|s| s.2.0).max(),
-            spans.iter().map(|s| s.2.1).max(),
-        ) {
-            let (nx, ny) = (x1 - x0 + 1, y1 - y0 + 1);
-            // Maps are a few hundred metres across; a far-flung lane would make the grid huge,
-            // so such maps go without lane queries.
-            if nx * ny <= 4_000_000 {
-                grid = Grid {
-                    x0,
-                    y0,
-                    nx,
-                    ny,
-                    cells: vec![Vec::new(); (nx * ny) as usize],
-                };
-                for (i, lo, hi) in &spans {
-                    for cy in lo.1..=hi.1 {
-                        for cx in lo.0..=hi.0 {
-                            grid.cells[((cy - y0) * nx + (cx - x0)) as usize].push(*i);
-                        }
-                    }
+            .chain(road_areas.iter())
+            .map(|area| {
+                if area.points.len() < 3 || !area.aabb.iter().all(|v| v.is_finite()) {
+                    aabb_of(std::iter::empty())
+                } else {
+                    area.aabb
                 }
-            } else {
-                tracing::warn!(
-                    cells = nx * ny,
-                    "map too spread out for the lane grid; lane queries disabled"
-                );
-            }
-        }
+            })
+            .collect();
+        let grid = BoxGrid::new(boxes, GRID_CELL_M);
         let road_edges = scenario
             .road_edges
             .iter()
@@ -378,8 +316,9 @@ impl MapIndex {
         }
     }
 
-    fn candidates(&self, p: [f64; 2]) -> &[usize] {
-        self.grid.get(cell_of(p)).map(Vec::as_slice).unwrap_or(&[])
+    /// Grid entries whose box may hold `p`.
+    fn candidates(&self, p: [f64; 2]) -> impl Iterator<Item = usize> + '_ {
+        self.grid.at(p)
     }
 
     /// The area and box of grid entry `i` (a lane, or a junction after the lanes).
@@ -397,9 +336,8 @@ impl MapIndex {
 
     /// Car lanes whose area contains `p`, in map order.
     pub fn car_lanes_at(&self, p: [f64; 2]) -> Vec<usize> {
-        self.candidates(p)
-            .iter()
-            .copied()
+        let mut lanes: Vec<usize> = self
+            .candidates(p)
             .filter(|&i| {
                 let Some(l) = self.lanes.get(i) else {
                     return false;
@@ -411,7 +349,10 @@ impl MapIndex {
                     && p[1] <= l.aabb[3]
                     && l.area.contains(p)
             })
-            .collect()
+            .collect();
+        // the cell's entries come first, then the grid's overflow list: map order again
+        lanes.sort_unstable();
+        lanes
     }
 
     /// The one lane the ego at `p` with `heading_rad` drives in, as nuPlan's route extraction
@@ -446,36 +387,26 @@ impl MapIndex {
 
     /// Whether `p` is in the drivable area (any lane's area or junction).
     pub fn is_drivable(&self, p: [f64; 2]) -> bool {
-        self.candidates(p).iter().any(|&i| self.area(i).contains(p))
+        self.candidates(p).any(|i| self.area(i).contains(p))
     }
 
     /// Distance from `p` to the drivable area: 0 inside; outside, the distance to the nearest
-    /// lane area among those within one grid cell (infinite when none is that close, which is
-    /// far beyond any threshold the metrics use).
+    /// area whose box comes within [`DRIVABLE_SEARCH_M`] of `p` (infinite when none is that
+    /// close, which is far beyond any threshold the metrics use).
     pub fn distance_outside_drivable_m(&self, p: [f64; 2]) -> f64 {
         if self.is_drivable(p) {
             return 0.0;
         }
-        let (cx, cy) = cell_of(p);
+        let mut near = Vec::new();
+        self.grid.query_near(p, DRIVABLE_SEARCH_M, &mut near);
         let mut best = f64::INFINITY;
-        let mut seen: Vec<usize> = Vec::new();
-        for dx in -1..=1 {
-            for dy in -1..=1 {
-                if let Some(v) = self.grid.get((cx + dx, cy + dy)) {
-                    for &i in v {
-                        if seen.contains(&i) {
-                            continue;
-                        }
-                        seen.push(i);
-                        // The box is never farther than the polygon: skip areas it rules out.
-                        let area = self.area(i);
-                        if aabb_distance(p, &area.aabb) >= best {
-                            continue;
-                        }
-                        best = best.min(distance_to_polygon_border(p, &area.points));
-                    }
-                }
+        for i in near {
+            // The box is never farther than the polygon: skip areas it rules out.
+            let area = self.area(i);
+            if aabb_distance(p, &area.aabb) >= best {
+                continue;
             }
+            best = best.min(distance_to_polygon_border(p, &area.points));
         }
         best
     }
@@ -486,23 +417,12 @@ impl MapIndex {
         if self.is_drivable(p) {
             return false;
         }
-        // Only cells that the margin box around `p` reaches (usually just p's own).
-        let lo = cell_of([p[0] - margin_m, p[1] - margin_m]);
-        let hi = cell_of([p[0] + margin_m, p[1] + margin_m]);
-        for cx in lo.0..=hi.0 {
-            for cy in lo.1..=hi.1 {
-                if let Some(v) = self.grid.get((cx, cy)) {
-                    for &i in v {
-                        let area = self.area(i);
-                        if aabb_distance(p, &area.aabb) <= margin_m && area.near_border(p, margin_m)
-                        {
-                            return false;
-                        }
-                    }
-                }
-            }
-        }
-        true
+        let mut near = Vec::new();
+        self.grid.query_near(p, margin_m, &mut near);
+        !near.into_iter().any(|i| {
+            let area = self.area(i);
+            aabb_distance(p, &area.aabb) <= margin_m && area.near_border(p, margin_m)
+        })
     }
 
     /// Whether lane `b` directly follows or precedes lane `a`.
