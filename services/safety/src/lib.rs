@@ -26,6 +26,7 @@ mod basic;
 mod checks;
 mod error;
 mod limits;
+mod retime;
 mod scoring;
 mod section;
 mod stage;

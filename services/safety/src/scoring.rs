@@ -20,7 +20,11 @@
 //! What a candidate is judged by is its tracked rollout, the vehicle's drive of it: the
 //! kinematic limits on its regressed points ([`check_candidate`]) are recorded in the reasons
 //! (`kinematic_limit`), not a veto (only non-finite points are), and the chosen candidate is
-//! published as the network regressed it. The network's modes start on the route's line, so an
+//! published as the network regressed it, except during the soft engagement
+//! ([`ScoringConfig::engage_ramp_s`], 2 s after the stage takes over): then each candidate is
+//! retimed (`retime`: its path, at a speed profile from the ego's speed and acceleration with
+//! the jerk bounded) and the retimed points are scored and published, unless their rollout
+//! collides or leaves the road where the candidate's does not. The network's modes start on the route's line, so an
 //! ego beside the line makes their first points jump sideways, and their paths carry the lane
 //! polylines' steering-rate spikes; the tracker absorbs both, and the limits refused nearly
 //! every candidate of the release for them (which left the stage on its fallbacks).
@@ -47,6 +51,7 @@ use crate::checks::{
     AgentFutures, Centerlines, DrivableArea, EgoShape, Obstacles, has_route_lanes,
 };
 use crate::limits::{KinematicLimits, check_candidate};
+use crate::retime::retime_jerk_limited;
 use crate::stop::{StartState, StopProfile, comfortable_stop};
 use crate::transform::{ego_to_map, wrap_angle};
 use crate::{Choice, NoCandidate, PostProcessor};
@@ -86,6 +91,16 @@ pub struct ScoringConfig {
     /// candidates and published (status `stop`) when every candidate's rollout would collide or
     /// leave the road and the stop's would not, as PDM-Closed's slower proposals do.
     pub brake_decel_mps2: f64,
+    /// Soft engagement (s, default 2.0; 0 turns it off): for this long after the post-processor
+    /// takes over (its first frame, or the first after frames stopped for more than
+    /// [`REENGAGE_GAP_US`]), every candidate is retimed before it is simulated: its path at a
+    /// speed profile that starts at the ego's speed and acceleration with the longitudinal jerk
+    /// within `engage_jerk_mps3` (see `retime`). What is scored is what is published; a retimed
+    /// rollout that would collide or leave the road gives way to the candidate as regressed
+    /// when that one would not.
+    pub engage_ramp_s: f64,
+    /// The jerk bound of the soft engagement (m/s^3, default 3.5, within nuPlan's 4.13).
+    pub engage_jerk_mps3: f64,
 }
 
 impl Default for ScoringConfig {
@@ -100,6 +115,8 @@ impl Default for ScoringConfig {
             max_overspeed_mps: kinematics::nuplan::MAX_OVERSPEED_MPS,
             keep_most_probable_when_safe: true,
             brake_decel_mps2: 4.0,
+            engage_ramp_s: 2.0,
+            engage_jerk_mps3: 3.5,
         }
     }
 }
@@ -134,9 +151,26 @@ impl ScoringConfig {
                 "scoring brake_decel_mps2 must be in [0, 4.05] m/s^2 (0: no braking proposal)",
             );
         }
+        if !(0.0..=10.0).contains(&self.engage_ramp_s) {
+            return Err("scoring engage_ramp_s must be in [0, 10] s (0: no soft engagement)");
+        }
+        if !(self.engage_jerk_mps3 > 0.0
+            && self.engage_jerk_mps3 <= kinematics::nuplan::MAX_ABS_LON_JERK_MPS3)
+        {
+            return Err("scoring engage_jerk_mps3 must be in (0, 4.13] m/s^3");
+        }
         Ok(())
     }
 }
+
+/// Frames that stop for longer than this (scenario time, us) end an engagement: the next one
+/// starts the soft-engagement ramp again.
+pub const REENGAGE_GAP_US: i64 = 500_000;
+/// The share of nuPlan's acceleration bounds (2.40, -4.05 m/s^2) a retimed profile keeps to:
+/// the tracker overshoots its reference a little (a retiming at the full 2.40 drove 2.42 on a
+/// real scenario). Braking harder is left to the candidate as regressed (the retiming's rollout
+/// then collides and the candidate's replaces it).
+const RETIME_COMFORT_SHARE: f64 = 0.85;
 
 // nuPlan's comfort thresholds (ego_is_comfortable).
 use kinematics::nuplan::{
@@ -166,6 +200,13 @@ struct Rollout {
     /// nuPlan's driving-direction multiplier: 1, 0.5 or 0 by the distance driven against the
     /// lane direction within any 1 s.
     direction_multiplier: f64,
+}
+
+impl Rollout {
+    /// No at-fault collision and on the drivable area: what a retiming must keep.
+    fn drivable(&self) -> bool {
+        self.collision_step.is_none() && !self.off_road
+    }
 }
 
 /// A simulated candidate: its index, score parts and map-frame points (box centre, as
@@ -230,6 +271,10 @@ struct Settings {
 pub struct ScoringPostProcessor {
     settings: Settings,
     buffers: Buffers,
+    /// Scenario time (us) of the engagement and of the last frame (see
+    /// [`ScoringConfig::engage_ramp_s`]).
+    engaged_at_us: Option<i64>,
+    last_frame_us: Option<i64>,
 }
 
 impl core::fmt::Debug for ScoringPostProcessor {
@@ -265,7 +310,23 @@ impl ScoringPostProcessor {
                 states: Vec::with_capacity(config.horizon_steps),
                 scored: Vec::with_capacity(config.top_k.min(K_A)),
             },
+            engaged_at_us: None,
+            last_frame_us: None,
         }
+    }
+
+    /// Whether the frame at scenario time `now_us` is within the soft-engagement ramp, the
+    /// engagement restarted when time ran backwards or stopped for [`REENGAGE_GAP_US`].
+    fn engaging(&mut self, now_us: i64) -> bool {
+        let restart = self
+            .last_frame_us
+            .is_none_or(|last| now_us < last || now_us - last > REENGAGE_GAP_US);
+        if restart {
+            self.engaged_at_us = Some(now_us);
+        }
+        self.last_frame_us = Some(now_us);
+        let ramp_us = (self.settings.config.engage_ramp_s * 1e6) as i64;
+        self.engaged_at_us.is_some_and(|at| now_us - at < ramp_us)
     }
 
     /// Forward-simulates candidate `k` (its map-frame points, box centre, in `points`) from
@@ -311,15 +372,19 @@ impl Settings {
         profile: &StopProfile,
         out: &mut [[f64; TRAJ_CH]; T_F],
     ) {
+        comfortable_stop(&self.center_start(start), Some(&path[..]), profile, out);
+    }
+
+    /// The rear-axle `start` as the box-centre start the stops and the retiming work from.
+    fn center_start(&self, start: &EgoState) -> StartState {
         let c = start.center_pose(&self.params);
-        let from = StartState {
+        StartState {
             x: c.x_m,
             y: c.y_m,
             heading: wrap_angle(c.heading_rad),
             v_mps: start.speed_mps,
             a_mps2: start.accel_mps2,
-        };
-        comfortable_stop(&from, Some(&path[..]), profile, out);
+        }
     }
 
     /// The ego's rear-axle state now: the frame's ego pose is the box centre (the contract's
@@ -534,6 +599,8 @@ impl PostProcessor for ScoringPostProcessor {
         let top_k = settings.config.top_k.min(K_A);
         let v0 = frame.map(ego_speed_mps);
         let start = settings.initial_state(candidates, frame);
+        let retime_from = settings.center_start(&start);
+        let retime = self.engaging(candidates.header.scenario_time_us);
         // once per frame: whether progress is measured along the route
         let routed = frame.is_some_and(has_route_lanes);
         // the buffers are taken out for the frame so that `simulate` can borrow `self`
@@ -564,20 +631,43 @@ impl PostProcessor for ScoringPostProcessor {
                     continue;
                 }
             }
-            let mut points = [[0.0f64; TRAJ_CH]; T_F];
-            for (dst, src) in points.iter_mut().zip(&candidates.trajectories[k]) {
+            let mut raw = [[0.0f64; TRAJ_CH]; T_F];
+            for (dst, src) in raw.iter_mut().zip(&candidates.trajectories[k]) {
                 *dst = ego_to_map(candidates.map_from_ego, *src);
             }
-            let Ok(states) = self.simulate(&points, &start, settings.config.horizon_steps) else {
-                reasons |= reason::KINEMATIC_LIMIT;
-                continue;
-            };
-            let rollout = settings.rollout(states, &start, &obstacles, &mut lookups, frame, routed);
-            scored.push(Scored {
-                index: k,
-                rollout,
-                points,
-            });
+            let mut points = raw;
+            if retime {
+                retime_jerk_limited(
+                    &retime_from,
+                    &raw,
+                    settings.config.engage_jerk_mps3,
+                    RETIME_COMFORT_SHARE * MAX_LON_ACCEL,
+                    -RETIME_COMFORT_SHARE * MIN_LON_ACCEL,
+                    &mut points,
+                );
+            }
+            // the retimed candidate, and the candidate as regressed where the retiming's
+            // rollout collides or leaves the road (kept only if its own does not)
+            let mut best: Option<Scored> = None;
+            for (i, p) in [points, raw].iter().enumerate() {
+                if i == 1 && (!retime || best.as_ref().is_some_and(|s| s.rollout.drivable())) {
+                    break;
+                }
+                let Ok(states) = self.simulate(p, &start, settings.config.horizon_steps) else {
+                    reasons |= reason::KINEMATIC_LIMIT;
+                    continue;
+                };
+                let rollout =
+                    settings.rollout(states, &start, &obstacles, &mut lookups, frame, routed);
+                if i == 0 || best.is_none() || rollout.drivable() {
+                    best = Some(Scored {
+                        index: k,
+                        rollout,
+                        points: *p,
+                    });
+                }
+            }
+            scored.extend(best);
         }
         let brake = self.brake_proposal(&scored, &start, &obstacles, &mut lookups, frame, routed);
         let result = choose(
@@ -801,11 +891,33 @@ mod tests {
         };
     }
 
+    #[test]
+    fn the_soft_engagement_is_refused_out_of_range() {
+        for (ramp, jerk) in [
+            (-1.0, 3.5),
+            (11.0, 3.5),
+            (2.0, 0.0),
+            (2.0, 4.2),
+            (f64::NAN, 3.5),
+        ] {
+            let c = ScoringConfig {
+                engage_ramp_s: ramp,
+                engage_jerk_mps3: jerk,
+                ..ScoringConfig::default()
+            };
+            assert!(c.validate().is_err(), "ramp {ramp} s, jerk {jerk} accepted");
+        }
+        assert!(ScoringConfig::default().validate().is_ok());
+    }
+
+    /// One frame through a post-processor engaged long ago (past the soft-engagement ramp).
     fn run(
         c: &PlanCandidates,
         f: &PerceptionFrame,
     ) -> (Result<Choice, NoCandidate>, Box<SafeTrajectory>) {
         let mut p = ScoringPostProcessor::new(KinematicLimits::default(), ScoringConfig::default());
+        p.engaged_at_us = Some(c.header.scenario_time_us - 60_000_000);
+        p.last_frame_us = Some(c.header.scenario_time_us - 100_000);
         let mut out = SafeTrajectory::boxed_zeroed();
         let r = p.process(c, Some(f), &mut out);
         (r, out)
@@ -821,6 +933,104 @@ mod tests {
         );
         assert_eq!(choice.reasons, reason::NONE);
         assert!((out.points[T_F - 1][0] - 80.0).abs() < 1e-3);
+    }
+
+    /// The largest change of the per-step acceleration of published points (speeds from `v0`,
+    /// acceleration from `a0`), m/s^3.
+    fn max_jerk(points: &[[f64; TRAJ_CH]; T_F], v0: f64, a0: f64) -> f64 {
+        let (mut pv, mut pa, mut worst) = (v0, a0, 0.0f64);
+        for p in points {
+            let a = (p[3] - pv) / DT_S;
+            worst = worst.max(((a - pa) / DT_S).abs());
+            (pv, pa) = (p[3], a);
+        }
+        worst
+    }
+
+    fn map_points(c: &PlanCandidates, k: usize) -> [[f64; TRAJ_CH]; T_F] {
+        let mut out = [[0.0f64; TRAJ_CH]; T_F];
+        for (d, s) in out.iter_mut().zip(&c.trajectories[k]) {
+            *d = ego_to_map(c.map_from_ego, *s);
+        }
+        out
+    }
+
+    #[test]
+    fn on_engagement_a_candidate_braking_at_once_is_published_retimed_then_as_regressed() {
+        // every candidate brakes at 3 m/s^2 from its first point (a step from the ego's 0)
+        let mut c = candidates();
+        for k in 0..K_A {
+            c.trajectories[k] = crate::limits::straight(10.0, -3.0);
+        }
+        let f = frame();
+        let mut p = ScoringPostProcessor::new(KinematicLimits::default(), ScoringConfig::default());
+        let mut out = SafeTrajectory::boxed_zeroed();
+        let raw = map_points(&c, 0);
+        assert!(max_jerk(&raw, 10.0, 0.0) > 25.0);
+        let choice = p.process(&c, Some(&f), &mut out).expect("a candidate");
+        assert_eq!(
+            (choice.status, choice.candidate_index),
+            (plan_status::CANDIDATE, 0)
+        );
+        // the first frame: the path kept, the onset spread within 3.5 m/s^3, a later stop
+        let j = max_jerk(&out.points, 10.0, 0.0);
+        assert!(j <= 3.5 + 1e-6, "published jerk {j}");
+        for q in &out.points {
+            assert!(
+                q[1].abs() < 1e-6 && q[2].abs() < 1e-6,
+                "off the path: {q:?}"
+            );
+        }
+        let end = out.points[T_F - 1];
+        assert_eq!(end[3], 0.0);
+        assert!((16.7..25.0).contains(&end[0]), "stops at {}", end[0]);
+        // 1.9 s later still within the ramp; at 2 s past it, the candidate as regressed
+        for (dt_us, retimed) in [(1_900_000, true), (2_000_000, false)] {
+            let mut later = c.clone();
+            later.header.scenario_time_us = c.header.scenario_time_us + dt_us;
+            // frames every 0.1 s in between, so that the engagement is not restarted
+            p.last_frame_us = Some(later.header.scenario_time_us - 100_000);
+            p.process(&later, Some(&f), &mut out).expect("a candidate");
+            assert_eq!(out.points != raw, retimed, "{dt_us} us after engaging");
+        }
+        // frames that stop for more than 0.5 s engage again
+        let mut back = c.clone();
+        back.header.scenario_time_us = c.header.scenario_time_us + 2_700_000;
+        p.process(&back, Some(&f), &mut out).expect("a candidate");
+        assert_ne!(out.points, raw, "no soft engagement after a 0.6 s gap");
+    }
+
+    #[test]
+    fn a_retiming_that_would_collide_gives_way_to_the_candidate_as_regressed() {
+        // every candidate stops hard (6 m/s^2 at once, 8.3 m) short of a car stopped 20 m
+        // ahead; retimed within the jerk bound it would run into it, as regressed it does not
+        let mut f = frame();
+        stopped_car_at(&mut f, 20.0);
+        let mut c = candidates();
+        for k in 0..K_A {
+            c.trajectories[k] = crate::limits::straight(10.0, -6.0);
+        }
+        let mut p = ScoringPostProcessor::new(KinematicLimits::default(), ScoringConfig::default());
+        let mut out = SafeTrajectory::boxed_zeroed();
+        let choice = p.process(&c, Some(&f), &mut out).expect("a candidate");
+        assert_eq!(choice.status, plan_status::CANDIDATE);
+        assert_eq!(out.points, map_points(&c, choice.candidate_index as usize));
+        // the retiming itself would have driven past 17 m before stopping
+        let start = p.settings.initial_state(&c, Some(&f));
+        let mut retimed = [[0.0f64; TRAJ_CH]; T_F];
+        retime_jerk_limited(
+            &p.settings.center_start(&start),
+            &map_points(&c, 0),
+            3.5,
+            RETIME_COMFORT_SHARE * MAX_LON_ACCEL,
+            -RETIME_COMFORT_SHARE * MIN_LON_ACCEL,
+            &mut retimed,
+        );
+        let stop = retimed.iter().find(|q| q[3] == 0.0).map(|q| q[0]);
+        assert!(
+            stop.is_some_and(|x| x > 17.0),
+            "the retiming stops at {stop:?}"
+        );
     }
 
     #[test]
