@@ -17,17 +17,17 @@
 //! lane (`on_route`), so a mode that leaves the route (straight on where the route turns back,
 //! out of a roundabout early) does not win on distance.
 //!
-//! What a candidate is judged by is its tracked rollout, the vehicle's drive of it: the
-//! kinematic limits on its regressed points ([`check_candidate`]) are recorded in the reasons
+//! What a candidate is judged by is its tracked rollout, the vehicle's drive of it: the kinematic
+//! limits on its regressed points ([`check_candidate`]) are recorded in the reasons
 //! (`kinematic_limit`), not a veto (only non-finite points are), and the chosen candidate is
 //! published as the network regressed it, except during the soft engagement
 //! ([`ScoringConfig::engage_ramp_s`], 2 s after the stage takes over): then each candidate is
-//! retimed (`retime`: its path, at a speed profile from the ego's speed and acceleration with
-//! the jerk bounded) and the retimed points are scored and published, unless their rollout
-//! collides or leaves the road where the candidate's does not. The network's modes start on the route's line, so an
-//! ego beside the line makes their first points jump sideways, and their paths carry the lane
-//! polylines' steering-rate spikes; the tracker absorbs both, and the limits refused nearly
-//! every candidate of the release for them (which left the stage on its fallbacks).
+//! retimed (`retime`: its path, at a speed profile from the ego's speed and acceleration with the
+//! jerk bounded) and the retimed points are scored and published, unless their rollout collides or
+//! leaves the road where the candidate's does not. The network's modes start on the route's line,
+//! so an ego beside the line makes their first points jump sideways, and their paths carry the lane
+//! polylines' steering-rate spikes; the tracker absorbs both, and the limits refused nearly every
+//! candidate of the release for them (which left the stage on its fallbacks).
 //!
 //! The drivable area is the basic post-processor's test (lanes, and where the frame has road
 //! edges, not beyond one), on the ego's box shrunk by nuPlan's 0.3 m allowance. When every
