@@ -139,12 +139,12 @@ pub fn retime_jerk_limited(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     /// The largest change of the per-step acceleration of published points (speeds from `v0`,
-    /// acceleration from `a0`), m/s^3.
-    fn jerk_of(out: &[[f64; TRAJ_CH]; T_F], v0: f64, a0: f64) -> f64 {
+    /// acceleration from `a0`), m/s^3 (the scoring tests' too).
+    pub(crate) fn jerk_of(out: &[[f64; TRAJ_CH]; T_F], v0: f64, a0: f64) -> f64 {
         let (mut pv, mut pa, mut worst) = (v0, a0, 0.0f64);
         for p in out {
             let a = (p[3] - pv) / DT_S;

@@ -635,8 +635,8 @@ impl PostProcessor for ScoringPostProcessor {
             for (dst, src) in raw.iter_mut().zip(&candidates.trajectories[k]) {
                 *dst = ego_to_map(candidates.map_from_ego, *src);
             }
-            let mut points = raw;
-            if retime {
+            let retimed = retime.then(|| {
+                let mut points = [[0.0f64; TRAJ_CH]; T_F];
                 retime_jerk_limited(
                     &retime_from,
                     &raw,
@@ -645,29 +645,32 @@ impl PostProcessor for ScoringPostProcessor {
                     -RETIME_COMFORT_SHARE * MIN_LON_ACCEL,
                     &mut points,
                 );
+                points
+            });
+            let first = retimed.as_ref().unwrap_or(&raw);
+            let mut pick = self.track(first, &start, &obstacles, &mut lookups, frame, routed);
+            if pick.is_none() {
+                reasons |= reason::KINEMATIC_LIMIT;
             }
-            // the retimed candidate, and the candidate as regressed where the retiming's
-            // rollout collides or leaves the road (kept only if its own does not)
-            let mut best: Option<Scored> = None;
-            for (i, p) in [points, raw].iter().enumerate() {
-                if i == 1 && (!retime || best.as_ref().is_some_and(|s| s.rollout.drivable())) {
-                    break;
-                }
-                let Ok(states) = self.simulate(p, &start, settings.config.horizon_steps) else {
-                    reasons |= reason::KINEMATIC_LIMIT;
-                    continue;
-                };
-                let rollout =
-                    settings.rollout(states, &start, &obstacles, &mut lookups, frame, routed);
-                if i == 0 || best.is_none() || rollout.drivable() {
-                    best = Some(Scored {
-                        index: k,
-                        rollout,
-                        points: *p,
-                    });
+            let mut points = first;
+            // the candidate as regressed where its retiming's rollout collides or leaves the
+            // road, kept if its own does not (or if the retiming could not be tracked)
+            if retimed.is_some() && !pick.as_ref().is_some_and(Rollout::drivable) {
+                match self.track(&raw, &start, &obstacles, &mut lookups, frame, routed) {
+                    Some(r) if pick.is_none() || r.drivable() => {
+                        (pick, points) = (Some(r), &raw);
+                    }
+                    Some(_) => {}
+                    None => reasons |= reason::KINEMATIC_LIMIT,
                 }
             }
-            scored.extend(best);
+            if let Some(rollout) = pick {
+                scored.push(Scored {
+                    index: k,
+                    rollout,
+                    points: *points,
+                });
+            }
         }
         let brake = self.brake_proposal(&scored, &start, &obstacles, &mut lookups, frame, routed);
         let result = choose(
@@ -715,13 +718,26 @@ impl ScoringPostProcessor {
         };
         let mut points = [[0.0f64; TRAJ_CH]; T_F];
         settings.stop_along(start, &first.points, &profile, &mut points);
+        let rollout = self.track(&points, start, obstacles, lookups, frame, routed)?;
+        Some((points, rollout))
+    }
+
+    /// Forward-simulates `points` from `start` and scores the rollout; `None` where the
+    /// tracker fails.
+    fn track(
+        &mut self,
+        points: &[[f64; TRAJ_CH]; T_F],
+        start: &EgoState,
+        obstacles: &Obstacles,
+        lookups: &mut Lookups,
+        frame: Option<&PerceptionFrame>,
+        routed: bool,
+    ) -> Option<Rollout> {
+        let settings = self.settings;
         let states = self
-            .simulate(&points, start, settings.config.horizon_steps)
+            .simulate(points, start, settings.config.horizon_steps)
             .ok()?;
-        Some((
-            points,
-            settings.rollout(states, start, obstacles, lookups, frame, routed),
-        ))
+        Some(settings.rollout(states, start, obstacles, lookups, frame, routed))
     }
 }
 
@@ -876,6 +892,7 @@ mod tests {
     use super::*;
     use crate::checks::on_a_lane;
     use crate::limits::tests_fixtures::{candidates, frame, left_curve_100m};
+    use crate::retime::tests::jerk_of;
 
     fn stopped_car_at(f: &mut PerceptionFrame, x: f64) {
         f.static_count = 1;
@@ -935,18 +952,6 @@ mod tests {
         assert!((out.points[T_F - 1][0] - 80.0).abs() < 1e-3);
     }
 
-    /// The largest change of the per-step acceleration of published points (speeds from `v0`,
-    /// acceleration from `a0`), m/s^3.
-    fn max_jerk(points: &[[f64; TRAJ_CH]; T_F], v0: f64, a0: f64) -> f64 {
-        let (mut pv, mut pa, mut worst) = (v0, a0, 0.0f64);
-        for p in points {
-            let a = (p[3] - pv) / DT_S;
-            worst = worst.max(((a - pa) / DT_S).abs());
-            (pv, pa) = (p[3], a);
-        }
-        worst
-    }
-
     fn map_points(c: &PlanCandidates, k: usize) -> [[f64; TRAJ_CH]; T_F] {
         let mut out = [[0.0f64; TRAJ_CH]; T_F];
         for (d, s) in out.iter_mut().zip(&c.trajectories[k]) {
@@ -966,14 +971,14 @@ mod tests {
         let mut p = ScoringPostProcessor::new(KinematicLimits::default(), ScoringConfig::default());
         let mut out = SafeTrajectory::boxed_zeroed();
         let raw = map_points(&c, 0);
-        assert!(max_jerk(&raw, 10.0, 0.0) > 25.0);
+        assert!(jerk_of(&raw, 10.0, 0.0) > 25.0);
         let choice = p.process(&c, Some(&f), &mut out).expect("a candidate");
         assert_eq!(
             (choice.status, choice.candidate_index),
             (plan_status::CANDIDATE, 0)
         );
         // the first frame: the path kept, the onset spread within 3.5 m/s^3, a later stop
-        let j = max_jerk(&out.points, 10.0, 0.0);
+        let j = jerk_of(&out.points, 10.0, 0.0);
         assert!(j <= 3.5 + 1e-6, "published jerk {j}");
         for q in &out.points {
             assert!(

@@ -206,18 +206,30 @@ impl BoxGrid {
 
     /// The items a point query must test, without allocating: those listed in the cell holding
     /// `p` (ascending), then the overflow list (ascending). Every item whose box contains `p`
-    /// is among them; callers test the box or the shape themselves.
+    /// is among them, once; callers test the box or the shape themselves.
     pub fn at(&self, p: [f64; 2]) -> impl Iterator<Item = usize> + '_ {
-        let cell = self.cells_of(&[p[0], p[1], p[0], p[1]]);
-        let listed = match cell {
-            Some((x, _, y, _)) if !self.starts.is_empty() => {
-                let c = y * self.nx + x;
-                &self.items[self.starts[c] as usize..self.starts[c + 1] as usize]
-            }
-            _ => &[],
+        self.listed_near(p, 0.0)
+    }
+
+    /// The items listed in the cells that the square of half-side `radius_m` around `p`
+    /// covers, then the overflow list, without allocating (for tests that stop at the first
+    /// hit). Every item whose box comes into the square is among them; one spanning several of
+    /// those cells comes once per cell, and boxes are not tested.
+    pub fn listed_near(&self, p: [f64; 2], radius_m: f64) -> impl Iterator<Item = usize> + '_ {
+        let r = radius_m.max(0.0);
+        let span = if self.starts.is_empty() {
+            None
+        } else {
+            self.cells_of(&[p[0] - r, p[1] - r, p[0] + r, p[1] + r])
         };
-        listed
-            .iter()
+        span.into_iter()
+            .flat_map(move |(x0, x1, y0, y1)| {
+                (y0..=y1).flat_map(move |cy| {
+                    let row = cy * self.nx;
+                    let (a, b) = (self.starts[row + x0], self.starts[row + x1 + 1]);
+                    self.items[a as usize..b as usize].iter()
+                })
+            })
             .chain(self.overflow.iter())
             .map(|&i| i as usize)
     }
@@ -279,6 +291,19 @@ mod tests {
             sorted.sort_unstable();
             sorted.dedup();
             assert_eq!(sorted.len(), listed.len());
+        }
+        // and a square around it every box coming into it
+        for _ in 0..500 {
+            let p = [
+                lcg(&mut seed) * 800.0 - 400.0,
+                lcg(&mut seed) * 600.0 - 100.0,
+            ];
+            let r = lcg(&mut seed) * 30.0;
+            let listed: Vec<usize> = grid.listed_near(p, r).collect();
+            let q = [p[0] - r, p[1] - r, p[0] + r, p[1] + r];
+            for i in (0..boxes.len()).filter(|&i| aabb_overlap(&boxes[i], &q)) {
+                assert!(listed.contains(&i), "box {i} comes within {r} m of {p:?}");
+            }
         }
         // an empty grid lists nothing
         assert_eq!(BoxGrid::new(Vec::new(), 10.0).at([0.0, 0.0]).count(), 0);

@@ -417,9 +417,7 @@ impl MapIndex {
         if self.is_drivable(p) {
             return false;
         }
-        let mut near = Vec::new();
-        self.grid.query_near(p, margin_m, &mut near);
-        !near.into_iter().any(|i| {
+        !self.grid.listed_near(p, margin_m).any(|i| {
             let area = self.area(i);
             aabb_distance(p, &area.aabb) <= margin_m && area.near_border(p, margin_m)
         })
