@@ -15,6 +15,7 @@ mod channels;
 mod contract;
 mod control;
 mod inputs;
+pub mod latency;
 mod layout;
 mod messages;
 mod validate;

@@ -264,7 +264,7 @@ fn a_hundred_model_files_renamed_in_during_a_20hz_replay_each_swapped_or_refused
         .map(|r| (r.stamps_ns[3][1].saturating_sub(r.stamps_ns[0][1])) as f64 / 1e6)
         .collect();
     e2e_ms.sort_by(f64::total_cmp);
-    let pct = |q: f64| e2e_ms[((e2e_ms.len() - 1) as f64 * q).round() as usize];
+    let pct = |q: f64| ipc_types::latency::nearest_rank(&e2e_ms, q).unwrap_or(f64::NAN);
     println!(
         "hot swap: {} frames in {PASSES} passes, {RENAMES} renames: {swaps} swaps, {refusals} \
          refusals; frames by model a/b/none {served_a}/{served_b}/{}; end to end ms p50 {:.1} \

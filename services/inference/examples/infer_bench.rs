@@ -7,12 +7,9 @@
 use inference::{InferenceConfig, Model, ProviderChoice, golden_features, runtime_info};
 use ipc_types::prelude::*;
 
+/// Nearest rank (`ipc_types::latency`), 0 for no samples.
 fn percentile(sorted: &[u32], p: f64) -> u32 {
-    if sorted.is_empty() {
-        return 0;
-    }
-    let i = ((sorted.len() - 1) as f64 * p).round() as usize;
-    sorted[i.min(sorted.len() - 1)]
+    ipc_types::latency::nearest_rank(sorted, p).unwrap_or(0)
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {

@@ -314,9 +314,9 @@ struct CaseResult {
     subscriber_cpu_us_per_message: f64,
 }
 
+/// Nearest rank (`ipc_types::latency`) of nanosecond samples, in microseconds.
 fn nearest_rank(sorted: &[u64], q: f64) -> f64 {
-    let i = ((q * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1;
-    sorted[i] as f64 / 1e3
+    ipc_types::latency::nearest_rank(sorted, q).map_or(f64::NAN, |ns| ns as f64 / 1e3)
 }
 
 fn publish<T: Zeroable + core::fmt::Debug + ZeroCopySend + 'static>(

@@ -9,7 +9,9 @@
 //!   current state not included);
 //! - plane geometry: [`wrap_angle`], [`Pose2`], [`OrientedBox`] (collision tests through
 //!   parry2d's cuboids), [`Polyline`] with arc length and windowed projection, polygons;
-//! - [`nuplan`]: nuPlan's comfort bounds and metric thresholds, the one copy of them.
+//! - [`nuplan`]: nuPlan's comfort bounds and metric thresholds, the one copy of them;
+//! - [`score`]: the rollout scorer (nuPlan's terms on a forward-simulated ego, over a
+//!   [`score::Scene`] trait), one copy for PDM-Closed and the scoring post-processor.
 //!
 //! ```
 //! use kinematics::{Controller, EgoState, Pose2, Trajectory, TrajectoryPoint};
@@ -27,6 +29,7 @@
 
 mod geometry;
 pub mod nuplan;
+pub mod score;
 mod tracker;
 mod vehicle;
 

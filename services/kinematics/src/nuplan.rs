@@ -24,3 +24,10 @@ pub const MAX_OVERSPEED_MPS: f64 = 2.23;
 /// How far a corner of the ego's box may be outside the drivable area before the drivable-area
 /// compliance fails, m.
 pub const MAX_DRIVABLE_VIOLATION_M: f64 = 0.3;
+/// The driving-direction compliance: metres driven against the lane's direction within
+/// [`DRIVING_DIRECTION_HORIZON_S`] below which the multiplier is 1, and below which it is 0.5
+/// (0 beyond).
+pub const DRIVING_DIRECTION_COMPLIANCE_M: f64 = 2.0;
+pub const DRIVING_DIRECTION_VIOLATION_M: f64 = 6.0;
+/// The driving-direction window, s.
+pub const DRIVING_DIRECTION_HORIZON_S: f64 = 1.0;

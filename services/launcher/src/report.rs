@@ -1,6 +1,7 @@
 //! The latency report and the plan summary of a run file: per stage (time inside the stage)
 //! and per link (publish to receive), end to end (PerceptionFrame published to SafeTrajectory
-//! published) and the part of it outside the ONNX Runtime call. Percentiles by nearest rank.
+//! published) and the part of it outside the ONNX Runtime call. Percentiles by nearest rank
+//! (`ipc_types::latency`, the project's one convention).
 
 use std::collections::BTreeMap;
 use std::fmt::Write;
@@ -17,37 +18,7 @@ pub fn read_run(path: &Path) -> Result<Run, crate::LauncherError> {
     Ok(read_run_file(path)?)
 }
 
-/// Percentiles of one quantity, milliseconds.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct LatencyStats {
-    pub n: usize,
-    pub p50_ms: f64,
-    pub p95_ms: f64,
-    pub p99_ms: f64,
-    pub max_ms: f64,
-}
-
-impl LatencyStats {
-    /// Nearest-rank percentiles of `values_ms`; `None` when empty.
-    pub fn of(values_ms: &[f64]) -> Option<Self> {
-        if values_ms.is_empty() {
-            return None;
-        }
-        let mut v = values_ms.to_vec();
-        v.sort_by(|a, b| a.total_cmp(b));
-        let rank = |q: f64| {
-            let k = ((q * v.len() as f64).ceil() as usize).clamp(1, v.len());
-            v[k - 1]
-        };
-        Some(Self {
-            n: v.len(),
-            p50_ms: rank(0.50),
-            p95_ms: rank(0.95),
-            p99_ms: rank(0.99),
-            max_ms: v[v.len() - 1],
-        })
-    }
-}
+pub use ipc_types::latency::LatencyStats;
 
 /// One line of the latency report.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -257,17 +228,6 @@ mod tests {
             flags: 0,
             late: false,
         }
-    }
-
-    #[test]
-    fn percentiles_by_nearest_rank() {
-        let v: Vec<f64> = (1..=100).map(f64::from).collect();
-        let s = LatencyStats::of(&v).expect("non-empty");
-        assert_eq!(
-            (s.p50_ms, s.p95_ms, s.p99_ms, s.max_ms),
-            (50.0, 95.0, 99.0, 100.0)
-        );
-        assert!(LatencyStats::of(&[]).is_none());
     }
 
     #[test]

@@ -86,12 +86,10 @@ fn ms(from: Instant) -> f64 {
     from.elapsed().as_secs_f64() * 1e3
 }
 
+/// The nearest-rank median (`ipc_types::latency`), NaN for no samples.
 fn median(v: &mut [f64]) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
     v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
+    ipc_types::latency::nearest_rank(v, 0.5).unwrap_or(f64::NAN)
 }
 
 /// Times every `plan` and the `reset` of the planner it wraps.

@@ -83,7 +83,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             last = Some(o);
         }
         us.sort_unstable();
-        let p = |q: f64| us[((us.len() - 1) as f64 * q).round() as usize];
+        // nearest rank, the project's one percentile (`ipc_types::latency`)
+        let p = |q: f64| ipc_types::latency::nearest_rank(&us, q).unwrap_or(0);
         println!(
             "{name:>8}: p50 {} us  p99 {} us  max {} us  ({frames} frames; last outcome {:?})",
             p(0.5),

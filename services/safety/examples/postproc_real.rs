@@ -46,8 +46,9 @@ fn count_reasons(counts: &mut [usize; reason::NAMES.len()], bits: u32) {
     }
 }
 
+/// Nearest rank (`ipc_types::latency`), NaN for no samples.
 fn quantile(sorted: &[f64], q: f64) -> f64 {
-    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
+    ipc_types::latency::nearest_rank(sorted, q).unwrap_or(f64::NAN)
 }
 
 fn row(

@@ -15,7 +15,9 @@
 //! (1 / 0.5 / 0 by the metres driven against the nearest lane's direction within 1 s).
 //! Progress is along the route, as nuPlan's: each step's displacement along the nearest route
 //! lane (`on_route`), so a mode that leaves the route (straight on where the route turns back,
-//! out of a roundabout early) does not win on distance.
+//! out of a roundabout early) does not win on distance. The scorer and the aggregate are
+//! `kinematics::score`'s, the simulator's PDM-Closed's too; this module supplies the frame as its
+//! scene (`FrameScene`: the obstacles, the frame's lanes, the drivable-area test).
 //!
 //! What a candidate is judged by is its tracked rollout, the vehicle's drive of it: the kinematic
 //! limits on its regressed points ([`check_candidate`]) are recorded in the reasons
@@ -56,6 +58,10 @@ use crate::stop::{StartState, StopProfile, comfortable_stop};
 use crate::transform::{ego_to_map, wrap_angle};
 use crate::{Choice, NoCandidate, PostProcessor};
 use ipc_types::prelude::*;
+use kinematics::score::{
+    Contact, LaneAt, LanesAt, Pending, Progress, RolloutScore, Rules, Scene, Weights,
+    progress_ratio, score_rollout,
+};
 use kinematics::{
     Controller, EgoState, OrientedBox, Pose2, RolloutBuffers, TrackError, Trajectory,
     TrajectoryPoint, VehicleParams,
@@ -172,10 +178,7 @@ pub const REENGAGE_GAP_US: i64 = 500_000;
 /// then collides and the candidate's replaces it).
 const RETIME_COMFORT_SHARE: f64 = 0.85;
 
-// nuPlan's comfort thresholds (ego_is_comfortable).
 use kinematics::nuplan::{
-    MAX_ABS_LAT_ACCEL_MPS2 as MAX_LAT_ACCEL, MAX_ABS_LON_JERK_MPS3 as MAX_LON_JERK,
-    MAX_ABS_YAW_ACCEL_RADPS2 as MAX_YAW_ACCEL, MAX_ABS_YAW_RATE_RADPS as MAX_YAW_RATE,
     MAX_LON_ACCEL_MPS2 as MAX_LON_ACCEL, MIN_LON_ACCEL_MPS2 as MIN_LON_ACCEL,
 };
 /// How far from the route's nearest lane centreline a rollout's step still counts as progress
@@ -183,38 +186,15 @@ use kinematics::nuplan::{
 const ROUTE_PROGRESS_RADIUS_M: f64 = 6.0;
 /// nuPlan's time-to-collision look-ahead: the ego pushed ahead at its speed by these times.
 const TTC_STEPS_S: [f64; 3] = [0.3, 0.6, 0.9];
-/// nuPlan's driving-direction window: 1 s of steps.
-const DIRECTION_WINDOW: usize = 10;
-const _: () = assert!((DIRECTION_WINDOW as f64 * DT_S - 1.0).abs() < 1e-9);
-
-/// What one rollout scored.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Rollout {
-    /// Step of the first at-fault collision.
-    collision_step: Option<usize>,
-    off_road: bool,
-    progress_m: f64,
-    ttc_ok: bool,
-    speed_score: f64,
-    comfortable: bool,
-    /// nuPlan's driving-direction multiplier: 1, 0.5 or 0 by the distance driven against the
-    /// lane direction within any 1 s.
-    direction_multiplier: f64,
-}
-
-impl Rollout {
-    /// No at-fault collision and on the drivable area: what a retiming must keep.
-    fn drivable(&self) -> bool {
-        self.collision_step.is_none() && !self.off_road
-    }
-}
+/// Below this best progress (m) among the scored candidates, progress ranks none of them.
+const PROGRESS_SCORE_THRESHOLD_M: f64 = 5.0;
 
 /// A simulated candidate: its index, score parts and map-frame points (box centre, as
 /// published).
 #[derive(Debug, Clone, Copy)]
 struct Scored {
     index: usize,
-    rollout: Rollout,
+    rollout: RolloutScore,
     points: [[f64; TRAJ_CH]; T_F],
 }
 
@@ -411,10 +391,10 @@ impl Settings {
         }
     }
 
-    /// Scores the rear-axle `states` simulated from `start`. Footprints, progress, the lane
-    /// look-ups and the driving direction are about the box (centre); the at-fault test is
-    /// about the rear axle, as nuPlan's.
-    fn rollout(
+    /// Scores the rear-axle `states` simulated from `start` in the frame (see [`FrameScene`]);
+    /// progress along the route where the frame has route lanes (`routed`), else the path's
+    /// length.
+    fn score(
         &self,
         states: &[EgoState],
         start: &EgoState,
@@ -422,31 +402,50 @@ impl Settings {
         lookups: &mut Lookups,
         frame: Option<&PerceptionFrame>,
         routed: bool,
-    ) -> Rollout {
-        let mut r = Rollout {
-            collision_step: None,
-            off_road: false,
-            progress_m: 0.0,
-            ttc_ok: true,
-            speed_score: 1.0,
-            comfortable: true,
-            direction_multiplier: 1.0,
+    ) -> RolloutScore {
+        let mut scene = FrameScene {
+            obstacles,
+            lookups,
+            frame,
+            params: &self.params,
+            ttc_bound_s: self.config.ttc_bound_s,
         };
-        let d_center = self.params.rear_axle_to_center_m();
-        // metres driven against the lane direction per step, the last 1 s of them
-        let mut against = [0.0f64; DIRECTION_WINDOW];
-        let mut worst_against: f64 = 0.0;
-        let mut prev_center = start.center(&self.params);
-        let mut prev_accel = start.accel_mps2;
-        let mut worst_overspeed: f64 = 0.0;
-        if frame.is_some() {
+        let rules = Rules {
+            max_overspeed_mps: self.config.max_overspeed_mps,
+            progress: if routed {
+                Progress::AlongRouteLanes
+            } else {
+                Progress::PathLength
+            },
+            ..Rules::along_route(DT_S)
+        };
+        score_rollout(&mut scene, start, states, &self.params, &rules)
+    }
+}
+
+/// The frame as the scoring stage scores a rollout in it (a [`Scene`] of the shared scorer,
+/// [`kinematics::score::score_rollout`]): the obstacles at every step (the model's predictions
+/// and constant-velocity extrapolations, static objects standing; the first at-fault collision
+/// is the rollout's, nuPlan's time-to-collision projection at every step), the nearest lane and
+/// route lane at every step's box centre, and the basic post-processor's drivable-area test.
+struct FrameScene<'a> {
+    obstacles: &'a Obstacles,
+    lookups: &'a mut Lookups,
+    frame: Option<&'a PerceptionFrame>,
+    params: &'a VehicleParams,
+    ttc_bound_s: f64,
+}
+
+impl Scene for FrameScene<'_> {
+    fn prepare(&mut self, _start: &EgoState, states: &[EgoState]) {
+        if self.frame.is_some() {
             let mut area = [
                 f64::INFINITY,
                 f64::INFINITY,
                 f64::NEG_INFINITY,
                 f64::NEG_INFINITY,
             ];
-            for c in states.iter().map(|s| s.center(&self.params)) {
+            for c in states.iter().map(|s| s.center(self.params)) {
                 area = [
                     area[0].min(c[0]),
                     area[1].min(c[1]),
@@ -454,131 +453,108 @@ impl Settings {
                     area[3].max(c[1]),
                 ];
             }
-            lookups.centerlines.focus(area);
+            self.lookups.centerlines.focus(area);
         }
-        for (t, s) in states.iter().enumerate() {
-            let ego = s.footprint(&self.params);
-            let center = [ego.center.x_m, ego.center.y_m];
-            let (near, route) = match frame {
-                Some(f) => {
-                    lookups
-                        .centerlines
-                        .nearest_lane_and_route(center, f, ROUTE_PROGRESS_RADIUS_M)
+    }
+
+    fn contacts(&mut self, t: usize, s: &EgoState, ego: &OrientedBox, pending: Pending) -> Contact {
+        let mut contact = Contact::NONE;
+        let moving = s.speed_mps > 0.05;
+        let (mut collision, mut ttc) = (pending.collision, pending.ttc);
+        if !moving || !(collision || ttc) {
+            return contact;
+        }
+        let center = [ego.center.x_m, ego.center.y_m];
+        let d_center = self.params.rear_axle_to_center_m();
+        // every box tested below (the ego's, and it pushed ahead by the TTC steps) lies in
+        // this circle: an obstacle outside it is skipped without a box test
+        let reach_m = s.speed_mps
+            * TTC_STEPS_S[TTC_STEPS_S.len() - 1]
+                .min(self.ttc_bound_s)
+                .max(0.0);
+        let (hs, hc) = s.pose.heading_rad.sin_cos();
+        let sweep = [
+            center[0] + 0.5 * reach_m * hc,
+            center[1] + 0.5 * reach_m * hs,
+        ];
+        let sweep_r = ego.radius_m() + 0.5 * reach_m;
+        for b in self.obstacles.at(t) {
+            let (dx, dy) = (b.center.x_m - sweep[0], b.center.y_m - sweep[1]);
+            let far = sweep_r + b.radius_m();
+            if dx * dx + dy * dy > far * far {
+                continue;
+            }
+            if collision && ego.intersects(b) {
+                // at fault unless hit from behind: the obstacle's centre ahead of the rear axle
+                let ahead = (b.center.x_m - s.pose.x_m) * hc + (b.center.y_m - s.pose.y_m) * hs;
+                if ahead > 0.0 {
+                    contact.collision_factor = 0.0;
+                    collision = false;
                 }
-                None => (None, None),
-            };
-            // progress along the route (nuPlan's ego progress is along the route, not the
-            // path): each step's displacement along the nearest route lane's direction, nothing
-            // where no route lane is near; a frame without route lanes (`routed` false) counts
-            // the path's length
-            let step = [center[0] - prev_center[0], center[1] - prev_center[1]];
-            r.progress_m += if routed {
-                route.map_or(0.0, |(_, d)| step[0] * d[0] + step[1] * d[1])
-            } else {
-                step[0].hypot(step[1])
-            };
-            let moving = s.speed_mps > 0.05;
-            // every box tested below (the ego's, and it pushed ahead by the TTC steps) lies in
-            // this circle: an obstacle outside it is skipped without a box test
-            let reach_m = s.speed_mps
-                * TTC_STEPS_S[TTC_STEPS_S.len() - 1]
-                    .min(self.config.ttc_bound_s)
-                    .max(0.0);
-            let (hs, hc) = s.pose.heading_rad.sin_cos();
-            let sweep = [
-                center[0] + 0.5 * reach_m * hc,
-                center[1] + 0.5 * reach_m * hs,
-            ];
-            let sweep_r = ego.radius_m() + 0.5 * reach_m;
-            let checking = moving && (r.collision_step.is_none() || r.ttc_ok);
-            for b in obstacles.at(t).filter(|_| checking) {
-                let (dx, dy) = (b.center.x_m - sweep[0], b.center.y_m - sweep[1]);
-                let far = sweep_r + b.radius_m();
-                if dx * dx + dy * dy > far * far {
-                    continue;
-                }
-                if r.collision_step.is_none() && ego.intersects(b) {
-                    // at fault unless hit from behind: the obstacle's centre ahead of the rear axle
-                    let (hs, hc) = s.pose.heading_rad.sin_cos();
-                    let ahead = (b.center.x_m - s.pose.x_m) * hc + (b.center.y_m - s.pose.y_m) * hs;
-                    if ahead > 0.0 {
-                        r.collision_step = Some(t);
+            }
+            if ttc {
+                // nuPlan's TTC: the ego pushed ahead at its speed for up to the bound
+                for tau in TTC_STEPS_S {
+                    if tau > self.ttc_bound_s {
+                        break;
                     }
-                }
-                if r.ttc_ok && moving {
-                    // nuPlan's TTC: the ego pushed ahead at its speed for up to the bound
-                    for tau in TTC_STEPS_S {
-                        if tau > self.config.ttc_bound_s {
-                            break;
-                        }
-                        let d = s.speed_mps * tau;
-                        let c = s.pose.offset(d_center + d, 0.0);
-                        let pushed = OrientedBox::new(
-                            Pose2::new(c[0], c[1], s.pose.heading_rad),
-                            ego.length_m,
-                            ego.width_m,
-                        );
-                        if pushed.intersects(b) {
-                            r.ttc_ok = false;
-                            break;
-                        }
+                    let d = s.speed_mps * tau;
+                    let c = s.pose.offset(d_center + d, 0.0);
+                    let pushed = OrientedBox::new(
+                        Pose2::new(c[0], c[1], s.pose.heading_rad),
+                        ego.length_m,
+                        ego.width_m,
+                    );
+                    if pushed.intersects(b) {
+                        contact.ttc_violated = true;
+                        ttc = false;
+                        break;
                     }
                 }
             }
-            against[t % DIRECTION_WINDOW] = 0.0;
-            if let Some((lane, dir)) = near {
-                if lane.has_speed_limit == 1 {
-                    worst_overspeed =
-                        worst_overspeed.max(s.speed_mps - f64::from(lane.speed_limit_mps));
-                }
-                let along = step[0] * dir[0] + step[1] * dir[1];
-                against[t % DIRECTION_WINDOW] = (-along).max(0.0);
-                let from = (t + 1).saturating_sub(DIRECTION_WINDOW);
-                let in_window: f64 = (from..=t).map(|i| against[i % DIRECTION_WINDOW]).sum();
-                worst_against = worst_against.max(in_window);
-            }
-            let lat = s.speed_mps * s.yaw_rate_radps;
-            let jerk = (s.accel_mps2 - prev_accel) / DT_S;
-            if !(MIN_LON_ACCEL..=MAX_LON_ACCEL).contains(&s.accel_mps2)
-                || lat.abs() > MAX_LAT_ACCEL
-                || s.yaw_rate_radps.abs() > MAX_YAW_RATE
-                || s.yaw_accel_radps2.abs() > MAX_YAW_ACCEL
-                || jerk.abs() > MAX_LON_JERK
-            {
-                r.comfortable = false;
-            }
-            prev_accel = s.accel_mps2;
-            prev_center = center;
         }
-        if let Some(f) = frame {
-            // every 5th step (drivable-area checks are the costly part), by the basic
-            // post-processor's test: corners on a lane, or not beyond a road edge
-            let mut centres = [[0.0f64; TRAJ_CH]; T_F];
-            for (c, s) in centres.iter_mut().zip(states) {
-                let p = s.center_pose(&self.params);
-                *c = [p.x_m, p.y_m, p.heading_rad, s.speed_mps];
-            }
-            let origin = start.center(&self.params);
-            // nuPlan's drivable-area compliance lets a corner be this far outside: the box
-            // checked is the ego's shrunk by it on every side
-            let mut shape = EgoShape::of(frame);
-            shape.length_m -= 2.0 * kinematics::nuplan::MAX_DRIVABLE_VIOLATION_M;
-            shape.width_m -= 2.0 * kinematics::nuplan::MAX_DRIVABLE_VIOLATION_M;
-            r.off_road = lookups
-                .drivable
-                .first_off_road(&shape, origin, &centres, states.len(), 5, f)
-                .is_some();
-        }
-        r.speed_score = (1.0 - worst_overspeed.max(0.0) / self.config.max_overspeed_mps).max(0.0);
-        // nuPlan's driving_direction_compliance thresholds: 2 m and 6 m within 1 s
-        r.direction_multiplier = if worst_against <= 2.0 {
-            1.0
-        } else if worst_against <= 6.0 {
-            0.5
-        } else {
-            0.0
+        contact
+    }
+
+    fn lanes_at(&mut self, _t: usize, center: [f64; 2]) -> LanesAt {
+        let Some(f) = self.frame else {
+            return LanesAt::default();
         };
-        r
+        let (near, route) =
+            self.lookups
+                .centerlines
+                .nearest_lane_and_route(center, f, ROUTE_PROGRESS_RADIUS_M);
+        LanesAt {
+            lane: near.map(|(lane, direction)| LaneAt {
+                direction,
+                speed_limit_mps: (lane.has_speed_limit == 1)
+                    .then(|| f64::from(lane.speed_limit_mps)),
+            }),
+            route_direction: route.map(|(_, d)| d),
+        }
+    }
+
+    fn off_road(&mut self, start: &EgoState, states: &[EgoState]) -> bool {
+        let Some(f) = self.frame else {
+            return false;
+        };
+        // every 5th step (drivable-area checks are the costly part), by the basic
+        // post-processor's test: corners on a lane, or not beyond a road edge
+        let mut centres = [[0.0f64; TRAJ_CH]; T_F];
+        for (c, s) in centres.iter_mut().zip(states) {
+            let p = s.center_pose(self.params);
+            *c = [p.x_m, p.y_m, p.heading_rad, s.speed_mps];
+        }
+        let origin = start.center(self.params);
+        // nuPlan's drivable-area compliance lets a corner be this far outside: the box
+        // checked is the ego's shrunk by it on every side
+        let mut shape = EgoShape::of(self.frame);
+        shape.length_m -= 2.0 * kinematics::nuplan::MAX_DRIVABLE_VIOLATION_M;
+        shape.width_m -= 2.0 * kinematics::nuplan::MAX_DRIVABLE_VIOLATION_M;
+        self.lookups
+            .drivable
+            .first_off_road(&shape, origin, &centres, states.len(), 5, f)
+            .is_some()
     }
 }
 
@@ -655,7 +631,7 @@ impl PostProcessor for ScoringPostProcessor {
             let mut points = first;
             // the candidate as regressed where its retiming's rollout collides or leaves the
             // road, kept if its own does not (or if the retiming could not be tracked)
-            if retimed.is_some() && !pick.as_ref().is_some_and(Rollout::drivable) {
+            if retimed.is_some() && !pick.as_ref().is_some_and(RolloutScore::drivable) {
                 match self.track(&raw, &start, &obstacles, &mut lookups, frame, routed) {
                     Some(r) if pick.is_none() || r.drivable() => {
                         (pick, points) = (Some(r), &raw);
@@ -704,7 +680,7 @@ impl ScoringPostProcessor {
         lookups: &mut Lookups,
         frame: Option<&PerceptionFrame>,
         routed: bool,
-    ) -> Option<([[f64; TRAJ_CH]; T_F], Rollout)> {
+    ) -> Option<([[f64; TRAJ_CH]; T_F], RolloutScore)> {
         let settings = self.settings;
         let decel = settings.config.brake_decel_mps2;
         let first = scored.first()?;
@@ -732,12 +708,12 @@ impl ScoringPostProcessor {
         lookups: &mut Lookups,
         frame: Option<&PerceptionFrame>,
         routed: bool,
-    ) -> Option<Rollout> {
+    ) -> Option<RolloutScore> {
         let settings = self.settings;
         let states = self
             .simulate(points, start, settings.config.horizon_steps)
             .ok()?;
-        Some(settings.rollout(states, start, obstacles, lookups, frame, routed))
+        Some(settings.score(states, start, obstacles, lookups, frame, routed))
     }
 }
 
@@ -745,7 +721,7 @@ impl ScoringPostProcessor {
 /// braking proposal's (its points and score).
 struct Proposals<'a> {
     scored: &'a [Scored],
-    brake: Option<&'a ([[f64; TRAJ_CH]; T_F], Rollout)>,
+    brake: Option<&'a ([[f64; TRAJ_CH]; T_F], RolloutScore)>,
 }
 
 /// The best of the `scored` rollouts of the `n` candidates (see the module docs), written into
@@ -775,30 +751,16 @@ fn choose(
         .iter()
         .map(|s| f64::from(candidates.probabilities[s.index]))
         .fold(0.0, f64::max);
-    let score = |k: usize, r: &Rollout| -> f64 {
-        let multiplier = if r.collision_step.is_some() || r.off_road {
-            0.0
-        } else {
-            r.direction_multiplier
-        };
-        let progress = if max_progress > 5.0 {
-            (r.progress_m / max_progress).max(0.0)
-        } else {
-            1.0
-        };
-        let weighted = (5.0 * progress
-            + 5.0 * f64::from(u8::from(r.ttc_ok))
-            + 4.0 * r.speed_score
-            + 2.0 * f64::from(u8::from(r.comfortable)))
-            / 16.0;
+    let score = |k: usize, r: &RolloutScore| -> f64 {
+        let progress = progress_ratio(r.progress_m, max_progress, PROGRESS_SCORE_THRESHOLD_M);
         let p = if p_max > 0.0 {
             f64::from(candidates.probabilities[k]) / p_max
         } else {
             0.0
         };
-        multiplier * weighted + config.probability_weight * p
+        r.multiplier() * r.weighted(&Weights::NUPLAN, progress) + config.probability_weight * p
     };
-    let safe = |r: &Rollout| {
+    let safe = |r: &RolloutScore| {
         r.collision_step.is_none() && !r.off_road && r.direction_multiplier == 1.0 && r.ttc_ok
     };
     // `scored` is in probability order: its first entry is the most probable candidate
@@ -1379,7 +1341,7 @@ mod tests {
         let mut lookups = Lookups::default();
         lookups.build(Some(f));
         p.settings
-            .rollout(
+            .score(
                 &states,
                 &start,
                 &obstacles,

@@ -12,9 +12,10 @@
 //!   ([`ReactiveAgents`]) agents. Baselines in [`planners`].
 //! - **Forward simulation of candidates** (the safety post-processor): build a [`Controller`],
 //!   call [`Controller::simulate`] from the current [`EgoState`] (see [`logged_ego_state`] or
-//!   the state the controller last produced), and score the rollout with [`score_rollout`]
-//!   (PDM-style: at-fault collisions against constant-velocity forecasts, drivable area, TTC,
-//!   comfort) or the full [`evaluate`] on a [`SimHistory`].
+//!   the state the controller last produced), and score the rollout with
+//!   `kinematics::score::score_rollout` in a [`ForecastScene`] (PDM-style: at-fault collisions
+//!   against constant-velocity forecasts, drivable area, TTC, comfort; the scorer the safety
+//!   stage's scoring post-processor shares) or the full [`evaluate`] on a [`SimHistory`].
 //!
 //! The forward-simulation example is in `kinematics`' crate docs.
 
@@ -55,6 +56,6 @@ pub use planner::{
     Plan, PlanError, Planner, PlannerInput, SimConfig, SimError, SimResult, logged_ego_state,
     simulate, stopping_trajectory,
 };
-pub use planners::pdm::{ProposalScore, score_rollout};
+pub use planners::pdm::{ForecastScene, ProposalScore};
 pub use render::{RenderConfig, RenderError, default_snapshot, render_run, render_title};
 pub use world::{AgentState, AgentTrack, MapIndex, MapLane, TrackedObject, World, WorldError};

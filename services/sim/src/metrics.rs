@@ -6,6 +6,7 @@
 //!       x (5 progress + 5 ttc + 4 speed_limit + 2 comfort) / 16.
 
 use crate::world::{TrackedObject, World};
+use kinematics::score::Weights;
 use kinematics::{EgoState, VehicleParams};
 use kinematics::{Pose2, nuplan, wrap_angle};
 use scenario::AgentType;
@@ -54,6 +55,18 @@ pub struct MetricConfig {
     pub weight_comfort: f64,
 }
 
+impl MetricConfig {
+    /// The weighted terms' weights (the shared aggregate, [`kinematics::score::Weights`]).
+    pub fn weights(&self) -> Weights {
+        Weights {
+            progress: self.weight_progress,
+            ttc: self.weight_ttc,
+            speed_limit: self.weight_speed_limit,
+            comfort: self.weight_comfort,
+        }
+    }
+}
+
 impl Default for MetricConfig {
     fn default() -> Self {
         Self {
@@ -63,9 +76,9 @@ impl Default for MetricConfig {
             max_violation_vehicle: 0,
             max_violation_object: 1,
             drivable_area_max_violation_m: nuplan::MAX_DRIVABLE_VIOLATION_M,
-            driving_direction_compliance_m: 2.0,
-            driving_direction_violation_m: 6.0,
-            driving_direction_horizon_s: 1.0,
+            driving_direction_compliance_m: nuplan::DRIVING_DIRECTION_COMPLIANCE_M,
+            driving_direction_violation_m: nuplan::DRIVING_DIRECTION_VIOLATION_M,
+            driving_direction_horizon_s: nuplan::DRIVING_DIRECTION_HORIZON_S,
             making_progress_min_ratio: 0.2,
             progress_score_threshold_m: 2.0,
             ttc_least_min_s: nuplan::TTC_LEAST_MIN_S,
@@ -79,10 +92,10 @@ impl Default for MetricConfig {
             max_abs_lon_jerk_mps3: nuplan::MAX_ABS_LON_JERK_MPS3,
             max_abs_yaw_rate_radps: nuplan::MAX_ABS_YAW_RATE_RADPS,
             max_abs_yaw_accel_radps2: nuplan::MAX_ABS_YAW_ACCEL_RADPS2,
-            weight_progress: 5.0,
-            weight_ttc: 5.0,
-            weight_speed_limit: 4.0,
-            weight_comfort: 2.0,
+            weight_progress: Weights::NUPLAN.progress,
+            weight_ttc: Weights::NUPLAN.ttc,
+            weight_speed_limit: Weights::NUPLAN.speed_limit,
+            weight_comfort: Weights::NUPLAN.comfort,
         }
     }
 }
@@ -419,13 +432,12 @@ pub fn evaluate(
         * report.drivable_area_compliance
         * report.driving_direction_compliance
         * report.making_progress;
-    let weights =
-        cfg.weight_progress + cfg.weight_ttc + cfg.weight_speed_limit + cfg.weight_comfort;
-    let weighted = (cfg.weight_progress * report.progress
-        + cfg.weight_ttc * report.time_to_collision
-        + cfg.weight_speed_limit * report.speed_limit
-        + cfg.weight_comfort * report.comfort)
-        / weights;
+    let weighted = cfg.weights().mean(
+        report.progress,
+        report.time_to_collision,
+        report.speed_limit,
+        report.comfort,
+    );
     report.score = multipliers * weighted;
     report
 }

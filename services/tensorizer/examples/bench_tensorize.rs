@@ -12,12 +12,9 @@ use std::path::PathBuf;
 use std::time::Instant;
 use tensorizer::{Tensorizer, TensorizerConfig};
 
+/// Nearest rank (`ipc_types::latency`), NaN for no samples.
 fn percentile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let i = ((sorted.len() - 1) as f64 * q).round() as usize;
-    sorted[i.min(sorted.len() - 1)]
+    ipc_types::latency::nearest_rank(sorted, q).unwrap_or(f64::NAN)
 }
 
 fn summary(mut v: Vec<f64>) -> serde_json::Value {

@@ -8,8 +8,11 @@ use crate::idm::{Forecast, IdmParams, idm_trajectory, leader_on_path_predictive}
 use crate::metrics::{CollisionType, MetricConfig, classify_collision};
 use crate::planner::{Plan, PlanError, Planner, PlannerInput};
 use crate::world::{TrackedObject, World};
-use kinematics::OrientedBox;
-use kinematics::{Controller, LqrTracker, Trajectory};
+use kinematics::score::{
+    ComfortRules, Contact, Pending, Progress, RolloutScore, Rules, Scene, Weights, progress_ratio,
+    score_rollout,
+};
+use kinematics::{Controller, LqrTracker, OrientedBox, Trajectory};
 use kinematics::{EgoState, VehicleParams};
 use scenario::AgentType;
 use serde::{Deserialize, Serialize};
@@ -54,13 +57,10 @@ impl Default for PdmConfig {
     }
 }
 
-/// One proposal's score, 0..1, and its parts.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+/// One proposal's score: its rollout's parts and the total, 0..1.
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ProposalScore {
-    pub multiplier: f64,
-    pub progress_m: f64,
-    pub ttc: f64,
-    pub comfort: f64,
+    pub rollout: RolloutScore,
     pub total: f64,
 }
 
@@ -84,114 +84,168 @@ impl PdmClosed {
     }
 }
 
-/// Scores a forward-simulated ego (`states[k]` at step k of `forecast`, `states[0]` the
-/// current state) against the forecast objects: multiplier from at-fault collisions (nuPlan's
-/// classification) and the drivable area, then TTC and comfort; progress is left to the
-/// caller, who knows the route (see [`crate::route_progress`]).
-pub fn score_rollout(
-    world: &World,
-    states: &[EgoState],
-    forecast: &Forecast,
-    params: &VehicleParams,
-    config: &PdmConfig,
-) -> ProposalScore {
-    let dt_s = forecast.dt_s;
-    // Broad phase: only objects whose swept area meets the rollout's (with the TTC reach).
-    let mut bb = [
-        f64::INFINITY,
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-        f64::NEG_INFINITY,
-    ];
-    for e in states {
-        let b = e.footprint(params);
-        let r = b.radius_m() + e.speed_mps.abs() * config.ttc_horizon_s;
-        bb[0] = bb[0].min(b.center.x_m - r);
-        bb[1] = bb[1].min(b.center.y_m - r);
-        bb[2] = bb[2].max(b.center.x_m + r);
-        bb[3] = bb[3].max(b.center.y_m + r);
+/// The simulator's world as PDM-Closed scores a proposal in it (a [`Scene`] of the shared
+/// scorer, [`kinematics::score::score_rollout`]): the objects at their constant-velocity
+/// forecasts (at-fault collisions by nuPlan's classification, lateral contacts included, each
+/// track once; the time-to-collision projection every 0.4 s), the map's drivable area every
+/// 0.5 s, progress along the route from station `s0_m`; no lane terms.
+#[derive(Debug)]
+pub struct ForecastScene<'a> {
+    world: &'a World,
+    forecast: &'a Forecast,
+    params: &'a VehicleParams,
+    ttc_horizon_s: f64,
+    s0_m: f64,
+    metric: MetricConfig,
+    /// Objects whose swept area meets the rollout's (with the TTC reach): the broad phase.
+    active: Vec<usize>,
+    /// Tracks already collided with: each counts once.
+    collided: Vec<usize>,
+}
+
+impl<'a> ForecastScene<'a> {
+    /// Step k of `forecast` is the rollout's state k - 1 (its step 0 the current state).
+    pub fn new(
+        world: &'a World,
+        forecast: &'a Forecast,
+        params: &'a VehicleParams,
+        config: &PdmConfig,
+        s0_m: f64,
+    ) -> Self {
+        Self {
+            world,
+            forecast,
+            params,
+            ttc_horizon_s: config.ttc_horizon_s,
+            s0_m,
+            metric: MetricConfig::default(),
+            active: Vec::new(),
+            collided: Vec::new(),
+        }
     }
-    let active: Vec<usize> = (0..forecast.objects.len())
-        .filter(|&i| {
-            let o = &forecast.swept_aabb[i];
-            o[0] <= bb[2] && o[2] >= bb[0] && o[1] <= bb[3] && o[3] >= bb[1]
-        })
-        .collect();
-    let objects = &forecast.objects;
-    let metric = MetricConfig::default();
-    let mut multiplier: f64 = 1.0;
-    let mut ttc = 1.0;
-    let mut comfort = 1.0;
-    let mut collided: Vec<usize> = Vec::new();
-    for (k, ego) in states.iter().enumerate().skip(1) {
-        let ego_box = ego.footprint(params);
-        let boxes = forecast.at(k);
-        for &i in &active {
+
+    /// PDM-Closed's rules: the forecast's step, acceleration and yaw-rate comfort only,
+    /// progress along the route measured by the scene.
+    pub fn rules(&self) -> Rules {
+        Rules {
+            dt_s: self.forecast.dt_s,
+            comfort: ComfortRules::ACCEL_AND_YAW_RATE,
+            progress: Progress::Scene,
+            ..Rules::along_route(self.forecast.dt_s)
+        }
+    }
+}
+
+impl Scene for ForecastScene<'_> {
+    fn prepare(&mut self, start: &EgoState, states: &[EgoState]) {
+        // Broad phase: only objects whose swept area meets the rollout's (with the TTC reach).
+        let mut bb = [
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        ];
+        for e in std::iter::once(start).chain(states) {
+            let b = e.footprint(self.params);
+            let r = b.radius_m() + e.speed_mps.abs() * self.ttc_horizon_s;
+            bb[0] = bb[0].min(b.center.x_m - r);
+            bb[1] = bb[1].min(b.center.y_m - r);
+            bb[2] = bb[2].max(b.center.x_m + r);
+            bb[3] = bb[3].max(b.center.y_m + r);
+        }
+        let swept = &self.forecast.swept_aabb;
+        self.active.clear();
+        self.active
+            .extend((0..self.forecast.objects.len()).filter(|&i| {
+                let o = &swept[i];
+                o[0] <= bb[2] && o[2] >= bb[0] && o[1] <= bb[3] && o[3] >= bb[1]
+            }));
+        self.collided.clear();
+    }
+
+    fn contacts(
+        &mut self,
+        t: usize,
+        ego: &EgoState,
+        ego_box: &OrientedBox,
+        pending: Pending,
+    ) -> Contact {
+        let k = t + 1;
+        let objects = &self.forecast.objects;
+        let mut contact = Contact::NONE;
+        let boxes = self.forecast.at(k);
+        for &i in &self.active {
             let (o, b) = (&objects[i], &boxes[i]);
-            if collided.contains(&o.track) || !ego_box.intersects(b) {
+            if self.collided.contains(&o.track) || !ego_box.intersects(b) {
                 continue;
             }
-            collided.push(o.track);
+            self.collided.push(o.track);
             let mut moved = *o;
             moved.state.x_m = b.center.x_m;
             moved.state.y_m = b.center.y_m;
-            let ctype = classify_collision(ego, params, &moved, metric.stopped_speed_threshold_mps);
+            let ctype = classify_collision(
+                ego,
+                self.params,
+                &moved,
+                self.metric.stopped_speed_threshold_mps,
+            );
             // Lateral contacts count too: the forecast cannot tell who drifted.
             if !matches!(ctype, CollisionType::StoppedEgo | CollisionType::ActiveRear) {
-                multiplier *= match o.kind {
+                contact.collision_factor *= match o.kind {
                     AgentType::Static | AgentType::Other => 0.5,
                     _ => 0.0,
                 };
             }
         }
-        // Drivable area every half second.
-        if k % 5 == 0 {
-            let margin = metric.drivable_area_max_violation_m;
-            if ego_box
-                .corners()
-                .iter()
-                .any(|c| world.map.outside_drivable_by_more_than(*c, margin))
-            {
-                multiplier = 0.0;
-            }
-        }
         // TTC: the ego carried on at its current velocity for up to `ttc_horizon_s`.
         // Every 0.4 s: enough to catch a closing object within the projection horizon.
-        if ttc > 0.0 && k % 4 == 0 && ego.speed_mps > metric.ttc_stopped_speed_threshold_mps {
+        let dt_s = self.forecast.dt_s;
+        if pending.ttc
+            && k.is_multiple_of(4)
+            && ego.speed_mps > self.metric.ttc_stopped_speed_threshold_mps
+        {
             let h = ego.pose.heading_rad;
             for ahead in [3usize, 6, 9]
                 .into_iter()
-                .filter(|a| *a as f64 * dt_s <= config.ttc_horizon_s + 1e-9)
+                .filter(|a| *a as f64 * dt_s <= self.ttc_horizon_s + 1e-9)
             {
                 let tau = ahead as f64 * dt_s;
-                let mut e: OrientedBox = ego_box;
+                let mut e: OrientedBox = *ego_box;
                 e.center.x_m += h.cos() * ego.speed_mps * tau;
                 e.center.y_m += h.sin() * ego.speed_mps * tau;
-                let future = forecast.at(k + ahead);
-                if active
-                    .iter()
-                    .any(|&i| !collided.contains(&objects[i].track) && e.intersects(&future[i]))
-                {
-                    ttc = 0.0;
+                let future = self.forecast.at(k + ahead);
+                if self.active.iter().any(|&i| {
+                    !self.collided.contains(&objects[i].track) && e.intersects(&future[i])
+                }) {
+                    contact.ttc_violated = true;
                     break;
                 }
             }
         }
-        let lat = ego.speed_mps * ego.yaw_rate_radps;
-        if ego.accel_mps2 < metric.min_lon_accel_mps2
-            || ego.accel_mps2 > metric.max_lon_accel_mps2
-            || lat.abs() > metric.max_abs_lat_accel_mps2
-            || ego.yaw_rate_radps.abs() > metric.max_abs_yaw_rate_radps
-        {
-            comfort = 0.0;
-        }
+        contact
     }
-    ProposalScore {
-        multiplier,
-        progress_m: 0.0,
-        ttc,
-        comfort,
-        total: 0.0,
+
+    fn off_road(&mut self, _start: &EgoState, states: &[EgoState]) -> bool {
+        // Drivable area every half second.
+        let margin = self.metric.drivable_area_max_violation_m;
+        states.iter().enumerate().any(|(t, s)| {
+            (t + 1).is_multiple_of(5)
+                && s.footprint(self.params)
+                    .corners()
+                    .iter()
+                    .any(|c| self.world.map.outside_drivable_by_more_than(*c, margin))
+        })
+    }
+
+    fn progress_m(&mut self, start: &EgoState, states: &[EgoState]) -> f64 {
+        // Every 10th state is enough for the along-route distance.
+        let rear_axles: Vec<[f64; 2]> = std::iter::once(start)
+            .chain(states)
+            .step_by(10)
+            .chain(states.last())
+            .map(|s| [s.pose.x_m, s.pose.y_m])
+            .collect();
+        crate::metrics::route_progress_from(self.world, &rear_axles, self.s0_m)
     }
 }
 
@@ -228,6 +282,8 @@ impl Planner for PdmClosed {
         let controller = Controller::new(LqrTracker::new(self.controller.tracker.config, *params));
         let forecast =
             Forecast::constant_velocity(objects.clone(), self.config.simulation_steps + 10, dt);
+        let mut scene = ForecastScene::new(world, &forecast, params, &self.config, pr.s_m);
+        let rules = scene.rules();
         let mut proposals: Vec<Trajectory> = Vec::new();
         let mut scores: Vec<ProposalScore> = Vec::new();
         for &offset in &self.config.lateral_offsets_m {
@@ -258,46 +314,40 @@ impl Planner for PdmClosed {
                 else {
                     continue;
                 };
-                let mut states = Vec::with_capacity(rollout.len() + 1);
-                states.push(ego);
-                states.extend(rollout);
-                let mut score = score_rollout(world, &states, &forecast, params, &self.config);
-                // Every 10th state is enough for the along-route distance.
-                let rear_axles: Vec<[f64; 2]> = states
-                    .iter()
-                    .step_by(10)
-                    .chain(states.last())
-                    .map(|s| [s.pose.x_m, s.pose.y_m])
-                    .collect();
-                score.progress_m = crate::metrics::route_progress_from(world, &rear_axles, pr.s_m);
+                let rollout = score_rollout(&mut scene, &ego, &rollout, params, &rules);
                 proposals.push(traj);
-                scores.push(score);
+                scores.push(ProposalScore {
+                    rollout,
+                    total: 0.0,
+                });
             }
         }
         if proposals.is_empty() {
             return Err(PlanError::Failed("no proposal could be simulated".into()));
         }
-        let max_progress = scores.iter().map(|s| s.progress_m).fold(0.0, f64::max);
+        let max_progress = scores
+            .iter()
+            .map(|s| s.rollout.progress_m)
+            .fold(0.0, f64::max);
         let thr = MetricConfig::default().progress_score_threshold_m;
         let c = &self.config;
-        let weights = c.weight_progress + c.weight_ttc + c.weight_comfort;
+        // PDM-Closed's terms: no speed-limit term
+        let weights = Weights {
+            progress: c.weight_progress,
+            ttc: c.weight_ttc,
+            speed_limit: 0.0,
+            comfort: c.weight_comfort,
+        };
         let mut weighted = Vec::with_capacity(scores.len());
         for s in &mut scores {
-            let progress = if max_progress > thr {
-                (s.progress_m / max_progress).clamp(0.0, 1.0)
-            } else {
-                1.0
-            };
-            let w = (c.weight_progress * progress
-                + c.weight_ttc * s.ttc
-                + c.weight_comfort * s.comfort)
-                / weights;
-            s.total = s.multiplier * w;
+            let progress = progress_ratio(s.rollout.progress_m, max_progress, thr);
+            let w = s.rollout.weighted(&weights, progress);
+            s.total = s.rollout.multiplier() * w;
             weighted.push(w);
         }
         // Best total; among equal totals (all zero when every proposal fails a multiplier) the
         // best weighted part, then the first in grid order.
-        let key = |i: usize| (scores[i].total, scores[i].multiplier, weighted[i]);
+        let key = |i: usize| (scores[i].total, scores[i].rollout.multiplier(), weighted[i]);
         let best = (1..scores.len()).fold(0usize, |b, i| {
             let (ti, mi, wi) = key(i);
             let (tb, mb, wb) = key(b);
