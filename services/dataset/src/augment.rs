@@ -802,25 +802,16 @@ impl Perturbation {
 }
 
 /// Whether two boxes (centre, heading, length, width) overlap once each is grown by
-/// `margin_m` on every side: the separating-axis test over the four box axes.
+/// `margin_m` on every side: `kinematics`'s oriented boxes, whose test is parry2d's.
 pub fn boxes_overlap(a: [f64; 5], b: [f64; 5], margin_m: f64) -> bool {
-    let axes = |h: f64| {
-        let (s, c) = h.sin_cos();
-        [[c, s], [-s, c]]
+    let grown = |bx: [f64; 5]| {
+        kinematics::OrientedBox::new(
+            kinematics::Pose2::new(bx[0], bx[1], bx[2]),
+            bx[3] + 2.0 * margin_m,
+            bx[4] + 2.0 * margin_m,
+        )
     };
-    let half = |bx: [f64; 5]| [0.5 * bx[3] + margin_m, 0.5 * bx[4] + margin_m];
-    let (ha, hb) = (half(a), half(b));
-    let (aa, ab) = (axes(a[2]), axes(b[2]));
-    let d = [b[0] - a[0], b[1] - a[1]];
-    let dot = |u: [f64; 2], v: [f64; 2]| u[0] * v[0] + u[1] * v[1];
-    for axis in aa.iter().chain(ab.iter()) {
-        let ra = ha[0] * dot(aa[0], *axis).abs() + ha[1] * dot(aa[1], *axis).abs();
-        let rb = hb[0] * dot(ab[0], *axis).abs() + hb[1] * dot(ab[1], *axis).abs();
-        if dot(d, *axis).abs() > ra + rb {
-            return false;
-        }
-    }
-    true
+    grown(a).intersects(&grown(b))
 }
 
 /// Replaces the first `refit_steps` of `future` (ego frame of the perturbed start, steps

@@ -311,14 +311,14 @@ pub fn drive(spec: &DriverSpec, obstacles: &[&Track], num_steps: usize, dt_s: f6
                     // Near the path is not on it: only a box overlap with ours (grown by the
                     // margin) at that point counts, so near-miss geometry does not deadlock.
                     let (q, hq) = path.pose_at(s);
-                    let ours = geom::box_corners(
+                    let ours = geom::oriented_box(
                         q,
                         hq,
                         spec.length_m + 2.0 * p.lateral_margin_m,
                         spec.width_m + 2.0 * p.lateral_margin_m,
                     );
-                    let theirs = geom::box_corners(st.pos, st.heading_rad, o.length_m, o.width_m);
-                    if !geom::boxes_overlap(&ours, &theirs) {
+                    let theirs = geom::oriented_box(st.pos, st.heading_rad, o.length_m, o.width_m);
+                    if !ours.intersects(&theirs) {
                         return None;
                     }
                     let dh = scenario::wrap_angle(st.heading_rad - h);
@@ -527,8 +527,8 @@ pub fn first_collision(a: &Track, b: &Track) -> Option<usize> {
         if dist(x.pos, y.pos) > 0.5 * (a.length_m + b.length_m + a.width_m + b.width_m) {
             return false;
         }
-        let ca = geom::box_corners(x.pos, x.heading_rad, a.length_m, a.width_m);
-        let cb = geom::box_corners(y.pos, y.heading_rad, b.length_m, b.width_m);
-        geom::boxes_overlap(&ca, &cb)
+        let ca = geom::oriented_box(x.pos, x.heading_rad, a.length_m, a.width_m);
+        let cb = geom::oriented_box(y.pos, y.heading_rad, b.length_m, b.width_m);
+        ca.intersects(&cb)
     })
 }

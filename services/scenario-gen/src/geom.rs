@@ -155,39 +155,10 @@ pub fn smooth(points: &[Point2], half_window: usize, passes: usize) -> Vec<Point
     cur
 }
 
-/// Corners of an oriented box (centre, heading, length, width).
-pub fn box_corners(c: Point2, h: f64, length_m: f64, width_m: f64) -> [Point2; 4] {
-    let f = scale(dir(h), length_m / 2.0);
-    let l = scale(left(h), width_m / 2.0);
-    [
-        [c[0] + f[0] + l[0], c[1] + f[1] + l[1]],
-        [c[0] + f[0] - l[0], c[1] + f[1] - l[1]],
-        [c[0] - f[0] - l[0], c[1] - f[1] - l[1]],
-        [c[0] - f[0] + l[0], c[1] - f[1] + l[1]],
-    ]
-}
-
-/// Whether two oriented boxes overlap (separating-axis test).
-pub fn boxes_overlap(a: &[Point2; 4], b: &[Point2; 4]) -> bool {
-    for poly in [a, b] {
-        for i in 0..2 {
-            let e = [poly[i + 1][0] - poly[i][0], poly[i + 1][1] - poly[i][1]];
-            let axis = [-e[1], e[0]];
-            let proj = |q: &[Point2; 4]| {
-                let v: Vec<f64> = q.iter().map(|p| p[0] * axis[0] + p[1] * axis[1]).collect();
-                (
-                    v.iter().copied().fold(f64::INFINITY, f64::min),
-                    v.iter().copied().fold(f64::NEG_INFINITY, f64::max),
-                )
-            };
-            let (a0, a1) = proj(a);
-            let (b0, b1) = proj(b);
-            if a1 < b0 || b1 < a0 {
-                return false;
-            }
-        }
-    }
-    true
+/// An oriented box (centre, heading, length, width): `kinematics`'s, whose overlap test is
+/// parry2d's (the one box test of the tree).
+pub fn oriented_box(c: Point2, h: f64, length_m: f64, width_m: f64) -> kinematics::OrientedBox {
+    kinematics::OrientedBox::new(kinematics::Pose2::new(c[0], c[1], h), length_m, width_m)
 }
 
 /// Rotation by `angle` about the origin.
@@ -204,11 +175,11 @@ mod tests {
 
     #[test]
     fn overlap_and_separation() {
-        let a = box_corners([0.0, 0.0], 0.0, 4.0, 2.0);
-        let b = box_corners([3.9, 0.0], 0.3, 4.0, 2.0);
-        let c = box_corners([0.0, 2.5], 0.0, 4.0, 2.0);
-        assert!(boxes_overlap(&a, &b));
-        assert!(!boxes_overlap(&a, &c));
+        let a = oriented_box([0.0, 0.0], 0.0, 4.0, 2.0);
+        let b = oriented_box([3.9, 0.0], 0.3, 4.0, 2.0);
+        let c = oriented_box([0.0, 2.5], 0.0, 4.0, 2.0);
+        assert!(a.intersects(&b));
+        assert!(!a.intersects(&c));
     }
 
     #[test]
