@@ -50,6 +50,13 @@ class TrainConfig:
     max_steps_per_epoch: int = 0  # 0: the whole split each epoch
     max_val_samples: int = 0  # 0: the whole validation split
     log_every: int = 10
+    # Standing starts (the ego below standing_speed_mps at its first future step, the expert
+    # more than standing_moves_m on 3 s later) drawn this many times each per epoch (1: as
+    # often as any sample). Fine-tunes on crowded scenes learnt to stay standing (session 18,
+    # docs/results/map-density.md); this weights the samples that say when to go.
+    standing_start_repeat: int = 1
+    standing_speed_mps: float = 0.5
+    standing_moves_m: float = 2.0
 
     def validate(self) -> "TrainConfig":
         for f in dataclasses.fields(self):
@@ -58,7 +65,32 @@ class TrainConfig:
                 raise ConfigError(f"train config {f.name} must be a number >= 0, got {v!r}")
         if self.batch_size < 1 or self.epochs < 1 or self.lr <= 0:
             raise ConfigError("train config needs batch_size >= 1, epochs >= 1, lr > 0")
+        if self.standing_start_repeat < 1 or self.standing_start_repeat != int(self.standing_start_repeat):
+            raise ConfigError(f"train config standing_start_repeat must be a whole number >= 1, got {self.standing_start_repeat!r}")
         return self
+
+
+def standing_starts(ds: ShardDataset, speed_mps: float, moves_m: float) -> np.ndarray:
+    """Indices of the samples that start standing and go: the ego's future speed at its first
+    step below ``speed_mps`` and its position 3 s on (both valid) more than ``moves_m`` from
+    the start."""
+    fut, mask = ds.data["gt_ego_future"], ds.data["gt_ego_future_mask"]
+    if len(fut) == 0:
+        return np.zeros(0, np.int64)
+    k = min(29, fut.shape[1] - 1)
+    ok = (mask[:, 0] > 0) & (mask[:, k] > 0)
+    slow = fut[:, 0, 3] < speed_mps
+    goes = np.hypot(fut[:, k, 0], fut[:, k, 1]) > moves_m
+    return np.nonzero(ok & slow & goes)[0].astype(np.int64)
+
+
+def epoch_pool(n: int, standing: np.ndarray, repeat: int) -> np.ndarray:
+    """The sample indices one epoch draws from: every sample once, the standing starts
+    ``repeat`` times."""
+    pool = np.arange(n, dtype=np.int64)
+    if repeat > 1 and len(standing):
+        pool = np.concatenate([pool, np.repeat(standing, repeat - 1)])
+    return pool
 
 
 PRESETS: dict[str, dict[str, Any]] = {
@@ -288,8 +320,12 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     metrics_path = out_dir / "metrics.jsonl"
     t_start = time.monotonic()
     result: dict[str, Any] = {}
+    standing = standing_starts(train_ds, tc.standing_speed_mps, tc.standing_moves_m) if tc.standing_start_repeat > 1 else np.zeros(0, np.int64)
+    pool = epoch_pool(len(train_ds), standing, tc.standing_start_repeat)
+    if rank == 0 and tc.standing_start_repeat > 1:
+        print(f"standing starts: {len(standing)} of {len(train_ds)} samples, each drawn {tc.standing_start_repeat} times an epoch", flush=True)
     for epoch in range(state["epoch"], tc.epochs):
-        order = rng.permutation(len(train_ds))[rank::world]
+        order = rng.permutation(pool)[rank::world]
         model.train()
         sums: dict[str, float] = {}
         t0 = time.monotonic()

@@ -287,3 +287,31 @@ def test_staged_training_stops_resumes_and_reads_several_folders(tmp_path: Path)
     assert train_main(["--data", str(a), str(b), *base, "--resume"]) == 0
     lines = (out / "metrics.jsonl").read_text().splitlines()
     assert [json.loads(x)["epoch"] for x in lines] == [1, 2]
+
+
+def test_standing_starts_are_found_and_drawn_more_often(tmp_path: Path) -> None:
+    """The standing-start weighting (train.standing_start_repeat): the samples whose ego stands
+    at the first future step and has gone on 3 s later are found, and an epoch draws them
+    `repeat` times; a repeat below 1 is refused."""
+    from emoe.config import ConfigError
+    from emoe.train import TrainConfig, epoch_pool, standing_starts
+
+    write_dataset(tmp_path, n_train=10)
+    ds = ShardDataset(tmp_path, "train")
+    # samples 2 and 5 stand and go (0 -> 3 m/s), sample 7 stands and stays
+    fut = ds.data["gt_ego_future"]
+    t = np.arange(1, fut.shape[1] + 1, dtype=np.float32) * 0.1
+    for i in (2, 5):
+        fut[i, :, 3] = np.minimum(3.0, 1.0 * t)
+        fut[i, :, 3][0] = 0.1
+        fut[i, :, 0] = np.cumsum(fut[i, :, 3]) * 0.1
+    fut[7, :, 0] = 0.0
+    fut[7, :, 3] = 0.0
+    found = standing_starts(ds, 0.5, 2.0)
+    assert found.tolist() == [2, 5]
+    pool = epoch_pool(len(ds), found, 4)
+    counts = np.bincount(pool, minlength=len(ds))
+    assert counts[2] == counts[5] == 4 and counts[7] == 1 and len(pool) == 10 + 2 * 3
+    assert len(epoch_pool(len(ds), found, 1)) == 10
+    with pytest.raises(ConfigError, match="standing_start_repeat"):
+        TrainConfig(standing_start_repeat=0).validate()
