@@ -313,17 +313,18 @@ def train(args: argparse.Namespace) -> dict[str, Any]:
     if world > 1:
         net = torch.nn.parallel.DistributedDataParallel(model, device_ids=[local_rank] if device.type == "cuda" else None)
 
-    steps_per_epoch = math.ceil(len(train_ds) / (tc.batch_size * world))
+    standing = standing_starts(train_ds, tc.standing_speed_mps, tc.standing_moves_m) if tc.standing_start_repeat > 1 else np.zeros(0, np.int64)
+    pool = epoch_pool(len(train_ds), standing, tc.standing_start_repeat)
+    if rank == 0 and tc.standing_start_repeat > 1:
+        print(f"standing starts: {len(standing)} of {len(train_ds)} samples, each drawn {tc.standing_start_repeat} times an epoch", flush=True)
+    # an epoch is one pass over the pool (the standing starts counted as often as drawn)
+    steps_per_epoch = math.ceil(len(pool) / (tc.batch_size * world))
     if tc.max_steps_per_epoch:
         steps_per_epoch = min(steps_per_epoch, tc.max_steps_per_epoch)
     total_steps = steps_per_epoch * tc.epochs
     metrics_path = out_dir / "metrics.jsonl"
     t_start = time.monotonic()
     result: dict[str, Any] = {}
-    standing = standing_starts(train_ds, tc.standing_speed_mps, tc.standing_moves_m) if tc.standing_start_repeat > 1 else np.zeros(0, np.int64)
-    pool = epoch_pool(len(train_ds), standing, tc.standing_start_repeat)
-    if rank == 0 and tc.standing_start_repeat > 1:
-        print(f"standing starts: {len(standing)} of {len(train_ds)} samples, each drawn {tc.standing_start_repeat} times an epoch", flush=True)
     for epoch in range(state["epoch"], tc.epochs):
         order = rng.permutation(pool)[rank::world]
         model.train()

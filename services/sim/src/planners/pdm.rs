@@ -128,7 +128,6 @@ impl<'a> ForecastScene<'a> {
     /// progress along the route measured by the scene.
     pub fn rules(&self) -> Rules {
         Rules {
-            dt_s: self.forecast.dt_s,
             comfort: ComfortRules::ACCEL_AND_YAW_RATE,
             progress: Progress::Scene,
             ..Rules::along_route(self.forecast.dt_s)
