@@ -23,7 +23,27 @@ struct Row {
     max_us: f64,
     /// Frames whose answer carried each reason bit, as "name: count, ..."
     reasons: String,
+    /// FNV-1a over every frame's answer (points, status, candidate, reasons) in order: two
+    /// builds that publish the same answers on every frame have the same digest.
+    digest: u64,
 }
+
+/// Folds one answer into an FNV-1a digest.
+fn fold(digest: &mut u64, out: &SafeTrajectory) {
+    let mut eat = |bytes: &[u8]| {
+        for &b in bytes {
+            *digest = (*digest ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+        }
+    };
+    for p in out.points.iter().flatten() {
+        eat(&p.to_le_bytes());
+    }
+    eat(&[out.status]);
+    eat(&out.candidate_index.to_le_bytes());
+    eat(&out.reasons.to_le_bytes());
+}
+
+const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
 
 /// Frames per reason bit, as "name: count, ...".
 fn reason_counts(counts: &[usize; reason::NAMES.len()]) -> String {
@@ -57,6 +77,7 @@ fn row(
     us: &mut [f64],
     chosen: usize,
     reasons: &[usize; reason::NAMES.len()],
+    digest: u64,
 ) -> Row {
     us.sort_by(f64::total_cmp);
     Row {
@@ -68,6 +89,7 @@ fn row(
         p99_us: quantile(us, 0.99),
         max_us: us[us.len() - 1],
         reasons: reason_counts(reasons),
+        digest,
     }
 }
 
@@ -93,7 +115,8 @@ fn block_the_path(frames: &mut common::RealFrames) {
     f.static_count += 1;
 }
 
-/// (label, post-processor, blocked, per-frame times in µs, candidates chosen, reason counts)
+/// (label, post-processor, blocked, per-frame times in µs, candidates chosen, reason counts,
+/// digest of the answers)
 type Tally = (
     &'static str,
     &'static str,
@@ -101,6 +124,7 @@ type Tally = (
     Vec<f64>,
     usize,
     [usize; 12],
+    u64,
 );
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -113,16 +137,32 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // ahead, so that every candidate is checked and refused (the default's worst case: 24
     // candidates through every check, then the emergency-brake test and the fallback)
     let mut all: Vec<Tally> = vec![
-        ("basic", "basic", false, Vec::new(), 0, [0; 12]),
-        ("scoring", "scoring", false, Vec::new(), 0, [0; 12]),
-        ("basic, blocked", "basic", true, Vec::new(), 0, [0; 12]),
+        ("basic", "basic", false, Vec::new(), 0, [0; 12], FNV_OFFSET),
+        (
+            "scoring",
+            "scoring",
+            false,
+            Vec::new(),
+            0,
+            [0; 12],
+            FNV_OFFSET,
+        ),
+        (
+            "basic, blocked",
+            "basic",
+            true,
+            Vec::new(),
+            0,
+            [0; 12],
+            FNV_OFFSET,
+        ),
     ];
     for path in common::real_scenarios() {
         let scn = common::load(&path);
         let name = path
             .file_stem()
             .map_or_else(String::new, |s| s.to_string_lossy().into());
-        for (label, pp, blocked, all_us, all_chosen, all_reasons) in &mut all {
+        for (label, pp, blocked, all_us, all_chosen, all_reasons, all_digest) in &mut all {
             let config = SafetyConfig {
                 post_processor: (*pp).into(),
                 ..Default::default()
@@ -133,6 +173,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let mut us = Vec::new();
             let mut chosen = 0;
             let mut reasons = [0usize; reason::NAMES.len()];
+            let mut digest = FNV_OFFSET;
             for t in frames.steps() {
                 if !frames.build(t) {
                     continue;
@@ -147,10 +188,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 chosen += usize::from(o.status == plan_status::CANDIDATE);
                 count_reasons(&mut reasons, o.reasons);
                 count_reasons(all_reasons, o.reasons);
+                fold(&mut digest, &out);
+                fold(all_digest, &out);
             }
             all_us.extend_from_slice(&us);
             *all_chosen += chosen;
-            let r = row(&name, label, &mut us, chosen, &reasons);
+            let r = row(&name, label, &mut us, chosen, &reasons, digest);
             println!(
                 "{:>8} {name}: p50 {:.0} us  p99 {:.0} us  max {:.0} us  ({} frames, {} chose a candidate; reasons {})",
                 r.post_processor, r.p50_us, r.p99_us, r.max_us, r.frames, r.chosen, r.reasons
@@ -158,11 +201,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             rows.push(r);
         }
     }
-    for (label, _, _, us, chosen, reasons) in &mut all {
-        let r = row("all", label, us, *chosen, reasons);
+    for (label, _, _, us, chosen, reasons, digest) in &mut all {
+        let r = row("all", label, us, *chosen, reasons, *digest);
         println!(
-            "{:>8} all: p50 {:.0} us  p99 {:.0} us  max {:.0} us  ({} frames)",
-            r.post_processor, r.p50_us, r.p99_us, r.max_us, r.frames
+            "{:>8} all: p50 {:.0} us  p99 {:.0} us  max {:.0} us  ({} frames, answers' digest {:016x})",
+            r.post_processor, r.p50_us, r.p99_us, r.max_us, r.frames, r.digest
         );
         rows.push(r);
     }
@@ -208,7 +251,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         writeln!(
             json,
             "  {{\"scenario\": \"{}\", \"post_processor\": \"{}\", \"frames\": {}, \"chosen\": {}, \
-             \"p50_us\": {:.1}, \"p99_us\": {:.1}, \"max_us\": {:.1}, \"reasons\": \"{}\"}}{}",
+             \"p50_us\": {:.1}, \"p99_us\": {:.1}, \"max_us\": {:.1}, \"reasons\": \"{}\", \"digest\": \"{:016x}\"}}{}",
             r.scenario,
             r.post_processor,
             r.frames,
@@ -217,6 +260,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             r.p99_us,
             r.max_us,
             r.reasons,
+            r.digest,
             if i + 1 < rows.len() { "," } else { "" }
         )?;
     }

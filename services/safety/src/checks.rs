@@ -138,7 +138,7 @@ pub(crate) enum AgentFutures {
 }
 
 /// `[min x, min y, max x, max y]`.
-type Aabb = [f64; 4];
+pub(crate) type Aabb = [f64; 4];
 
 fn grow(b: &mut Aabb, x: f64, y: f64, r: f64) {
     b[0] = b[0].min(x - r);
@@ -206,16 +206,31 @@ impl Obstacles {
         self.spans.len()
     }
 
-    /// Every obstacle's box at step `t` (a standing one's single box at any step).
-    pub fn at(&self, t: usize) -> impl Iterator<Item = &OrientedBox> {
-        self.spans
-            .iter()
-            .filter_map(move |&(start, len)| match len {
-                1 => Some(&self.boxes[start]),
-                _ if t < len => Some(&self.boxes[start + t]),
-                _ => None,
-            })
+    /// Appends to `out` (ascending) the obstacles whose boxes over the whole horizon can come
+    /// within `area` (`[min x, min y, max x, max y]`): the others are farther from every point
+    /// of it than their own radius, at every step.
+    pub fn near(&self, area: &Aabb, out: &mut Vec<u16>) {
+        out.extend(
+            self.bounds
+                .iter()
+                .enumerate()
+                .filter(|(_, b)| overlap(b, area))
+                .map(|(i, _)| i as u16),
+        );
     }
+
+    /// Obstacle `i`'s box at step `t` (a standing one's single box at any step), as
+    /// [`Obstacles::fill`] put it.
+    pub fn box_at(&self, i: usize, t: usize) -> Option<&OrientedBox> {
+        match self.spans[i] {
+            (start, 1) => Some(&self.boxes[start]),
+            (start, len) if t < len => Some(&self.boxes[start + t]),
+            _ => None,
+        }
+    }
+
+    /// The number of obstacles a frame can hold (the capacity of [`Obstacles::near`]'s list).
+    pub const MAX: usize = N_A + FRAME_AGENTS + FRAME_STATICS;
 
     /// Fills the obstacles of a frame over `horizon_steps` steps of 0.1 s (t = 0 is 0.1 s
     /// ahead, as the candidates' points): the model's predictions (ego frame -> map frame, with
@@ -1030,5 +1045,41 @@ mod tests {
             *p = [24.0 + (t + 1) as f64 * DT_S, 0.0, 0.0, 1.0];
         }
         assert_eq!(o.first_collision(&ego, &pts, 40), None);
+    }
+
+    #[test]
+    fn near_lists_the_obstacles_whose_horizon_reaches_the_area_in_order() {
+        let mut o = Obstacles::with_capacity(40);
+        let c = PlanCandidates::boxed_zeroed();
+        o.fill(&c, None, 40, AgentFutures::PredictedElseConstantVelocity);
+        // 0: standing 30 m ahead; 1: driving from 100 m towards the area, its last box at
+        // 61 m; 2: standing far to the side
+        o.push(std::iter::once(OrientedBox::new(
+            Pose2::new(30.0, 0.0, 0.0),
+            4.5,
+            2.0,
+        )));
+        o.push((0..40).map(|t| OrientedBox::new(Pose2::new(100.0 - t as f64, 0.0, 0.0), 4.5, 2.0)));
+        o.push(std::iter::once(OrientedBox::new(
+            Pose2::new(30.0, 50.0, 0.0),
+            4.5,
+            2.0,
+        )));
+        let mut near = Vec::new();
+        o.near(&[0.0, -2.0, 40.0, 2.0], &mut near);
+        assert_eq!(near, [0]);
+        near.clear();
+        // the second's circle at its last step (61 m, radius 2.46) reaches 58.6 m
+        o.near(&[0.0, -2.0, 58.0, 2.0], &mut near);
+        assert_eq!(near, [0]);
+        near.clear();
+        o.near(&[0.0, -2.0, 59.0, 2.0], &mut near);
+        assert_eq!(near, [0, 1]);
+        near.clear();
+        o.near(&[0.0, -2.0, 59.0, 48.0], &mut near);
+        assert_eq!(near, [0, 1, 2]);
+        assert_eq!(o.box_at(1, 39).map(|b| b.center.x_m), Some(61.0));
+        assert_eq!(o.box_at(1, 40), None);
+        assert_eq!(o.box_at(0, 39).map(|b| b.center.x_m), Some(30.0));
     }
 }

@@ -50,7 +50,7 @@
 
 use crate::basic::{ego_speed_mps, rank_by_probability};
 use crate::checks::{
-    AgentFutures, Centerlines, DrivableArea, EgoShape, Obstacles, has_route_lanes,
+    Aabb, AgentFutures, Centerlines, DrivableArea, EgoShape, Obstacles, has_route_lanes,
 };
 use crate::limits::{KinematicLimits, check_candidate};
 use crate::retime::retime_jerk_limited;
@@ -220,6 +220,8 @@ struct Lookups {
     drivable: DrivableArea,
     /// The nearest lane and route lane at every simulated step.
     centerlines: Centerlines,
+    /// The obstacles that can come near the rollout being scored (see [`FrameScene::prepare`]).
+    near: Vec<u16>,
 }
 
 impl Lookups {
@@ -281,6 +283,7 @@ impl ScoringPostProcessor {
                 lookups: Lookups {
                     drivable: DrivableArea::new(),
                     centerlines: Centerlines::new(),
+                    near: Vec::with_capacity(Obstacles::MAX),
                 },
                 reference: Trajectory {
                     dt_s: DT_S,
@@ -436,25 +439,53 @@ struct FrameScene<'a> {
     ttc_bound_s: f64,
 }
 
+impl FrameScene<'_> {
+    /// How far ahead of the ego's box the TTC projection pushes it at `s`.
+    fn reach_m(&self, s: &EgoState) -> f64 {
+        s.speed_mps
+            * TTC_STEPS_S[TTC_STEPS_S.len() - 1]
+                .min(self.ttc_bound_s)
+                .max(0.0)
+    }
+}
+
 impl Scene for FrameScene<'_> {
     fn prepare(&mut self, _start: &EgoState, states: &[EgoState]) {
-        if self.frame.is_some() {
-            let mut area = [
-                f64::INFINITY,
-                f64::INFINITY,
-                f64::NEG_INFINITY,
-                f64::NEG_INFINITY,
+        let mut area: Aabb = [
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        ];
+        let mut reach_m: f64 = 0.0;
+        for s in states {
+            let c = s.center(self.params);
+            area = [
+                area[0].min(c[0]),
+                area[1].min(c[1]),
+                area[2].max(c[0]),
+                area[3].max(c[1]),
             ];
-            for c in states.iter().map(|s| s.center(self.params)) {
-                area = [
-                    area[0].min(c[0]),
-                    area[1].min(c[1]),
-                    area[2].max(c[0]),
-                    area[3].max(c[1]),
-                ];
-            }
+            reach_m = reach_m.max(self.reach_m(s));
+        }
+        if self.frame.is_some() {
             self.lookups.centerlines.focus(area);
         }
+        // every box `contacts` tests at a step lies within the ego's circle grown by that
+        // step's reach: an obstacle whose boxes over the horizon all stay out of the area
+        // grown by the largest of them is skipped at every step, so it is left out at once
+        let grow = states
+            .first()
+            .map_or(0.0, |s| s.footprint(self.params).radius_m())
+            + reach_m;
+        let grown = [
+            area[0] - grow,
+            area[1] - grow,
+            area[2] + grow,
+            area[3] + grow,
+        ];
+        self.lookups.near.clear();
+        self.obstacles.near(&grown, &mut self.lookups.near);
     }
 
     fn contacts(&mut self, t: usize, s: &EgoState, ego: &OrientedBox, pending: Pending) -> Contact {
@@ -468,17 +499,20 @@ impl Scene for FrameScene<'_> {
         let d_center = self.params.rear_axle_to_center_m();
         // every box tested below (the ego's, and it pushed ahead by the TTC steps) lies in
         // this circle: an obstacle outside it is skipped without a box test
-        let reach_m = s.speed_mps
-            * TTC_STEPS_S[TTC_STEPS_S.len() - 1]
-                .min(self.ttc_bound_s)
-                .max(0.0);
+        let reach_m = self.reach_m(s);
         let (hs, hc) = s.pose.heading_rad.sin_cos();
         let sweep = [
             center[0] + 0.5 * reach_m * hc,
             center[1] + 0.5 * reach_m * hs,
         ];
         let sweep_r = ego.radius_m() + 0.5 * reach_m;
-        for b in self.obstacles.at(t) {
+        let obstacles = &self.obstacles;
+        for b in self
+            .lookups
+            .near
+            .iter()
+            .filter_map(|&i| obstacles.box_at(usize::from(i), t))
+        {
             let (dx, dy) = (b.center.x_m - sweep[0], b.center.y_m - sweep[1]);
             let far = sweep_r + b.radius_m();
             if dx * dx + dy * dy > far * far {
