@@ -8,6 +8,10 @@ use std::f64::consts::PI;
 
 /// Wraps an angle to (-pi, pi].
 pub fn wrap_angle(angle_rad: f64) -> f64 {
+    // already wrapped (most calls): `%` would return it unchanged, without the division
+    if angle_rad > -PI && angle_rad <= PI {
+        return angle_rad;
+    }
     if !angle_rad.is_finite() {
         return angle_rad;
     }
@@ -465,6 +469,21 @@ mod tests {
         assert!((wrap_angle(-PI) - PI).abs() < 1e-12);
         assert!((wrap_angle(3.0 * PI / 2.0) + PI / 2.0).abs() < 1e-12);
         assert!((wrap_angle(-7.0) - (-7.0 + 2.0 * PI)).abs() < 1e-12);
+        assert!(wrap_angle(f64::NAN).is_nan());
+        assert_eq!(wrap_angle(f64::INFINITY), f64::INFINITY);
+    }
+
+    #[test]
+    fn a_wrapped_angle_comes_back_bit_for_bit() {
+        // the early return gives what `%` gives inside (-pi, pi]: the angle itself
+        for i in 1..=6283 {
+            let a = -PI + f64::from(i) * 1e-3;
+            assert_eq!((a % (2.0 * PI)).to_bits(), a.to_bits());
+            assert_eq!(wrap_angle(a).to_bits(), a.to_bits());
+        }
+        assert_eq!(wrap_angle(PI).to_bits(), PI.to_bits());
+        let below = f64::from_bits((-PI).to_bits() - 1); // the f64 just above -pi
+        assert_eq!(wrap_angle(below).to_bits(), below.to_bits());
     }
 
     #[test]

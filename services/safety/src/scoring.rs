@@ -506,6 +506,17 @@ impl Scene for FrameScene<'_> {
             center[1] + 0.5 * reach_m * hs,
         ];
         let sweep_r = ego.radius_m() + 0.5 * reach_m;
+        // the ego's box and each of its TTC projections lie in one box, the ego's stretched
+        // ahead by the projection's reach: an obstacle clear of it meets none of them, with
+        // one box test instead of up to four
+        let swept = (ttc && reach_m > 0.0).then(|| {
+            let c = s.pose.offset(d_center + 0.5 * reach_m, 0.0);
+            OrientedBox::new(
+                Pose2::new(c[0], c[1], s.pose.heading_rad),
+                ego.length_m + reach_m,
+                ego.width_m,
+            )
+        });
         let obstacles = &self.obstacles;
         for b in self
             .lookups
@@ -515,7 +526,7 @@ impl Scene for FrameScene<'_> {
         {
             let (dx, dy) = (b.center.x_m - sweep[0], b.center.y_m - sweep[1]);
             let far = sweep_r + b.radius_m();
-            if dx * dx + dy * dy > far * far {
+            if dx * dx + dy * dy > far * far || swept.is_some_and(|w| !w.intersects(b)) {
                 continue;
             }
             if collision && ego.intersects(b) {
