@@ -462,9 +462,6 @@ pub(crate) struct Centerlines {
     /// [`Centerlines::focus`]'s area and the lanes that can be near a point in it, ascending.
     area: Aabb,
     focus: Vec<u16>,
-    /// The (lane, run) of the last look-up's nearest lane and route lane: scanned first by
-    /// the next one (a rollout's steps move little), so that its bound is tight from the start.
-    hints: [Option<(u16, u16)>; 2],
 }
 
 impl Centerlines {
@@ -475,7 +472,6 @@ impl Centerlines {
             chunks: Vec::with_capacity(FRAME_LANES * CHUNKS_PER_LANE),
             area: EMPTY,
             focus: Vec::with_capacity(FRAME_LANES),
-            hints: [None; 2],
         }
     }
 
@@ -511,7 +507,6 @@ impl Centerlines {
         self.chunks.clear();
         self.focus.clear();
         self.area = EMPTY;
-        self.hints = [None; 2];
     }
 
     /// Narrows the look-ups at points within `area` (a rollout's box) to the lanes that can be
@@ -535,11 +530,9 @@ impl Centerlines {
     /// (within `route_max_m`), each with its direction there, among the lanes of `f` (the frame
     /// indexed by [`Centerlines::build`]). The same answer as a scan of every segment of every
     /// lane in order ([`nearest_lane_and_route`]): a lane, or a run of segments, whose box is
-    /// farther than what it could still improve is skipped. The last answers' runs go first
-    /// (the hints); ties are settled by lane and segment order, so the order of the scan
-    /// changes nothing but its cost.
+    /// farther than what it could still improve is skipped.
     pub(crate) fn nearest_lane_and_route<'f>(
-        &mut self,
+        &self,
         p: [f64; 2],
         f: &'f PerceptionFrame,
         route_max_m: f64,
@@ -550,44 +543,31 @@ impl Centerlines {
         let a = &self.area;
         let focused =
             reach <= Self::REACH_M && a[0] <= p[0] && p[0] <= a[2] && a[1] <= p[1] && p[1] <= a[3];
-        let run = |best: &mut Nearest<'f>, i: usize, k: usize| {
-            let c = &lanes[i].centerline;
-            let n = (c.count as usize).min(LANE_POINTS);
-            let from = k * CHUNK_SEGMENTS;
-            let to = (from + CHUNK_SEGMENTS + 1).min(n);
-            for (j, w) in c.points[from..to].windows(2).enumerate() {
-                best.offer(p, &lanes[i], (i, from + j), w);
-            }
-        };
-        for &(i, k) in self.hints.iter().flatten() {
-            let (i, k) = (usize::from(i), usize::from(k));
-            if i < lanes.len() {
-                run(&mut best, i, k);
-            }
-        }
-        let scan = |best: &mut Nearest<'f>, i: usize| {
+        let mut scan = |i: usize| {
             let lane = &lanes[i];
             let on_route = lane.on_route == 1;
             if !best.could_improve(box_distance2(&self.bounds[i], p), on_route) {
                 return;
             }
-            let n = (lane.centerline.count as usize).min(LANE_POINTS);
+            let c = &lane.centerline;
+            let n = (c.count as usize).min(LANE_POINTS);
             for k in 0..n.saturating_sub(1).div_ceil(CHUNK_SEGMENTS) {
                 let chunk = &self.chunks[i * CHUNKS_PER_LANE + k];
-                if best.could_improve(box_distance2(chunk, p), on_route) {
-                    run(best, i, k);
+                if !best.could_improve(box_distance2(chunk, p), on_route) {
+                    continue;
+                }
+                let from = k * CHUNK_SEGMENTS;
+                let to = (from + CHUNK_SEGMENTS + 1).min(n);
+                for w in c.points[from..to].windows(2) {
+                    best.offer(p, lane, w);
                 }
             }
         };
         if focused {
-            self.focus.iter().for_each(|&i| scan(&mut best, i as usize));
+            self.focus.iter().for_each(|&i| scan(i as usize));
         } else {
-            (0..lanes.len()).for_each(|i| scan(&mut best, i));
+            (0..lanes.len()).for_each(scan);
         }
-        let run_of = |b: &Option<Held<'_>>| {
-            b.map(|(_, _, _, (i, j))| (i as u16, (j / CHUNK_SEGMENTS) as u16))
-        };
-        self.hints = [run_of(&best.any), run_of(&best.route)];
         best.finish()
     }
 }
@@ -605,16 +585,12 @@ fn box_distance2(b: &Aabb, p: [f64; 2]) -> f64 {
 /// How far the nearest lane of [`nearest_lane_and_route`] may be.
 const NEAREST_LANE_M: f64 = 5.0;
 
-/// A segment held by [`Nearest`]: squared distance, lane, segment vector, (lane index, segment
-/// index).
-type Held<'f> = (f64, &'f FrameLane, [f64; 2], (usize, usize));
-
-/// The running answer of a nearest-lane scan: of equally near segments the first in lane and
-/// segment order is kept, in whatever order they are offered.
+/// The running answer of a nearest-lane scan: segments offered in lane and segment order, the
+/// first of equally near ones kept.
 struct Nearest<'f> {
     route_max2: f64,
-    any: Option<Held<'f>>,
-    route: Option<Held<'f>>,
+    any: Option<(f64, &'f FrameLane, [f64; 2])>,
+    route: Option<(f64, &'f FrameLane, [f64; 2])>,
 }
 
 impl<'f> Nearest<'f> {
@@ -632,27 +608,27 @@ impl<'f> Nearest<'f> {
         let bound = |thr: f64| lower2 <= thr + 1e-9 * (1.0 + thr);
         let any_thr = self
             .any
-            .map_or(NEAREST_LANE_M * NEAREST_LANE_M, |(d2, ..)| d2);
-        let route_thr = self.route.map_or(self.route_max2, |(d2, ..)| d2);
+            .map_or(NEAREST_LANE_M * NEAREST_LANE_M, |(d2, _, _)| d2);
+        let route_thr = self.route.map_or(self.route_max2, |(d2, _, _)| d2);
         bound(any_thr) || (on_route && bound(route_thr))
     }
 
-    /// The segment `w` (segment `order.1` of lane `order.0`) of `lane`'s centreline.
-    fn offer(&mut self, p: [f64; 2], lane: &'f FrameLane, order: (usize, usize), w: &[[f32; 2]]) {
+    /// The segment `w` of `lane`'s centreline.
+    fn offer(&mut self, p: [f64; 2], lane: &'f FrameLane, w: &[[f32; 2]]) {
         let (a, b) = (pt(w[0]), pt(w[1]));
         let (ux, uy) = (b[0] - a[0], b[1] - a[1]);
         if ux * ux + uy * uy <= 1e-18 {
             return;
         }
         let d2 = segment_distance2(p, a, b);
-        let better = |held: &Option<Held<'_>>| {
-            held.is_none_or(|(bd2, _, _, at)| d2 < bd2 || (d2 == bd2 && order < at))
-        };
-        if d2 <= NEAREST_LANE_M * NEAREST_LANE_M && better(&self.any) {
-            self.any = Some((d2, lane, [ux, uy], order));
+        if d2 <= NEAREST_LANE_M * NEAREST_LANE_M && self.any.is_none_or(|(bd2, _, _)| d2 < bd2) {
+            self.any = Some((d2, lane, [ux, uy]));
         }
-        if lane.on_route == 1 && d2 <= self.route_max2 && better(&self.route) {
-            self.route = Some((d2, lane, [ux, uy], order));
+        if lane.on_route == 1
+            && d2 <= self.route_max2
+            && self.route.is_none_or(|(bd2, _, _)| d2 < bd2)
+        {
+            self.route = Some((d2, lane, [ux, uy]));
         }
     }
 
@@ -671,23 +647,17 @@ pub(crate) fn nearest_lane_and_route(
     route_max_m: f64,
 ) -> (Option<LaneAt<'_>>, Option<LaneAt<'_>>) {
     let mut best = Nearest::new(route_max_m);
-    for (i, lane) in f.lanes[..(f.lane_count as usize).min(FRAME_LANES)]
-        .iter()
-        .enumerate()
-    {
+    for lane in &f.lanes[..(f.lane_count as usize).min(FRAME_LANES)] {
         let c = &lane.centerline;
-        for (j, w) in c.points[..(c.count as usize).min(LANE_POINTS)]
-            .windows(2)
-            .enumerate()
-        {
-            best.offer(p, lane, (i, j), w);
+        for w in c.points[..(c.count as usize).min(LANE_POINTS)].windows(2) {
+            best.offer(p, lane, w);
         }
     }
     best.finish()
 }
 
 /// The lane and its segment's direction made unit (one root, for the segment chosen).
-fn unit_direction((_, l, [ux, uy], _): Held<'_>) -> LaneAt<'_> {
+fn unit_direction((_, l, [ux, uy]): (f64, &FrameLane, [f64; 2])) -> LaneAt<'_> {
     let len = (ux * ux + uy * uy).sqrt();
     (l, [ux / len, uy / len])
 }
