@@ -46,7 +46,7 @@ for m in release-fp32:"$release" release-b1:"$work/release-none.onnx" release-q8
     # the shipped config with the model and the post-processor replaced, its relative paths made absolute
     sed -e "s|^model = .*|model = \"$model\"|" -e "s|^run_dir = .*|run_dir = \"$root/runs\"|" \
       -e "s|^iceoryx2_config = \"|iceoryx2_config = \"$root/config/|" \
-      -e "s|^# post_processor = .*|post_processor = \"$post\"|" "$root/config/planner.toml" > "$cfg"
+      -e "s|^#\{0,1\} *post_processor = .*|post_processor = \"$post\"|" "$root/config/planner.toml" > "$cfg"
     grep -q "^post_processor = \"$post\"" "$cfg" || { echo "bench-variants: could not set post_processor in $cfg" >&2; exit 1; }
     mkdir -p "$out/e2e-$name-$post"
     "${CARGO_TARGET_DIR:-$root/target}/release/emoe-bench" --config "$cfg" --scenario "$scenario" \

@@ -257,13 +257,13 @@ class PlanningDecoder(nn.Module):
         """The trajectory [B, K, T, C] of modes given along the line: progress ``u``, offset ``w``,
         heading change ``a`` since now, ``speed [B, K, T, 1]``; ``(c0, s0)`` the line's direction
         at the ego."""
-        xy, d = refline.decode(reference, u, w, self.ref_spacing_m, self.ref_origin)
+        x, y, dx, dy = refline.decode_channels(reference, u, w, self.ref_spacing_m, self.ref_origin)
         # heading = change since now + (line direction there - line direction at the ego)
-        rel = refline.rotate(d, c0[:, None, None], -s0[:, None, None])  # [B, K, T, 2]
+        rx, ry = refline.rotate_channels(dx, dy, c0[:, None, None], -s0[:, None, None])  # [B, K, T] each
         ca, sa = a.cos(), a.sin()
-        cos_h = ca * rel[..., 0] - sa * rel[..., 1]
-        sin_h = sa * rel[..., 0] + ca * rel[..., 1]
-        ch = {self.xy_index: xy[..., 0:1], self.xy_index + 1: xy[..., 1:2], self.cos_index: cos_h.unsqueeze(-1),
+        cos_h = ca * rx - sa * ry
+        sin_h = sa * rx + ca * ry
+        ch = {self.xy_index: x.unsqueeze(-1), self.xy_index + 1: y.unsqueeze(-1), self.cos_index: cos_h.unsqueeze(-1),
               self.cos_index + 1: sin_h.unsqueeze(-1), self.v_index: speed}
         return torch.cat([ch[i] for i in range(self.traj_channels)], dim=-1)
 
@@ -283,7 +283,7 @@ class PlanningDecoder(nn.Module):
             q = layer(q, memory, memory_mask, scene)
         q = self.norm(q)
         b, k, _ = q.shape
-        score_traj: Tensor | None = None  # what the score head reads, when not the output itself
+        score_points: Tensor | None = None  # what the score head reads (its steps), when not the output's own
         if self.curve is not None and reference is not None:
             u0, w0, t0 = refline.origin_frame(reference, self.ref_origin)
             c0, s0 = t0[:, 0], t0[:, 1]
@@ -297,11 +297,18 @@ class PlanningDecoder(nn.Module):
             w = uwa[..., 1] + w0[:, None, None]
             a = uwa[..., 2]
             speed = torch.sqrt((vel * vel).sum(-1, keepdim=True) + 1e-6)
-            traj = self._along_line(reference, u, w, a, speed, c0, s0)
+            enveloped = reference_mask is not None and self.cfg.speed_envelope
+            if self.lateral_limited or enveloped:
+                # the options below replace the modes as regressed; only the score head reads
+                # those, at its own steps (the same points as decoding all steps, fewer ops)
+                if self.score_steps:
+                    at = self.score_steps
+                    score_points = self._along_line(reference, u[..., at], w[..., at], a[..., at], speed[..., at, :], c0, s0)
+            else:
+                traj = self._along_line(reference, u, w, a, speed, c0, s0)
             if self.lateral_limited:
                 # held within the scene's bound beside the line (or the ego's own offset now),
                 # parallel to the line where held; the score head reads the mode as regressed
-                score_traj = traj
                 limit = self.lateral_limit.index_select(0, scene)[:, None, None]
                 if self.cfg.lateral_return_mps > 0.0:
                     # the offset now, where beyond the bound, shrinking back to it over the horizon
@@ -326,8 +333,9 @@ class PlanningDecoder(nn.Module):
                     a = a_par[:, None, None].expand_as(a)
                 else:
                     a = torch.where(inside, a, a_par[:, None, None].expand_as(a))
-                traj = self._along_line(reference, u, w, a, speed, c0, s0)
-            if reference_mask is not None and self.cfg.speed_envelope:
+                if not enveloped:
+                    traj = self._along_line(reference, u, w, a, speed, c0, s0)
+            if enveloped:
                 # the same path, re-timed inside the envelope; the score head reads the mode as
                 # regressed (it was trained on those), so the envelope changes no mode's score
                 c = self.cfg
@@ -360,17 +368,15 @@ class PlanningDecoder(nn.Module):
                                                                                   c.yield_decel_mps2))
                     t = u.shape[-1]
                     flat = lambda x: x.reshape(b * k, 1, t)  # noqa: E731 -- one plan per row
-                    knots, held, v_held = refline.envelope_progress(
+                    _, held, v_held = refline.envelope_progress(
                         flat(u), flat(speed[..., 0]), u0[:, None].expand(b, k).reshape(b * k), v_k.reshape(b * k, r),
-                        stop_k.reshape(b * k), self.dt_s, self.ref_spacing_m, self.ref_origin)
-                    knots, held, v_held = knots.reshape(b, k, t), held.reshape(b, k, t), v_held.reshape(b, k, t)
+                        stop_k.reshape(b * k), self.dt_s, self.ref_spacing_m, self.ref_origin, knots=flat(knots))
+                    held, v_held = held.reshape(b, k, t), v_held.reshape(b, k, t)
                 else:
                     knots, held, v_held = refline.envelope_progress(u, speed[..., 0], u0, v_allowed, u_stop, self.dt_s,
                                                                     self.ref_spacing_m, self.ref_origin)
                 wa = refline.along_path(knots, torch.stack([w, a], dim=-1), held, u0, torch.stack([w0, torch.zeros_like(w0)], dim=-1))
                 w_held, a_held = wa[..., 0], wa[..., 1]
-                if score_traj is None:
-                    score_traj = traj
                 traj = self._along_line(reference, held, w_held, a_held, v_held.unsqueeze(-1), c0, s0)
         elif self.curve is not None:
             v0 = None if start_velocity is None else start_velocity.unsqueeze(1).expand(b, k, 2)
@@ -383,10 +389,10 @@ class PlanningDecoder(nn.Module):
         else:
             traj = self.traj_head(q).reshape(b, k, self.cfg.future_steps, self.traj_channels - 1) * self.traj_scale
             traj = _heading_from_angle(traj, self.cos_index)
-        if score_traj is None:
-            score_traj = traj
         if self.score_steps:
-            f = (score_traj[:, :, self.score_steps, :].detach() * self.score_feature_scale).reshape(b, k, -1)
+            if score_points is None:
+                score_points = traj[:, :, self.score_steps, :]
+            f = (score_points.detach() * self.score_feature_scale).reshape(b, k, -1)
             logits = self.score_head(torch.cat([q, f], dim=-1))[..., 0]
         else:
             logits = self.score_head(q)[..., 0]  # [B, K] (indexing, not squeeze: no If node in the graph)

@@ -43,7 +43,12 @@ def origin_frame(ref: Tensor, origin_index: int) -> tuple[Tensor, Tensor, Tensor
 
 def rotate(v: Tensor, c: Tensor, s: Tensor) -> Tensor:
     """``v [..., 2]`` rotated by the angle whose cosine and sine are ``c``, ``s`` (broadcast)."""
-    return torch.stack([v[..., 0] * c - v[..., 1] * s, v[..., 0] * s + v[..., 1] * c], dim=-1)
+    return torch.stack(rotate_channels(v[..., 0], v[..., 1], c, s), dim=-1)
+
+
+def rotate_channels(x: Tensor, y: Tensor, c: Tensor, s: Tensor) -> tuple[Tensor, Tensor]:
+    """:func:`rotate` of the vector ``(x, y)`` given as two tensors."""
+    return x * c - y * s, x * s + y * c
 
 
 def _line_index(u: Tensor, r: int, spacing_m: float, origin_index: int) -> tuple[Tensor, Tensor, Tensor, Tensor]:
@@ -55,24 +60,54 @@ def _line_index(u: Tensor, r: int, spacing_m: float, origin_index: int) -> tuple
     return pos, posc, i0.to(torch.int64), posc - i0
 
 
+def _channel_rows(table: Tensor) -> Tensor:
+    """``table [B, R, C]`` as ``[B * R, C]``: one row per entry, for :func:`_pick`."""
+    b, r, c = table.shape
+    return table.reshape(b * r, c)
+
+
+def _pick(rows: Tensor, index: Tensor, per_batch: int) -> list[Tensor]:
+    """The rows ``index [B, ...]`` (into each batch's ``per_batch`` rows) of ``rows [B *
+    per_batch, C]`` (:func:`_channel_rows`), as one tensor shaped like ``index`` per channel:
+    one row gather, then the channels laid side by side (a transpose). ONNX Runtime's
+    element-wise ops run slowly on a broadcast over a last axis of 2 to 8 channels (one call per
+    row), and a gather along the second axis copies element by element, so the decoding gathers
+    rows and then works on channels side by side."""
+    b = index.shape[0]
+    offset = (torch.arange(b, device=index.device) * per_batch).reshape(b, *([1] * (index.dim() - 1)))
+    got = rows[(index + offset).reshape(-1)].transpose(0, 1)  # [C, B * ...]
+    return [g.reshape(index.shape) for g in got.unbind(0)]
+
+
+def decode_channels(ref: Tensor, u: Tensor, w: Tensor, spacing_m: float, origin_index: int) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """:func:`decode` as four tensors shaped like ``u``: x, y and the unit direction's two
+    components."""
+    b, r = ref.shape[0], ref.shape[1]
+    shape = u.shape
+    pos, posc, i0, f = _line_index(u.reshape(b, -1), r, spacing_m, origin_index)
+    # each segment's two end points (i0 <= R - 2), every channel in one gather
+    seg = _channel_rows(torch.cat([ref[:, :-1], ref[:, 1:]], dim=-1))
+    x0, y0, dx0, dy0, x1, y1, dx1, dy1 = _pick(seg, i0, r - 1)
+    bx = x0 + f * (x1 - x0)
+    by = y0 + f * (y1 - y0)
+    dx = dx0 + f * (dx1 - dx0)
+    dy = dy0 + f * (dy1 - dy0)
+    n = torch.sqrt(dx * dx + dy * dy).clamp(min=1e-6)
+    dx, dy = dx / n, dy / n
+    beyond = (pos - posc) * spacing_m
+    bx, by = bx + beyond * dx, by + beyond * dy
+    ww = w.reshape(b, -1)
+    x = bx + ww * -dy
+    y = by + ww * dx
+    return x.reshape(shape), y.reshape(shape), dx.reshape(shape), dy.reshape(shape)
+
+
 def decode(ref: Tensor, u: Tensor, w: Tensor, spacing_m: float, origin_index: int) -> tuple[Tensor, Tensor]:
     """Points ``u`` metres along the line from its origin point and ``w`` to its left, ``u``,
     ``w`` [B, ...]: positions ``[B, ..., 2]`` and the line's unit direction there ``[B, ..., 2]``
     (ego frame). Beyond either end of the line it goes on straight."""
-    b, r = ref.shape[0], ref.shape[1]
-    shape = u.shape
-    pos, posc, i0, f = _line_index(u.reshape(b, -1), r, spacing_m, origin_index)
-    f = f.unsqueeze(-1)
-    idx0 = i0.unsqueeze(-1).expand(-1, -1, 4)
-    p0 = torch.gather(ref, 1, idx0)
-    p1 = torch.gather(ref, 1, idx0 + 1)
-    base = p0[..., 0:2] + f * (p1[..., 0:2] - p0[..., 0:2])
-    d = p0[..., 2:4] + f * (p1[..., 2:4] - p0[..., 2:4])
-    d = d / d.norm(dim=-1, keepdim=True).clamp(min=1e-6)
-    base = base + ((pos - posc) * spacing_m).unsqueeze(-1) * d
-    normal = torch.stack([-d[..., 1], d[..., 0]], dim=-1)
-    xy = base + w.reshape(b, -1).unsqueeze(-1) * normal
-    return xy.reshape(*shape, 2), d.reshape(*shape, 2)
+    x, y, dx, dy = decode_channels(ref, u, w, spacing_m, origin_index)
+    return torch.stack([x, y], dim=-1), torch.stack([dx, dy], dim=-1)
 
 
 def to_frenet(ref: Tensor, pts: Tensor, spacing_m: float, origin_index: int) -> Tensor:
@@ -151,7 +186,15 @@ def stop_speed(u_stop: Tensor, r: int, spacing_m: float, origin_index: int, dece
 
 
 def to_frenet_with_direction(ref: Tensor, pts: Tensor, spacing_m: float, origin_index: int) -> tuple[Tensor, Tensor]:
-    """:func:`to_frenet` and the line's unit direction at each foot point ``[B, N, 2]``.
+    """:func:`to_frenet` and the line's unit direction at each foot point ``[B, N, 2]``
+    (:func:`frenet_channels`, stacked)."""
+    u, w, dx, dy = frenet_channels(ref, pts, spacing_m, origin_index)
+    return torch.stack([u, w], dim=-1), torch.stack([dx, dy], dim=-1)
+
+
+def frenet_channels(ref: Tensor, pts: Tensor, spacing_m: float, origin_index: int) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """``pts [B, N, 2]`` on the line as four ``[B, N]`` tensors: ``u``, ``w`` (:func:`to_frenet`)
+    and the line's unit direction at the foot point.
 
     The nearest segment is chosen on ``[B, N, R-1]`` distances written out from two matrix
     products (``|p - a - t d|^2 = |p - a|^2 - 2 t (p - a).d + t^2 |d|^2`` with ``(p - a).d =
@@ -159,7 +202,7 @@ def to_frenet_with_direction(ref: Tensor, pts: Tensor, spacing_m: float, origin_
     coordinates is the slow part of the graph in ONNX Runtime. The choice is then made again
     with the differences written out among its neighbours (the products round where ``p`` is
     far from the ego and near the line), and the foot point, ``u`` and ``w`` are computed on
-    the chosen segment alone."""
+    the chosen segment alone, channel by channel (:func:`_pick`)."""
     a, bb = ref[:, :-1, 0:2], ref[:, 1:, 0:2]
     d = bb - a
     len2 = (d * d).sum(-1).clamp(min=1e-9)  # [B, R-1]
@@ -174,26 +217,23 @@ def to_frenet_with_direction(ref: Tensor, pts: Tensor, spacing_m: float, origin_
     # the products' rounding (|p|^2 and p.a are large where |p - a|^2 is small) is repaired by
     # choosing again, with the differences written out, among the chosen segment's neighbours
     offs = torch.arange(-2, 3, device=pts.device)
-    jw = (dist2.argmin(-1).unsqueeze(-1) + offs).clamp(0, a.shape[1] - 1)  # [B, N, 5]
-    b_, n_ = jw.shape[0], jw.shape[1]
-    flat = jw.reshape(b_, n_ * 5)
-    aw = torch.gather(a, 1, flat.unsqueeze(-1).expand(-1, -1, 2)).reshape(b_, n_, 5, 2)
-    dw = torch.gather(d, 1, flat.unsqueeze(-1).expand(-1, -1, 2)).reshape(b_, n_, 5, 2)
-    lw = torch.gather(len2, 1, flat).reshape(b_, n_, 5)
-    relw = pts.unsqueeze(2) - aw
-    tw = ((relw * dw).sum(-1) / lw).clamp(0.0, 1.0)
-    ew = relw - tw.unsqueeze(-1) * dw
-    pick = (ew * ew).sum(-1).argmin(-1, keepdim=True)  # [B, N, 1]
-    j = torch.gather(jw, 2, pick).squeeze(-1)
-    tj = torch.gather(tw, 2, pick).squeeze(-1)
-    dj_raw = torch.gather(dw, 2, pick.unsqueeze(-1).expand(-1, -1, 1, 2)).squeeze(2)
-    aj = torch.gather(aw, 2, pick.unsqueeze(-1).expand(-1, -1, 1, 2)).squeeze(2)
-    fj = aj + tj.unsqueeze(-1) * dj_raw
-    dj = dj_raw / dj_raw.norm(dim=-1, keepdim=True).clamp(min=1e-6)
-    off = pts - fj
-    w = dj[..., 0] * off[..., 1] - dj[..., 1] * off[..., 0]
+    jw = (dist2.argmin(-1).unsqueeze(1) + offs[None, :, None]).clamp(0, a.shape[1] - 1)  # [B, 5, N]
+    ax, ay, dx, dy, lw = _pick(_channel_rows(torch.cat([a, d, len2.unsqueeze(-1)], dim=-1)), jw, a.shape[1])
+    px, py = pts[..., 0].unsqueeze(1), pts[..., 1].unsqueeze(1)  # [B, 1, N]
+    rx, ry = px - ax, py - ay
+    tw = ((rx * dx + ry * dy) / lw).clamp(0.0, 1.0)
+    ex, ey = rx - tw * dx, ry - tw * dy
+    pick = (ex * ex + ey * ey).argmin(1, keepdim=True)  # [B, 1, N]
+    j = torch.gather(jw, 1, pick).squeeze(1)
+    tj, djx, djy, ajx, ajy = torch.gather(torch.stack([tw, dx, dy, ax, ay], dim=0), 2,
+                                          pick.unsqueeze(0).expand(5, -1, -1, -1)).squeeze(2).unbind(0)
+    fx, fy = ajx + tj * djx, ajy + tj * djy
+    n = torch.sqrt(djx * djx + djy * djy).clamp(min=1e-6)
+    djx, djy = djx / n, djy / n
+    offx, offy = px[:, 0] - fx, py[:, 0] - fy
+    w = djx * offy - djy * offx
     u = (j.to(pts.dtype) + tj - origin_index) * spacing_m
-    return torch.stack([u, w], dim=-1), dj
+    return u, w, djx, djy
 
 
 def yield_stop(ref: Tensor, knots: Tensor, w_plan: Tensor, u_start: Tensor, boxes: Tensor, velocity: Tensor, valid: Tensor,
@@ -210,43 +250,44 @@ def yield_stop(ref: Tensor, knots: Tensor, w_plan: Tensor, u_start: Tensor, boxe
     un-enveloped) progress ``knots [B, K, T]`` and offset ``w_plan [B, K, T]`` put the ego's box
     (``ego_size [B, 2]`` length, width) within ``lateral_margin_m`` beside it and within
     ``gap_m + headway_s * ego_speed`` behind it, up to its far end, the other being ahead of the
-    ego's front now (``u_start [B]``). The stop is that gap short of the first such meeting."""
+    ego's front now (``u_start [B]``). The stop is that gap short of the first such meeting.
+
+    The tensors are laid out time first, the others last (``[B, S, K, M]``), so that no
+    element-wise op broadcasts over a short last axis (slow in ONNX Runtime)."""
     b, k, t = knots.shape
     steps = [i for i in range(every - 1, t, every) if (i + 1) * dt_s <= horizon_s + 1e-6]
     n_t = len(steps)
     m = boxes.shape[1]
     # the others now (time 0, for "ahead") and at the sample times, projected in one call
     times = torch.tensor([0.0] + [(i + 1) * dt_s for i in steps], dtype=boxes.dtype, device=boxes.device)
-    pts = boxes[:, :, None, 0:2] + velocity[:, :, None, :] * times[None, None, :, None]  # [B, M, 1 + S, 2]
-    uw, d = to_frenet_with_direction(ref, pts.reshape(b, m * (n_t + 1), 2), spacing_m, origin_index)
-    uw, d = uw.reshape(b, m, n_t + 1, 2), d.reshape(b, m, n_t + 1, 2)
-    hc, hs = boxes[:, :, None, 2], boxes[:, :, None, 3]
-    cos_rel = (hc * d[..., 0] + hs * d[..., 1]).abs()
-    sin_rel = (d[..., 0] * hs - d[..., 1] * hc).abs()
-    length, width = boxes[:, :, None, 4], boxes[:, :, None, 5]
-    along_all = 0.5 * (cos_rel * length + sin_rel * width)  # [B, M, 1 + S]
-    beside = 0.5 * (sin_rel * length + cos_rel * width)[..., 1:]
-    near_now = uw[..., 0, 0] - along_all[..., 0]  # [B, M]: the other's near end now
-    uw, along = uw[:, :, 1:], along_all[..., 1:]
-    ua, wa = uw[..., 0], uw[..., 1]
+    pts = boxes[:, None, :, 0:2] + velocity[:, None, :, :] * times[None, :, None, None]  # [B, 1 + S, M, 2]
+    uu, ww, dx, dy = frenet_channels(ref, pts.reshape(b, (n_t + 1) * m, 2), spacing_m, origin_index)
+    uu, ww = uu.reshape(b, n_t + 1, m), ww.reshape(b, n_t + 1, m)
+    dx, dy = dx.reshape(b, n_t + 1, m), dy.reshape(b, n_t + 1, m)
+    hc, hs = boxes[:, None, :, 2], boxes[:, None, :, 3]  # [B, 1, M]
+    cos_rel = (hc * dx + hs * dy).abs()
+    sin_rel = (dx * hs - dy * hc).abs()
+    length, width = boxes[:, None, :, 4], boxes[:, None, :, 5]
+    along_all = 0.5 * (cos_rel * length + sin_rel * width)  # [B, 1 + S, M]
+    beside = 0.5 * (sin_rel * length + cos_rel * width)[:, 1:]
+    near_now = uu[:, 0] - along_all[:, 0]  # [B, M]: the other's near end now
+    ua, wa, along = uu[:, 1:], ww[:, 1:], along_all[:, 1:]  # [B, S, M]
     half_len = 0.5 * ego_size[:, 0][:, None, None, None]
     half_wid = 0.5 * ego_size[:, 1][:, None, None, None]
     gap = gap_m + headway_s * ego_speed.clamp(min=0.0)[:, None, None, None]
-    x = knots[..., steps].unsqueeze(2)  # [B, K, 1, S]
-    wm = w_plan[..., steps].unsqueeze(2)
-    ua_, wa_, along_, beside_ = ua.unsqueeze(1), wa.unsqueeze(1), along.unsqueeze(1), beside.unsqueeze(1)  # [B, 1, M, S]
+    x = knots[..., steps].transpose(1, 2).unsqueeze(-1)  # [B, S, K, 1]
+    wm = w_plan[..., steps].transpose(1, 2).unsqueeze(-1)
+    ua_, wa_, along_, beside_ = ua.unsqueeze(2), wa.unsqueeze(2), along.unsqueeze(2), beside.unsqueeze(2)  # [B, S, 1, M]
     lateral = (wm - wa_).abs() < half_wid + beside_ + lateral_margin_m
     reaches = x + half_len + gap > ua_ - along_
     not_past = x - half_len < ua_ + along_
     # ahead of the ego's front *now*: a faster follower that constant velocity carries through
     # the ego and past it is not a road user to stand short of (it would be met from behind)
-    ahead = near_now[:, None, :, None] > u_start[:, None, None, None] + half_len
-    meet = lateral & reaches & not_past & ahead & valid[:, None, :, None]
-    stop = ua_ - along_ - half_len - gap  # [B, 1, M, S] -> [B, K, M, S]
+    ahead = near_now[:, None, None, :] > u_start[:, None, None, None] + half_len
+    meet = lateral & reaches & not_past & ahead & valid[:, None, None, :]
+    stop = ua_ - along_ - half_len - gap  # [B, S, 1, M] -> [B, S, K, M]
     big = torch.full_like(stop.expand_as(meet), 1.0e4)
-    return torch.where(meet, stop.expand_as(meet), big).amin(dim=-1).amin(dim=-1)
-
-
+    return torch.where(meet, stop.expand_as(meet), big).amin(dim=-1).amin(dim=1)
 
 
 def _at(values: Tensor, u: Tensor, spacing_m: float, origin_index: int) -> Tensor:
@@ -320,7 +361,7 @@ def monotone_progress(u: Tensor, u_start: Tensor) -> Tensor:
 
 
 def envelope_progress(u: Tensor, speed: Tensor, u_start: Tensor, v_allowed: Tensor, u_stop: Tensor, dt_s: float,
-                      spacing_m: float, origin_index: int) -> tuple[Tensor, Tensor, Tensor]:
+                      spacing_m: float, origin_index: int, knots: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:
     """Progress ``u [B, K, T]`` and speed ``speed [B, K, T]`` held inside the envelope: never
     faster along the line than the allowed speed (:func:`speed_envelope`), never backwards and
     never past ``u_stop`` (``u_start [B]``: the ego's own progress now). Returns the plan's own
@@ -331,12 +372,14 @@ def envelope_progress(u: Tensor, speed: Tensor, u_start: Tensor, v_allowed: Tens
     the allowed speed (:func:`envelope_time`) and ``a`` the monotone plan under the stop, the
     held progress at step ``i`` has the time ``min(tau(a_i), i dt + min(tau(x_0), min_(s < i)
     tau(a_s) - s dt))``: the plan's own place, or the farthest the envelope lets it get from any
-    earlier place of the plan (a running minimum, then the inverse of ``tau``)."""
+    earlier place of the plan (a running minimum, then the inverse of ``tau``). ``knots``:
+    ``monotone_progress(u, u_start)`` where the caller has it already."""
     b, k, t = u.shape
     big = 1.0e9
     steps = torch.arange(t, device=u.device)
     start = u_start[:, None, None]
-    knots = monotone_progress(u, u_start)
+    if knots is None:
+        knots = monotone_progress(u, u_start)
     a = torch.minimum(knots, torch.maximum(u_stop[:, None, None], start))
     tau = envelope_time(v_allowed, spacing_m)
     ta = _time_at(tau, v_allowed, a.reshape(b, k * t), spacing_m, origin_index).reshape(b, k, t)
@@ -365,9 +408,12 @@ def along_path(knots: Tensor, values: Tensor, at: Tensor, u_start: Tensor, v_sta
     y = torch.cat([v_start[:, None, None, :].expand(b, k, 1, c), values], dim=2)  # [B, K, T+1, C]
     below = (x.unsqueeze(-2) <= at.unsqueeze(-1)).to(at.dtype).sum(-1)  # [B, K, T] knots at or below
     i0 = (below - 1.0).clamp(0.0, float(t - 1)).to(torch.int64)
-    x0, x1 = torch.gather(x, 2, i0), torch.gather(x, 2, i0 + 1)
+    # each step's interval (both knots, both values) as one row [B * K * T, 2 + 2C]: one row
+    # gather instead of element gathers over an index expanded to the channels
+    seg = torch.cat([x[..., :-1, None], x[..., 1:, None], y[:, :, :-1], y[:, :, 1:]], dim=-1).reshape(b * k * t, 2 + 2 * c)
+    row = i0 + (torch.arange(b * k, device=i0.device) * t).reshape(b, k, 1)
+    g = seg[row]  # [B, K, T, 2 + 2C]
+    x0, x1, y0, y1 = g[..., 0], g[..., 1], g[..., 2 : 2 + c], g[..., 2 + c :]
     f = ((at - x0) / (x1 - x0).clamp(min=1e-6)).clamp(0.0, 1.0).unsqueeze(-1)
-    i0c = i0.unsqueeze(-1).expand(b, k, t, c)
-    y0, y1 = torch.gather(y, 2, i0c), torch.gather(y, 2, i0c + 1)
     out = y0 + f * (y1 - y0)
     return out[..., 0] if single else out

@@ -511,3 +511,82 @@ def test_decoding_options_out_of_range_are_refused(small_cfg, contract):
                 {"start_floor_accel_mps2": 0.0}, {"held_heading_parallel": "yes"}):
         with pytest.raises(ConfigError):
             _held_cfg(small_cfg, contract, **bad).resolved(contract)
+
+
+def _decode_plain(ref, u, w, spacing, origin):
+    """``refline.decode`` written out on ``[..., 2]`` pairs (the form before session 22)."""
+    b, r = ref.shape[0], ref.shape[1]
+    pos = origin + u.reshape(b, -1) / spacing
+    posc = pos.clamp(0.0, r - 1 - 1e-4)
+    i0 = posc.floor()
+    f = (posc - i0).unsqueeze(-1)
+    idx0 = i0.to(torch.int64).unsqueeze(-1).expand(-1, -1, 4)
+    p0, p1 = torch.gather(ref, 1, idx0), torch.gather(ref, 1, idx0 + 1)
+    base = p0[..., 0:2] + f * (p1[..., 0:2] - p0[..., 0:2])
+    d = p0[..., 2:4] + f * (p1[..., 2:4] - p0[..., 2:4])
+    d = d / torch.sqrt((d * d).sum(-1, keepdim=True)).clamp(min=1e-6)
+    base = base + ((pos - posc) * spacing).unsqueeze(-1) * d
+    xy = base + w.reshape(b, -1).unsqueeze(-1) * torch.stack([-d[..., 1], d[..., 0]], dim=-1)
+    return xy.reshape(*u.shape, 2), d.reshape(*u.shape, 2)
+
+
+def _yield_plain(ref, knots, w_plan, u_start, boxes, velocity, valid, ego_size, ego_speed, spacing, origin, steps):
+    """``refline.yield_stop`` as one loop over the modes, the others and the sample times."""
+    out = torch.full(knots.shape[:2], 1.0e4)
+    for bi in range(knots.shape[0]):
+        for m in range(boxes.shape[1]):
+            if not bool(valid[bi, m]):
+                continue
+            (x, y, c, s, length, width), v = boxes[bi, m].tolist(), velocity[bi, m]
+            for ti, step in enumerate([None] + steps):
+                t_s = 0.0 if step is None else (step + 1) * 0.1
+                p = torch.tensor([[[x, y]]]) + v * t_s
+                uw, d = refline.to_frenet_with_direction(ref[bi : bi + 1], p, spacing, origin)
+                cos_rel = abs(c * float(d[0, 0, 0]) + s * float(d[0, 0, 1]))
+                sin_rel = abs(float(d[0, 0, 0]) * s - float(d[0, 0, 1]) * c)
+                along, beside = 0.5 * (cos_rel * length + sin_rel * width), 0.5 * (sin_rel * length + cos_rel * width)
+                ua, wa = float(uw[0, 0, 0]), float(uw[0, 0, 1])
+                if step is None:
+                    if ua - along <= float(u_start[bi]) + 0.5 * float(ego_size[bi, 0]):
+                        break  # not ahead of the ego's front now
+                    continue
+                half_len, gap = 0.5 * float(ego_size[bi, 0]), 2.0 + 0.5 * max(float(ego_speed[bi]), 0.0)
+                for k in range(knots.shape[1]):
+                    xk, wk = float(knots[bi, k, step]), float(w_plan[bi, k, step])
+                    if (abs(wk - wa) < 0.5 * float(ego_size[bi, 1]) + beside + 0.3 and xk + half_len + gap > ua - along
+                            and xk - half_len < ua + along):
+                        out[bi, k] = min(float(out[bi, k]), ua - along - half_len - gap)
+    return out
+
+
+def test_the_channel_wise_decoding_is_the_plain_one(contract):
+    # decode and yield_stop work on channels side by side (fast in ONNX Runtime); they give the
+    # plain pairwise decoding bit for bit and the plain loop's stops
+    spacing, origin = refline.reference_geometry(contract)
+    n = contract.cap("N_R")
+    g = torch.Generator().manual_seed(3)
+    h = torch.cumsum(torch.randn(3, n, generator=g) * 0.05, 1)
+    xy = torch.cumsum(torch.stack([h.cos(), h.sin()], -1) * spacing, 1)
+    ref = torch.cat([xy - xy[:, origin : origin + 1], h.cos().unsqueeze(-1), h.sin().unsqueeze(-1)], -1)
+    u = torch.rand(3, 6, 80, generator=g) * 120 - 10
+    w = torch.randn(3, 6, 80, generator=g)
+    got, want = refline.decode(ref, u, w, spacing, origin), _decode_plain(ref, u, w, spacing, origin)
+    assert torch.equal(got[0], want[0]) and torch.equal(got[1], want[1])
+
+    knots = refline.monotone_progress(torch.cumsum(torch.rand(3, 6, 80, generator=g) * 1.5, -1), torch.zeros(3))
+    w_plan = torch.randn(3, 6, 80, generator=g) * 0.5
+    m = 12
+    at = torch.rand(3, m, generator=g) * 60
+    pos, _ = refline.decode(ref, at, torch.randn(3, m, generator=g) * 2, spacing, origin)
+    heading = torch.rand(3, m, generator=g) * 2 * math.pi
+    boxes = torch.cat([pos, heading.cos()[..., None], heading.sin()[..., None],
+                       torch.full((3, m, 1), 4.5), torch.full((3, m, 1), 1.9)], -1)
+    velocity = torch.randn(3, m, 2, generator=g) * 3
+    valid = torch.rand(3, m, generator=g) > 0.2
+    ego_size, ego_speed, u_start = torch.tensor([[4.6, 1.9]] * 3), torch.tensor([0.0, 5.0, 12.0]), torch.zeros(3)
+    stop = refline.yield_stop(ref, knots, w_plan, u_start, boxes, velocity, valid, ego_size, ego_speed, spacing, origin,
+                              0.1, 2.5, 2.0, 0.5, 0.3)
+    plain = _yield_plain(ref, knots, w_plan, u_start, boxes, velocity, valid, ego_size, ego_speed, spacing, origin,
+                         [4, 9, 14, 19, 24])
+    assert int((plain < 1.0e4).sum()) >= 3, "too few modes meet a road user to test"
+    assert torch.allclose(stop, plain, atol=1e-4), (stop - plain).abs().max()
