@@ -8,9 +8,10 @@ t = 0 is the oldest, t = T_H - 1 the current one. Each token carries a pose (x, 
 used for its Fourier positional embedding; heading enters as its cosine and sine (the same
 information as the angle, with no atan2 in the graph). The ego token's pose is the origin.
 
-Padding: the model zeroes every padded input entry before it is used (``sanitize_inputs``) and
-masks padded tokens in attention, so the content of padded agents, statics, polylines, steps and
-points cannot reach any output.
+Padding: every padded input entry is zeroed before it is used (the agent and map encoders zero
+their padded steps and points, and the pose taken from them; ``EMoEPlanner.forward`` the static
+objects and polyline attributes) and padded tokens are masked in attention, so the content of
+padded agents, statics, polylines, steps and points cannot reach any output.
 """
 
 from __future__ import annotations
@@ -99,11 +100,12 @@ class AgentEncoder(nn.Module):
 
     def forward(self, agents: Tensor, steps_mask: Tensor) -> tuple[Tensor, Tensor]:
         t = agents.shape[2]
-        # last valid step per agent (0 for a padded agent, whose inputs are all zero anyway)
+        # last valid step per agent (0 for a padded agent: its current state is zeroed below)
         order = torch.arange(1, t + 1, device=agents.device, dtype=torch.float32)
         last = (steps_mask.to(torch.float32) * order).argmax(dim=-1)  # [B, N]
         idx = last[..., None, None].expand(-1, -1, 1, agents.shape[-1])
         current = torch.gather(agents, 2, idx)[:, :, 0]  # [B, N, C]
+        current = torch.where(steps_mask.any(dim=-1, keepdim=True), current, torch.zeros_like(current))
         pose = _pose(current, self.c, "agent", "cos_h", "sin_h")
         shift = current * self.xy_sel
         rel = torch.where(steps_mask.unsqueeze(-1), agents - shift.unsqueeze(2), torch.zeros_like(agents))
@@ -131,9 +133,10 @@ class MapEncoder(nn.Module):
         self.norm = nn.LayerNorm(cfg.d_model)
 
     def forward(self, points: Tensor, points_mask: Tensor, attrs: Tensor) -> tuple[Tensor, Tensor]:
-        first = points_mask.to(torch.float32).argmax(dim=-1)  # first valid point (0 if none)
+        first = points_mask.to(torch.float32).argmax(dim=-1)  # first valid point (0 if none: the start is zeroed below)
         idx = first[..., None, None].expand(-1, -1, 1, points.shape[-1])
         start = torch.gather(points, 2, idx)[:, :, 0]  # [B, M, C]
+        start = torch.where(points_mask.any(dim=-1, keepdim=True), start, torch.zeros_like(start))
         pose = _pose(start, self.c, "map_point", "cos_d", "sin_d")
         shift = start * self.xy_sel
         rel = torch.where(points_mask.unsqueeze(-1), points - shift.unsqueeze(2), torch.zeros_like(points))

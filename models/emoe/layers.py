@@ -38,7 +38,12 @@ class FourierEmbedding(nn.Module):
         self.out = nn.Sequential(nn.LayerNorm(d_model), nn.ReLU(), nn.Linear(d_model, d_model))
 
     def forward(self, x: Tensor) -> Tensor:
-        phase = x.unsqueeze(-1) * self.freqs  # [..., C, F]
+        # the phases x_c * w_cf as one MatMul with a block-diagonal [C, C F] matrix: each sum holds
+        # one product and zeros, so it is the product bit for bit, and ONNX Runtime runs it far
+        # faster than a Mul broadcast over the last axis of F (one kernel call per channel)
+        c, f = self.freqs.shape
+        blocks = (torch.eye(c, dtype=x.dtype, device=x.device).unsqueeze(-1) * self.freqs.unsqueeze(0)).reshape(c, c * f)
+        phase = torch.matmul(x, blocks).reshape(*x.shape[:-1], c, f)  # [..., C, F]
         feats = torch.cat([phase.cos(), phase.sin(), x.unsqueeze(-1)], dim=-1)  # [..., C, 2F+1]
         return self.out(self.proj(feats.flatten(-2)))
 

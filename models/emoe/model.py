@@ -111,10 +111,10 @@ class EMoEPlanner(nn.Module):
         s_mask = static_mask.to(torch.bool)
         m_mask = map_mask.to(torch.bool)
         p_mask = map_points_mask.to(torch.bool) & m_mask.unsqueeze(-1)
-        # padded entries are zeroed before use: their content cannot reach an output
-        agents = _zero_where_not(agents, steps_mask)
+        # padded entries are zeroed before use: their content cannot reach an output (the agent
+        # and map encoders zero their own padded steps and points, and the current step taken
+        # from them, on the way in: one Where the fewer over the biggest inputs)
         static_objects = _zero_where_not(static_objects, s_mask)
-        map_points = _zero_where_not(map_points, p_mask)
         map_attrs = _zero_where_not(map_attrs, m_mask)
         a_valid = steps_mask.any(dim=-1)
 
@@ -162,7 +162,7 @@ class EMoEPlanner(nn.Module):
         velocities and the static objects (standing), ``(boxes [B, M, 6], velocity [B, M, 2],
         valid [B, M], ego size [B, 2])``."""
         c = self.contract
-        a = agents[:, :, -1]  # the current step (history is oldest first)
+        a = _zero_where_not(agents[:, :, -1], steps_mask[:, :, -1])  # the current step (history is oldest first)
         ai = [c.channel("agent", n) for n in ("x", "y", "cos_h", "sin_h", "length", "width")]
         si = [c.channel("static", n) for n in ("x", "y", "cos_h", "sin_h", "length", "width")]
         avx, svx = c.channel("agent", "vx"), c.channel("agent", "vy")
