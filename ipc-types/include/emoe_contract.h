@@ -19,8 +19,8 @@ extern "C" {
 #endif
 
 #define EMOE_CONTRACT_VERSION 1u
-#define EMOE_CONTRACT_HASH UINT64_C(0x6722a024a5282675)
-#define EMOE_CONTRACT_HASH_HEX "6722a024a5282675"
+#define EMOE_CONTRACT_HASH UINT64_C(0x487e23ee9da22698)
+#define EMOE_CONTRACT_HASH_HEX "487e23ee9da22698"
 #define EMOE_DT_S 0.1
 
 /* capacities */
@@ -310,7 +310,8 @@ typedef struct EmoeFrameLane {
     uint8_t is_intersection;
     uint8_t on_route;
     uint8_t traffic_light;
-    uint8_t _pad[7];
+    uint8_t route_index;
+    uint8_t _pad[6];
 } EmoeFrameLane;
 
 typedef struct EmoePerceptionFrame {
@@ -512,7 +513,8 @@ EMOE_STATIC_ASSERT(offsetof(EmoeFrameLane, kind) == 1573, "EmoeFrameLane.kind of
 EMOE_STATIC_ASSERT(offsetof(EmoeFrameLane, is_intersection) == 1574, "EmoeFrameLane.is_intersection offset");
 EMOE_STATIC_ASSERT(offsetof(EmoeFrameLane, on_route) == 1575, "EmoeFrameLane.on_route offset");
 EMOE_STATIC_ASSERT(offsetof(EmoeFrameLane, traffic_light) == 1576, "EmoeFrameLane.traffic_light offset");
-EMOE_STATIC_ASSERT(offsetof(EmoeFrameLane, _pad) == 1577, "EmoeFrameLane._pad offset");
+EMOE_STATIC_ASSERT(offsetof(EmoeFrameLane, route_index) == 1577, "EmoeFrameLane.route_index offset");
+EMOE_STATIC_ASSERT(offsetof(EmoeFrameLane, _pad) == 1578, "EmoeFrameLane._pad offset");
 EMOE_STATIC_ASSERT(sizeof(EmoeFrameLane) == 1584, "EmoeFrameLane size");
 EMOE_STATIC_ASSERT(EMOE_ALIGNOF(EmoeFrameLane) == 8, "EmoeFrameLane alignment");
 EMOE_STATIC_ASSERT(offsetof(EmoePerceptionFrame, header) == 0, "EmoePerceptionFrame.header offset");

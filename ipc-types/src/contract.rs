@@ -108,7 +108,7 @@ fn description_without_hash() -> Value {
         "reference_line": {
             "spacing_m": REF_SPACING_M,
             "origin_index": REF_ORIGIN_INDEX,
-            "meaning": "the route's centreline by arc length from origin_index * spacing_m behind the ego's projection onto it; continued straight where no lane is (reference_mask 0)",
+            "meaning": "the route's centreline by arc length from origin_index * spacing_m behind the ego's projection onto it; continued straight where no lane is (reference_mask 0); where the route goes on in the lane beside (FrameLane.route_index), blended over to that lane from where the ego is",
         },
         "capacities": {
             "T_H": T_H, "T_F": T_F, "N_A": N_A, "N_S": N_S, "N_M": N_M, "L_P": L_P,

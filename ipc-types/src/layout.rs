@@ -100,7 +100,7 @@ pub fn layouts() -> Vec<StructLayout> {
             lane_id: "u64", []; centerline: lane_pl, []; left_boundary: lane_pl, [];
             right_boundary: lane_pl, []; speed_limit_mps: "f32", []; has_speed_limit: "u8", [];
             kind: "u8", []; is_intersection: "u8", []; on_route: "u8", [];
-            traffic_light: "u8", []; _pad: "u8", [7];
+            traffic_light: "u8", []; route_index: "u8", []; _pad: "u8", [6];
         }),
         layout!(PerceptionFrame, "PerceptionFrame", {
             header: "Header", []; ego: "FrameEgo", []; agent_count: "u32", [];

@@ -296,7 +296,12 @@ pub struct FrameLane {
     pub on_route: u8,
     /// [`traffic_light`]
     pub traffic_light: u8,
-    pub _pad: [u8; 7],
+    /// The lane's place in the ego's route, counted from 1 in driving order: where the route goes
+    /// on in the lane beside (a lane change), the next lane's index is one more. 0 where the lane
+    /// is not on the route or the feed does not know the order (then only `on_route` is set);
+    /// 255 for the 255th lane of the route and beyond.
+    pub route_index: u8,
+    pub _pad: [u8; 6],
 }
 
 /// What perception and localisation know at one step, in the map frame.

@@ -92,6 +92,12 @@ class ModelConfig:
     # (``--start-floor``, ``--start-accel``)
     start_floor_below_mps: float = 0.0
     start_floor_accel_mps2: float = 1.0
+    # with speed_envelope: never faster than this many times the speed limit of the route lane
+    # the ego is on (the route polyline nearest the ego, within speed_limit_lane_m, whose limit
+    # is known: map_attrs' on_route, speed_limit, has_speed_limit); 0 = off. No weights
+    # (``--speed-limit``)
+    speed_limit_factor: float = 0.0
+    speed_limit_lane_m: float = 8.0
     # with speed_envelope: every mode also stands short of the first other road user it would
     # meet on its path (``reference.yield_stop``: the agents and static objects now, moved on at
     # constant velocity up to yield_horizon_s, a meeting within yield_lateral_margin_m beside
@@ -216,6 +222,14 @@ class ModelConfig:
             raise ConfigError(f"config start_floor_accel_mps2 must be a number of m/s^2 in (0, 4], got {a!r}")
         if f > 0.0 and not cfg.speed_envelope:
             raise ConfigError("config start_floor_below_mps needs speed_envelope (the floor is a progress along the line)")
+        sl = cfg.speed_limit_factor
+        if isinstance(sl, bool) or not isinstance(sl, (int, float)) or not 0.0 <= sl <= 2.0:
+            raise ConfigError(f"config speed_limit_factor must be a factor in [0, 2], got {sl!r}")
+        if sl > 0.0 and not cfg.speed_envelope:
+            raise ConfigError("config speed_limit_factor needs speed_envelope (the limit caps the envelope's speed)")
+        sd = cfg.speed_limit_lane_m
+        if isinstance(sd, bool) or not isinstance(sd, (int, float)) or not 0.0 < sd <= 20.0:
+            raise ConfigError(f"config speed_limit_lane_m must be a number of metres in (0, 20], got {sd!r}")
         for name in ("use_emoe", "use_scene_query", "use_interaction", "score_trajectory_features", "reference_decode", "speed_envelope", "yield_to_agents",
                      "held_heading_parallel"):
             if not isinstance(getattr(cfg, name), bool):

@@ -269,7 +269,8 @@ class PlanningDecoder(nn.Module):
 
     def forward(self, memory: Tensor, memory_mask: Tensor, scene: Tensor, start_velocity: Tensor | None = None,
                 reference: Tensor | None = None, reference_mask: Tensor | None = None,
-                others: tuple[Tensor, Tensor, Tensor, Tensor] | None = None) -> tuple[Tensor, Tensor, Tensor]:
+                others: tuple[Tensor, Tensor, Tensor, Tensor] | None = None,
+                speed_cap: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:
         """``start_velocity [B, 2]``: the ego's current (vx, vy) in its frame, m/s; the curve head
         (``trajectory_basis_degree > 0``) starts every mode with it; the per-step head ignores it.
         ``reference [B, N_R, 4]``: the route reference line; given (with ``reference_decode``),
@@ -277,7 +278,8 @@ class PlanningDecoder(nn.Module):
         ``reference_mask [B, N_R]`` (with ``speed_envelope``): every mode is held inside a
         speed envelope (curves, the route's end). ``others`` (with ``yield_to_agents``): the other
         road users now, ``(boxes [B, M, 6], velocity [B, M, 2], valid [B, M], ego size [B, 2])``
-        (``reference.yield_stop``): every mode also stands short of the first it would meet."""
+        (``reference.yield_stop``): every mode also stands short of the first it would meet.
+        ``speed_cap [B]`` (with ``speed_envelope``): no mode faster along the line, m/s."""
         q = self.mode_queries(scene)
         for layer in self.layers:
             q = layer(q, memory, memory_mask, scene)
@@ -352,6 +354,8 @@ class PlanningDecoder(nn.Module):
                     u = torch.where(slow, torch.maximum(u, floor), u)
                 v_allowed, u_stop = refline.speed_envelope(reference, reference_mask, self.ref_spacing_m, self.ref_origin,
                                                            c.envelope_lat_accel_mps2, c.envelope_decel_mps2, c.route_end_margin_m)
+                if speed_cap is not None:
+                    v_allowed = torch.minimum(v_allowed, speed_cap[:, None])
                 if others is not None and c.yield_to_agents:
                     # a stop per mode, short of the first road user it would meet
                     boxes, velocity, valid, ego_size = others

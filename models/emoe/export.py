@@ -45,7 +45,8 @@ class ExportError(RuntimeError):
 
 
 DECODING_FIELDS = ("speed_envelope", "envelope_lat_accel_mps2", "envelope_decel_mps2", "route_end_margin_m",
-                   "lateral_limit_m", "lateral_return_mps", "held_heading_parallel", "start_floor_below_mps", "start_floor_accel_mps2", "yield_to_agents", "yield_horizon_s", "yield_gap_m",
+                   "lateral_limit_m", "lateral_return_mps", "held_heading_parallel", "start_floor_below_mps", "start_floor_accel_mps2",
+                   "speed_limit_factor", "speed_limit_lane_m", "yield_to_agents", "yield_horizon_s", "yield_gap_m",
                    "yield_headway_s", "yield_lateral_margin_m", "yield_decel_mps2", "yield_scenes")
 
 
@@ -324,6 +325,9 @@ def main(argv: list[str] | None = None) -> int:
                          "acceleration from rest to its own 8-s progress; ModelConfig.start_floor_below_mps; default 0: off)")
     ap.add_argument("--start-accel", dest="start_floor_accel_mps2", type=float, metavar="M/S2",
                     help="with --start-floor: the start's acceleration from rest (ModelConfig.start_floor_accel_mps2; default 1)")
+    ap.add_argument("--speed-limit", dest="speed_limit_factor", type=float, metavar="FACTOR",
+                    help="with --speed-envelope: no mode faster than FACTOR x the speed limit of the route lane the ego is on "
+                         "(ModelConfig.speed_limit_factor; no weights; default 0: off)")
     ap.add_argument("--yield", dest="yield_to_agents", action="store_true",
                     help="with --speed-envelope: every mode stands short of the first other road user it would meet on its path "
                          "(ModelConfig.yield_to_agents; no weights)")
@@ -351,7 +355,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.held_heading_parallel:
             changes["held_heading_parallel"] = True
         for name in ("yield_decel_mps2", "yield_horizon_s", "yield_headway_s", "lateral_return_mps", "start_floor_below_mps",
-                     "start_floor_accel_mps2"):
+                     "start_floor_accel_mps2", "speed_limit_factor"):
             if getattr(args, name) is not None:
                 changes[name] = getattr(args, name)
         if args.yield_scenes is not None:

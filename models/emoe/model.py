@@ -142,7 +142,10 @@ class EMoEPlanner(nn.Module):
         others = None
         if self.cfg.yield_to_agents:
             others = self._others(agents, steps_mask, static_objects, s_mask, ego_state)
-        traj, mode_logits, ego_q = self.planner(enc, valid, scene, ego_state[:, vx : vx + 2], ref, ref_mask, others)
+        speed_cap = None
+        if self.cfg.speed_envelope and self.cfg.speed_limit_factor > 0.0:
+            speed_cap = self._lane_speed_limit(map_points, p_mask, map_attrs, m_mask) * self.cfg.speed_limit_factor
+        traj, mode_logits, ego_q = self.planner(enc, valid, scene, ego_state[:, vx : vx + 2], ref, ref_mask, others, speed_cap)
         n_a = self.cfg.num_agents
         pred = self.predictor(enc[:, 1 : 1 + n_a], agent_pose, a_valid, ego_q)
         return {
@@ -155,6 +158,24 @@ class EMoEPlanner(nn.Module):
             "scene_index": scene,
             "mode_anchors": self.mode_anchors(scene, ref),  # [B, K, 2]
         }
+
+    def _lane_speed_limit(self, map_points: Tensor, p_mask: Tensor, map_attrs: Tensor, m_mask: Tensor) -> Tensor:
+        """``[B]``: the speed limit of the route lane the ego is on, for ``speed_limit_factor``:
+        among the route polylines whose limit is known, the one with a valid point nearest the
+        ego, if within ``speed_limit_lane_m``; a large number (no cap) where none is."""
+        c = self.contract
+        big = 1.0e9
+        x, y = c.channel("map_point", "x"), c.channel("map_point", "y")
+        d2 = map_points[..., x] * map_points[..., x] + map_points[..., y] * map_points[..., y]  # [B, M, P]
+        d2 = torch.where(p_mask, d2, torch.full_like(d2, big)).amin(dim=-1)  # [B, M]
+        lim = map_attrs[..., c.channel("map_attr", "speed_limit")]
+        known = map_attrs[..., c.channel("map_attr", "has_speed_limit")] > 0.5
+        route = map_attrs[..., c.channel("map_attr", "on_route")] > 0.5
+        usable = m_mask & known & route & (d2 <= self.cfg.speed_limit_lane_m ** 2)
+        d2 = torch.where(usable, d2, torch.full_like(d2, big))
+        nearest = d2.argmin(dim=-1, keepdim=True)  # [B, 1]
+        found = usable.any(dim=-1)
+        return torch.where(found, torch.gather(lim, 1, nearest)[:, 0], torch.full_like(found, big, dtype=lim.dtype))
 
     def _others(self, agents: Tensor, steps_mask: Tensor, static_objects: Tensor, s_mask: Tensor,
                 ego_state: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:

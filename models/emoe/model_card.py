@@ -167,6 +167,10 @@ def card(
                  f"{exported.get('envelope_decel_mps2')} m/s², never backwards, standing "
                  f"{exported.get('route_end_margin_m')} m before the route's end; the path is the network's, re-timed, "
                  "and the mode scores are those of the modes as regressed")
+    if exported.get("speed_limit_factor"):
+        head += (f"; never faster than {exported['speed_limit_factor']:g} x the speed limit of the route lane the ego is on "
+                 f"(the route polyline with a known limit nearest the ego, within {exported.get('speed_limit_lane_m', 8.0):g} m; "
+                 "`speed_limit_factor`, no weights)")
     if exported.get("yield_to_agents"):
         head += (f"; every mode stands short of the first other road user it would meet on its path (`yield_to_agents`, no "
                  f"weights: the agents and static objects now at constant velocity up to {exported.get('yield_horizon_s')} s, "

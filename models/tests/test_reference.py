@@ -590,3 +590,37 @@ def test_the_channel_wise_decoding_is_the_plain_one(contract):
                          [4, 9, 14, 19, 24])
     assert int((plain < 1.0e4).sum()) >= 3, "too few modes meet a road user to test"
     assert torch.allclose(stop, plain, atol=1e-4), (stop - plain).abs().max()
+
+
+def test_the_speed_limit_caps_every_mode_on_the_lane_the_ego_is_on(small_cfg, contract):
+    spacing, origin = refline.reference_geometry(contract)
+    n = contract.cap("N_R")
+    x = random_inputs(batch=2, seed=6)
+    x["reference_line"] = np.concatenate([_arc(0.0, 0.0, 0.0, spacing, origin, n).numpy()] * 2)
+    x["reference_mask"] = np.ones_like(x["reference_mask"])
+    x["ego_state"][:, :2] = [15.0, 0.0]
+    px, py = contract.channel("map_point", "x"), contract.channel("map_point", "y")
+    route, lim, known = (contract.channel("map_attr", k) for k in ("on_route", "speed_limit", "has_speed_limit"))
+    x["map_attrs"][..., route] = 0.0
+    along = np.linspace(-20.0, 80.0, x["map_points"].shape[2])
+    # batch 0: the ego's route lane (limit 8 m/s) through the ego, a faster route lane 20 m aside;
+    # batch 1: no route lane, no cap
+    for m, (dy, v) in enumerate(((0.0, 8.0), (20.0, 30.0))):
+        x["map_mask"][0, m] = 1
+        x["map_points_mask"][0, m] = 1
+        x["map_points"][0, m, :, px], x["map_points"][0, m, :, py] = along, dy
+        x["map_attrs"][0, m, route], x["map_attrs"][0, m, lim], x["map_attrs"][0, m, known] = 1.0, v, 1.0
+    free, capped, model = _same_weights(_held_cfg(small_cfg, contract, lateral_return_mps=50.0),
+                                        _held_cfg(small_cfg, contract, lateral_return_mps=50.0, speed_limit_factor=1.0), x, contract)
+    assert torch.equal(capped["trajectories"][1], free["trajectories"][1]), "no route lane: no cap"
+    with torch.no_grad():
+        got = model._lane_speed_limit(torch.from_numpy(x["map_points"]), torch.from_numpy(x["map_points_mask"]).bool(),
+                                      torch.from_numpy(x["map_attrs"]), torch.from_numpy(x["map_mask"]).bool())
+    assert float(got[0]) == 8.0 and float(got[1]) > 1e8
+    xy = capped["trajectories"][0, :, :, 0:2]
+    steps = torch.cat([torch.zeros_like(xy[:, :1]), xy], dim=1).diff(dim=1).norm(dim=-1) / 0.1
+    assert float(steps.max()) <= 8.0 * 1.01, float(steps.max())
+    fast = free["trajectories"][0, :, :, 0:2]
+    assert float(torch.cat([torch.zeros_like(fast[:, :1]), fast], dim=1).diff(dim=1).norm(dim=-1).max()) / 0.1 > 9.0, "the cap had work to do"
+    with pytest.raises(ConfigError, match="speed_limit_factor"):
+        _held_cfg(small_cfg, contract, speed_limit_factor=3.0).resolved(contract)

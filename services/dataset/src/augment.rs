@@ -438,6 +438,7 @@ impl Clutter {
                 }
                 copy.lane_id = CLUTTER_LANE_ID_BASE + (m * FRAME_LANES + k) as u64;
                 copy.on_route = 0;
+                copy.route_index = 0;
                 frame.lanes[source + added_lanes] = copy;
                 added_lanes += 1;
             }
@@ -707,6 +708,7 @@ impl Clutter {
                 tristate::NO
             };
             lane.on_route = 0;
+            lane.route_index = 0;
             lane.lane_id = CLUTTER_LANE_ID_BASE + ((CLUTTER_MOTIONS + 1) * FRAME_LANES + i) as u64;
             frame.lanes[start + i] = lane;
         }

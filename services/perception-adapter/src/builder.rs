@@ -12,7 +12,7 @@ use ipc_types::{
 use scenario::{
     Agent, AgentType, BoxGrid, Lane, LaneGraph, LaneIndex, LaneKind, Scenario, aabb_of,
 };
-use std::collections::HashSet;
+use std::collections::HashMap;
 use std::sync::Arc;
 
 /// Grid cells of the frame's map elements: a 120 m radius is about ten cells across.
@@ -290,7 +290,18 @@ impl PreparedMap {
         graph: &LaneGraph<'_>,
     ) -> Result<Self, BuildError> {
         let route_derived = scenario.route.as_ref().is_none_or(|r| r.is_empty());
-        let route: HashSet<String> = scenario.route_or_derived_with(graph).into_iter().collect();
+        // each route lane's place in the route, from 1 in driving order (the first place where a
+        // route passes a lane twice)
+        let mut route_index: HashMap<String, u8> = HashMap::new();
+        for (k, id) in scenario
+            .route_or_derived_with(graph)
+            .into_iter()
+            .enumerate()
+        {
+            route_index
+                .entry(id)
+                .or_insert(u8::try_from(k + 1).unwrap_or(u8::MAX));
+        }
         let mut lanes = Vec::with_capacity(scenario.lanes.len());
         for (i, l) in scenario.lanes.iter().enumerate() {
             let mut fl = FrameLane {
@@ -317,9 +328,10 @@ impl PreparedMap {
                     }
                     None => tristate::UNKNOWN,
                 },
-                on_route: u8::from(route.contains(&l.id)),
+                on_route: u8::from(route_index.contains_key(l.id.as_str())),
                 traffic_light: traffic_light::UNKNOWN,
-                _pad: [0; 7],
+                route_index: route_index.get(l.id.as_str()).copied().unwrap_or(0),
+                _pad: [0; 6],
             };
             fill_polyline(&l.centerline, &mut fl.centerline);
             if let Some(b) = &l.left_boundary {

@@ -155,6 +155,30 @@ fn yaw_rate_and_bicycle_steering_on_a_circle() {
 }
 
 #[test]
+fn route_lanes_carry_their_place_in_the_route() {
+    // lanes 102 (beside, 3.5 m left) and 101 in that order, 103 off the route: a lane change
+    // from 102 to 101 as the tensorizer reads it (route_index 1, 2; 0 off the route)
+    let mut s = straight_scenario();
+    let shifted = |id: &str, dy: f64| {
+        let mut l = s.lanes[0].clone();
+        l.id = id.into();
+        l.centerline.iter_mut().for_each(|p| p[1] += dy);
+        l
+    };
+    let (left, far) = (shifted("102", 3.5), shifted("103", -3.5));
+    s.lanes.push(left);
+    s.lanes.push(far);
+    s.route = Some(vec!["102".into(), "101".into()]);
+    let (f, _) = built(&s, 10);
+    let mut got: Vec<(u64, u8, u8)> = f.lanes[..f.lane_count as usize]
+        .iter()
+        .map(|l| (l.lane_id, l.on_route, l.route_index))
+        .collect();
+    got.sort_unstable();
+    assert_eq!(got, vec![(101, 1, 2), (102, 1, 1), (103, 0, 0)]);
+}
+
+#[test]
 fn map_content_route_resampling_and_chunks() {
     let s = straight_scenario();
     let (f, stats) = built(&s, 10);
@@ -167,6 +191,7 @@ fn map_content_route_resampling_and_chunks() {
     assert_eq!(l.centerline.points[LANE_POINTS - 1], [150.0, 0.0]);
     assert_eq!(l.left_boundary.count, 0);
     assert_eq!(l.on_route, 1, "derived route follows the ego");
+    assert_eq!(l.route_index, 1, "the derived route's first lane");
     assert_eq!((l.has_speed_limit, l.speed_limit_mps), (1, 13.4));
     assert_eq!(l.is_intersection, tristate::NO);
     // the road edge (150 points) in chunks of 64 sharing ends: 0-63, 63-126, 126-149

@@ -28,6 +28,11 @@ pub struct TensorizerConfig {
     /// as its training world; what that does in closed loop is in
     /// docs/results/map-density.md.
     pub max_map_polylines: usize,
+    /// Where the route goes on in the lane beside the ego's (a lane change: consecutive
+    /// `FrameLane::route_index`), the reference line moves over to that lane along this many
+    /// metres (a smoothstep, picked up where the ego is between the two lanes); 0 keeps the line
+    /// in the ego's lane. Frames without route order (`route_index` 0) never change lanes.
+    pub lane_change_m: f64,
     /// Validate the input frame with `ipc_types::validate_perception_frame` before reading it.
     /// Leave on unless the caller has just validated the same frame.
     pub validate_input: bool,
@@ -43,6 +48,8 @@ impl Default for TensorizerConfig {
             max_agents: N_A,
             max_static_objects: N_S,
             max_map_polylines: N_M,
+            // the generated world's expert changes lanes over 45-70 m
+            lane_change_m: 50.0,
             validate_input: true,
         }
     }
@@ -83,6 +90,7 @@ pub struct ConfigError {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Expected {
     PositiveFinite,
+    NonNegativeFinite,
     /// A count in 1..=`capacity` (the contract's `N_A`, `N_S` or `N_M`).
     Count {
         capacity: usize,
@@ -93,6 +101,7 @@ impl core::fmt::Display for Expected {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         match self {
             Expected::PositiveFinite => f.write_str("positive and finite"),
+            Expected::NonNegativeFinite => f.write_str("0 or more and finite"),
             Expected::Count { capacity } => write!(f, "in 1..={capacity} (the capacity)"),
         }
     }
@@ -115,6 +124,13 @@ impl TensorizerConfig {
                     expected: Expected::PositiveFinite,
                 });
             }
+        }
+        if !(self.lane_change_m.is_finite() && self.lane_change_m >= 0.0) {
+            return Err(ConfigError {
+                field: "lane_change_m",
+                value: self.lane_change_m,
+                expected: Expected::NonNegativeFinite,
+            });
         }
         for (field, value, capacity) in [
             ("max_agents", self.max_agents, N_A),
@@ -163,6 +179,7 @@ mod tests {
             "max_map_polylines = 97",
             "max_agents = 0",
             "max_static_objects = 17",
+            "lane_change_m = -5.0",
         ] {
             let t: toml::Table = toml::from_str(bad).expect("toml");
             let e = TensorizerConfig::from_section(&t).expect_err(bad);

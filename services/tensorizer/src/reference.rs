@@ -8,6 +8,14 @@
 //! past the last lane the line goes on straight. Where no lane runs near the ego and its
 //! heading, the line is straight ahead along the ego's heading.
 //!
+//! Lane changes: where the frame gives the route's order (`FrameLane::route_index`) and the
+//! route goes on in the lane beside the ego's (lane `k` and lane `k + 1` side by side at the
+//! ego), the line is a blend of the two lanes' lines, moving from the first to the second with a
+//! smoothstep over the configured length. The blend is picked up where the ego is: its place
+//! between the two lanes gives the smoothstep's phase, so the line runs through the ego and is
+//! the same curve from one frame to the next while the ego follows it. Once the ego is on the
+//! second lane the line is that lane's.
+//!
 //! Allocation-free after construction: one [`ReferenceBuilder`] per tensorizer.
 
 use crate::polyline::P2;
@@ -29,6 +37,34 @@ pub const JOIN_DISTANCE_M: f64 = 1.5;
 pub const JOIN_ANGLE_RAD: f64 = std::f64::consts::FRAC_PI_4;
 /// Lanes chained at most (a guard against maps whose lanes form tiny loops).
 const MAX_LANES: usize = 64;
+/// A lane is beside the ego's where the ego's foot on it lies this far to the side or less ...
+pub const BESIDE_MAX_M: f64 = 7.0;
+/// ... and at least this far from the foot on the ego's lane (closer: the same road).
+pub const BESIDE_MIN_M: f64 = 1.5;
+/// ... and no farther ahead or behind than this (a lane that starts ahead is a successor).
+const BESIDE_MAX_ALONG_M: f64 = 1.0;
+/// The two lanes run within this angle of each other at the ego.
+const BESIDE_MAX_ANGLE_RAD: f64 = 0.35;
+
+/// 3u^2 - 2u^3 on [0, 1].
+fn smoothstep(u: f64) -> f64 {
+    let u = u.clamp(0.0, 1.0);
+    u * u * (3.0 - 2.0 * u)
+}
+
+/// The u in [0, 1] with smoothstep(u) = w (bisection: smoothstep is increasing there).
+fn smoothstep_inverse(w: f64) -> f64 {
+    let (mut lo, mut hi) = (0.0f64, 1.0f64);
+    for _ in 0..40 {
+        let mid = 0.5 * (lo + hi);
+        if smoothstep(mid) < w {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
 
 /// Length of the line ahead of the ego's projection that the contract asks for.
 fn needed_ahead_m() -> f64 {
@@ -59,6 +95,56 @@ fn drivable(kind: u8) -> bool {
     kind != lane_kind::BIKE
 }
 
+/// Writes `out`'s line from `line` (points by the parameter of its lanes, their own spacing a
+/// little longer where it crosses between them) at `REF_SPACING_M` of its own arc length from
+/// its `REF_ORIGIN_INDEX` point, as the contract asks; straight on past its ends.
+fn resample_by_arc_length(line: &[[f64; 4]; N_R], mask: &[u8; N_R], out: &mut FeatureTensors) {
+    let mut cum = [0.0f64; N_R];
+    for r in REF_ORIGIN_INDEX + 1..N_R {
+        cum[r] = cum[r - 1]
+            + norm(sub(
+                [line[r][0], line[r][1]],
+                [line[r - 1][0], line[r - 1][1]],
+            ));
+    }
+    for r in (0..REF_ORIGIN_INDEX).rev() {
+        cum[r] = cum[r + 1]
+            - norm(sub(
+                [line[r + 1][0], line[r + 1][1]],
+                [line[r][0], line[r][1]],
+            ));
+    }
+    let mut j = 0usize;
+    for r in 0..N_R {
+        let s = (r as f64 - REF_ORIGIN_INDEX as f64) * REF_SPACING_M;
+        while j + 2 < N_R && cum[j + 1] < s {
+            j += 1;
+        }
+        let len = cum[j + 1] - cum[j];
+        // below the first point or past the last: u outside [0, 1], straight on
+        let u = if len > 0.0 { (s - cum[j]) / len } else { 0.0 };
+        let (a, b) = (line[j], line[j + 1]);
+        let (p, d, m) = if u > 1.0 {
+            let e = s - cum[j + 1];
+            (
+                [b[0] + e * b[2], b[1] + e * b[3]],
+                [b[2], b[3]],
+                mask[j + 1],
+            )
+        } else if u < 0.0 {
+            let e = s - cum[j];
+            ([a[0] + e * a[2], a[1] + e * a[3]], [a[2], a[3]], mask[j])
+        } else {
+            let d =
+                unit([a[2] + u * (b[2] - a[2]), a[3] + u * (b[3] - a[3])]).unwrap_or([b[2], b[3]]);
+            let m = if u < 0.5 { mask[j] } else { mask[j + 1] };
+            ([a[0] + u * (b[0] - a[0]), a[1] + u * (b[1] - a[1])], d, m)
+        };
+        out.reference_line[r] = [p[0] as f32, p[1] as f32, d[0] as f32, d[1] as f32];
+        out.reference_mask[r] = m;
+    }
+}
+
 /// What the builder found; tests and tools read it.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct ReferenceStats {
@@ -70,6 +156,9 @@ pub struct ReferenceStats {
     pub length_m: f64,
     /// Distance from the ego to the line at its projection, metres.
     pub start_distance_m: f64,
+    /// Where the line changes lanes: how far over the ego is, 0 (on the route's earlier lane)
+    /// to 1 (on the later one).
+    pub lane_change_from: Option<f64>,
 }
 
 /// Builds [`FeatureTensors::reference_line`]; holds the buffers.
@@ -104,11 +193,13 @@ impl ReferenceBuilder {
         &self.points[s..s + n]
     }
 
-    /// Writes `out.reference_line` and `out.reference_mask` from the frame's lanes.
+    /// Writes `out.reference_line` and `out.reference_mask` from the frame's lanes; a lane
+    /// change is blended in over `lane_change_m` metres (0: never).
     pub fn build(
         &mut self,
         frame: &PerceptionFrame,
         ego_from_map: &Isometry2<f64>,
+        lane_change_m: f64,
         out: &mut FeatureTensors,
     ) -> ReferenceStats {
         let lanes = &frame.lanes[..(frame.lane_count as usize).min(FRAME_LANES)];
@@ -139,11 +230,80 @@ impl ReferenceBuilder {
             return ReferenceStats::default();
         };
         let mut stats = ReferenceStats {
-            lanes: 1,
-            route_lanes: u32::from(lanes[lane_i].on_route == 1),
+            lanes: 0,
+            route_lanes: 0,
             length_m: 0.0,
             start_distance_m: dist,
+            lane_change_from: None,
         };
+        let change = if lane_change_m > 0.0 {
+            self.find_lane_change(lanes, (lane_i, seg, foot))
+        } else {
+            None
+        };
+        let Some((from, to, w0)) = change else {
+            self.chain_from(lanes, (lane_i, seg, foot), &mut stats);
+            self.resample(out);
+            return stats;
+        };
+        // both lanes' lines, then the blend
+        stats.lane_change_from = Some(w0);
+        self.chain_from(lanes, from, &mut stats);
+        self.resample(out);
+        let first = out.reference_line;
+        let first_mask = out.reference_mask;
+        let mut second_stats = stats;
+        self.chain_from(lanes, to, &mut second_stats);
+        self.resample(out);
+        stats.length_m = stats.length_m.min(second_stats.length_m);
+        stats.start_distance_m = 0.0;
+        let u0 = smoothstep_inverse(w0);
+        let mut blend = [[0.0f64; 4]; N_R];
+        let mut mask = [0u8; N_R];
+        for r in 0..N_R {
+            let s = (r as f64 - REF_ORIGIN_INDEX as f64) * REF_SPACING_M;
+            let u = u0 + s / lane_change_m;
+            let w = smoothstep(u);
+            // d w / d s, for the direction across
+            let dw = if (0.0..=1.0).contains(&u) {
+                6.0 * u * (1.0 - u) / lane_change_m
+            } else {
+                0.0
+            };
+            let (a, b) = (first[r], out.reference_line[r]);
+            let p = [
+                (1.0 - w) * f64::from(a[0]) + w * f64::from(b[0]),
+                (1.0 - w) * f64::from(a[1]) + w * f64::from(b[1]),
+            ];
+            let d = [
+                (1.0 - w) * f64::from(a[2]) + w * f64::from(b[2]) + dw * f64::from(b[0] - a[0]),
+                (1.0 - w) * f64::from(a[3]) + w * f64::from(b[3]) + dw * f64::from(b[1] - a[1]),
+            ];
+            let d = unit(d).unwrap_or([f64::from(b[2]), f64::from(b[3])]);
+            blend[r] = [p[0], p[1], d[0], d[1]];
+            mask[r] = if w <= 0.0 {
+                first_mask[r]
+            } else if w >= 1.0 {
+                out.reference_mask[r]
+            } else {
+                first_mask[r] & out.reference_mask[r]
+            };
+        }
+        resample_by_arc_length(&blend, &mask, out);
+        stats
+    }
+
+    /// Chains lanes from `(lane, segment, foot point)` into `self.chain` until the contract's
+    /// length ahead is covered; counts them into `stats`.
+    fn chain_from(
+        &mut self,
+        lanes: &[ipc_types::FrameLane],
+        (lane_i, seg, foot): (usize, usize, P2),
+        stats: &mut ReferenceStats,
+    ) {
+        self.used.iter_mut().for_each(|u| *u = false);
+        stats.lanes = 1;
+        stats.route_lanes = u32::from(lanes[lane_i].on_route == 1);
         self.chain.clear();
         self.chain.push(foot);
         let (s, n) = self.spans[lane_i];
@@ -170,8 +330,66 @@ impl ReferenceBuilder {
             length = self.chain_length();
         }
         stats.length_m = length;
-        self.resample(out);
-        stats
+    }
+
+    /// The lane change the route asks for at the ego: the route's lane `k` (the earlier) and
+    /// `k + 1` side by side where the ego is, one of them the start lane `lane_i` with its foot
+    /// point. Each lane with its segment and the ego's foot on it, and how far over the ego is
+    /// (0 at the earlier lane's centre, 1 at the later one's).
+    #[allow(clippy::type_complexity)]
+    fn find_lane_change(
+        &self,
+        lanes: &[ipc_types::FrameLane],
+        start: (usize, usize, P2),
+    ) -> Option<((usize, usize, P2), (usize, usize, P2), f64)> {
+        let (lane_i, seg, foot) = start;
+        let k = lanes[lane_i].route_index;
+        // 0: no order; 255: somewhere past the 254th lane
+        if k == 0 || k == u8::MAX {
+            return None;
+        }
+        let start_dir = self.direction_at(lane_i, seg)?;
+        for (i, lane) in lanes.iter().enumerate() {
+            let earlier = lane.route_index < u8::MAX && lane.route_index + 1 == k;
+            let later = lane.route_index == k + 1 && lane.route_index < u8::MAX;
+            if !(earlier || later) || i == lane_i || !drivable(lane.kind) {
+                continue;
+            }
+            let Some((_, seg, other, _)) = self.best_foot(i) else {
+                continue;
+            };
+            let across = norm(sub(other, foot));
+            if other[0].abs() > BESIDE_MAX_ALONG_M
+                || other[1].abs() > BESIDE_MAX_M
+                || !(BESIDE_MIN_M..=BESIDE_MAX_M).contains(&across)
+            {
+                continue;
+            }
+            let Some(dir) = self.direction_at(i, seg) else {
+                continue;
+            };
+            if angle_between(start_dir, dir) > BESIDE_MAX_ANGLE_RAD {
+                continue;
+            }
+            let beside = (i, seg, other);
+            let (a, b) = if later {
+                (start, beside)
+            } else {
+                (beside, start)
+            };
+            // the ego (the origin) projected onto the segment from a's foot to b's
+            let e = sub(b.2, a.2);
+            let w0 =
+                ((-a.2[0] * e[0] - a.2[1] * e[1]) / (e[0] * e[0] + e[1] * e[1])).clamp(0.0, 1.0);
+            return Some((a, b, w0));
+        }
+        None
+    }
+
+    /// Lane `i`'s direction along its segment `j`.
+    fn direction_at(&self, i: usize, j: usize) -> Option<P2> {
+        let pts = self.lane(i);
+        unit(sub(*pts.get(j + 1)?, *pts.get(j)?))
     }
 
     /// Appends a point unless it repeats the chain's last one.
@@ -206,29 +424,41 @@ impl ReferenceBuilder {
             if !drivable(lane.kind) || (route_only && lane.on_route != 1) {
                 continue;
             }
-            let pts = self.lane(i);
-            for (j, w) in pts.windows(2).enumerate() {
-                let Some(d) = unit(sub(w[1], w[0])) else {
-                    continue;
-                };
-                let angle = d[1].atan2(d[0]).abs(); // the ego's heading is +x
-                if angle > START_MAX_ANGLE_RAD {
-                    continue;
-                }
-                let len = norm(sub(w[1], w[0]));
-                let u = (-(w[0][0] * d[0] + w[0][1] * d[1])).clamp(0.0, len);
-                let foot = [w[0][0] + u * d[0], w[0][1] + u * d[1]];
-                let dist = norm(foot);
-                if dist > START_MAX_DISTANCE_M {
-                    continue;
-                }
-                let cost = dist + START_ANGLE_WEIGHT_M_PER_RAD * angle;
-                if best.is_none_or(|b| cost < b.0) {
-                    best = Some((cost, i, j, foot, dist));
-                }
+            if let Some((cost, j, foot, dist)) = self.best_foot(i)
+                && best.is_none_or(|b| cost < b.0)
+            {
+                best = Some((cost, i, j, foot, dist));
             }
         }
         best.map(|(_, i, j, foot, dist)| (i, j, foot, dist))
+    }
+
+    /// Lane `i`'s segment nearest the ego among those running with its heading, within
+    /// [`START_MAX_DISTANCE_M`]: (cost, segment, foot point, distance), the cost weighing the
+    /// heading difference against the distance.
+    fn best_foot(&self, i: usize) -> Option<(f64, usize, P2, f64)> {
+        let mut best: Option<(f64, usize, P2, f64)> = None;
+        for (j, w) in self.lane(i).windows(2).enumerate() {
+            let Some(d) = unit(sub(w[1], w[0])) else {
+                continue;
+            };
+            let angle = d[1].atan2(d[0]).abs(); // the ego's heading is +x
+            if angle > START_MAX_ANGLE_RAD {
+                continue;
+            }
+            let len = norm(sub(w[1], w[0]));
+            let u = (-(w[0][0] * d[0] + w[0][1] * d[1])).clamp(0.0, len);
+            let foot = [w[0][0] + u * d[0], w[0][1] + u * d[1]];
+            let dist = norm(foot);
+            if dist > START_MAX_DISTANCE_M {
+                continue;
+            }
+            let cost = dist + START_ANGLE_WEIGHT_M_PER_RAD * angle;
+            if best.is_none_or(|b| cost < b.0) {
+                best = Some((cost, j, foot, dist));
+            }
+        }
+        best
     }
 
     /// The lane that continues `current`: starts near the chain's end, in its direction; route

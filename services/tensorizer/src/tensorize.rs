@@ -202,7 +202,10 @@ impl Tensorizer {
         self.fill_agents(frame, &ego_from_map, out, &mut stats);
         self.fill_statics(frame, &ego_from_map, out, &mut stats);
         self.fill_map(frame, &ego_from_map, out, &mut stats);
-        stats.reference_lanes = self.reference.build(frame, &ego_from_map, out).lanes;
+        stats.reference_lanes = self
+            .reference
+            .build(frame, &ego_from_map, self.config.lane_change_m, out)
+            .lanes;
         stats
     }
 

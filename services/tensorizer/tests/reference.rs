@@ -142,3 +142,113 @@ fn a_curve_is_sampled_by_arc_length() {
         );
     }
 }
+
+/// Two parallel lanes along +x from x = -50 to 250: lane 1 at y = 0, lane 2 at y = 3.5, with
+/// route indices `k1` and `k2` (both on the route where given).
+fn two_lanes_side_by_side(ego: [f64; 2], k1: u8, k2: u8) -> Box<PerceptionFrame> {
+    let mut f = frame_with_ego(ego[0], ego[1], 0.0, 10.0, 0.0);
+    let a = push_lane(&mut f, 1, [-50.0, 0.0], [250.0, 0.0], 31, 1.75);
+    let b = push_lane(&mut f, 2, [-50.0, 3.5], [250.0, 3.5], 31, 1.75);
+    for (i, k) in [(a, k1), (b, k2)] {
+        f.lanes[i].on_route = 1;
+        f.lanes[i].route_index = k;
+    }
+    f
+}
+
+/// The line's point `s` metres along (a multiple of the spacing), in the map frame (the ego at
+/// `ego`, heading +x).
+fn map_point(out: &FeatureTensors, ego: [f64; 2], s: f64) -> [f64; 2] {
+    let r = REF_ORIGIN_INDEX + (s / REF_SPACING_M).round() as usize;
+    let p = out.reference_line[r];
+    [ego[0] + f64::from(p[0]), ego[1] + f64::from(p[1])]
+}
+
+fn smoothstep(u: f64) -> f64 {
+    let u = u.clamp(0.0, 1.0);
+    u * u * (3.0 - 2.0 * u)
+}
+
+#[test]
+fn the_line_changes_lanes_where_the_route_goes_on_in_the_lane_beside() {
+    let ego = [0.0, 0.0];
+    let (out, _) = run(&two_lanes_side_by_side(ego, 1, 2));
+    let len = tensorizer::TensorizerConfig::default().lane_change_m;
+    // a smoothstep from y = 0 at the ego to y = 3.5 at x = `len`, then on lane 2; resampled by
+    // its own arc length, a little shorter in x than along the lanes
+    for s in [0.0, 10.0, 24.0, 40.0, 60.0, 90.0] {
+        let p = map_point(&out, ego, s);
+        let want = 3.5 * smoothstep(p[0] / len);
+        assert!(p[0] <= s + 1e-3 && p[0] > s - 0.2, "at s {s}: {p:?}");
+        assert!((p[1] - want).abs() < 1e-3, "at s {s}: {p:?}, want y {want}");
+    }
+    // consecutive points one spacing apart along the curve, as the contract asks
+    for r in 1..N_R {
+        let (a, b) = (out.reference_line[r - 1], out.reference_line[r]);
+        let d = f64::from((b[0] - a[0]).hypot(b[1] - a[1]));
+        assert!((d - REF_SPACING_M).abs() < 1e-3, "points {r}: {d}");
+    }
+    // the direction turns towards lane 2 mid-way (slope 1.5 * 3.5 / len) and back along +x
+    let mid = out.reference_line[REF_ORIGIN_INDEX + (0.5 * len / REF_SPACING_M) as usize];
+    let slope = f64::from(mid[3] / mid[2]);
+    assert!((slope - 1.5 * 3.5 / len).abs() < 2e-3, "slope {slope}");
+    let after = out.reference_line[REF_ORIGIN_INDEX + ((len + 10.0) / REF_SPACING_M) as usize];
+    assert!(
+        after[3].abs() < 1e-6 && (after[2] - 1.0).abs() < 1e-6,
+        "{after:?}"
+    );
+    assert!(
+        out.reference_mask[REF_ORIGIN_INDEX..]
+            .iter()
+            .take(100)
+            .all(|&m| m == 1)
+    );
+}
+
+#[test]
+fn a_lane_change_is_the_same_curve_from_where_the_ego_has_got_to() {
+    let len = tensorizer::TensorizerConfig::default().lane_change_m;
+    // the ego 20 m on, on the curve (u = 20 / len), and at the mirrored place nearer lane 2
+    // (u = 1 - 20 / len): the line from there is the rest of the smoothstep from its phase
+    let y = 3.5 * smoothstep(20.0 / len);
+    for (ego, u0) in [([20.0, y], 20.0 / len), ([20.0, 3.5 - y], 1.0 - 20.0 / len)] {
+        let (out, _) = run(&two_lanes_side_by_side(ego, 1, 2));
+        assert!(
+            (map_point(&out, ego, 0.0)[1] - ego[1]).abs() < 1e-3,
+            "the line starts at the ego"
+        );
+        for s in [10.0, 20.0, len] {
+            let p = map_point(&out, ego, s);
+            let want = 3.5 * smoothstep(u0 + (p[0] - ego[0]) / len);
+            assert!(
+                (p[1] - want).abs() < 1e-3,
+                "from {ego:?}, s {s}: {p:?} want y {want}"
+            );
+        }
+    }
+}
+#[test]
+fn no_lane_change_without_the_route_order_or_against_it_or_when_switched_off() {
+    let ego = [0.0, 0.0];
+    // the order unknown (route_index 0), the route coming from lane 2 (the ego is on its later
+    // lane already), or lane changes switched off: the line stays on the ego's lane
+    let cases: [(u8, u8, f64); 3] = [(0, 0, 50.0), (2, 1, 50.0), (1, 2, 0.0)];
+    for (k1, k2, len) in cases {
+        let f = two_lanes_side_by_side(ego, k1, k2);
+        let mut out = FeatureTensors::boxed_zeroed();
+        let config = tensorizer::TensorizerConfig {
+            lane_change_m: len,
+            ..Default::default()
+        };
+        tensorizer::Tensorizer::new(config)
+            .tensorize(&f, &mut out)
+            .expect("valid frame");
+        for s in [0.0, 30.0, 80.0] {
+            let p = map_point(&out, ego, s);
+            assert!(
+                p[1].abs() < 1e-4,
+                "route {k1}, {k2}, length {len}: at s {s} {p:?}"
+            );
+        }
+    }
+}
