@@ -483,12 +483,17 @@ def test_an_instant_return_puts_the_first_point_back_on_the_line(small_cfg, cont
     assert first_offsets[50.0] < 0.06, first_offsets
 
 
-def test_the_start_floor_moves_a_stopped_ego_and_leaves_a_moving_one_alone(small_cfg, contract):
+def _on_a_straight_line(contract, seed: int) -> dict[str, np.ndarray]:
+    """Two random samples whose reference line runs straight ahead of the ego, on lanes all along."""
     spacing, origin = refline.reference_geometry(contract)
-    n = contract.cap("N_R")
-    x = random_inputs(batch=2, seed=4)
-    x["reference_line"] = np.concatenate([_arc(0.0, 0.0, 0.0, spacing, origin, n).numpy()] * 2)
+    x = random_inputs(batch=2, seed=seed)
+    x["reference_line"] = np.concatenate([_arc(0.0, 0.0, 0.0, spacing, origin, contract.cap("N_R")).numpy()] * 2)
     x["reference_mask"] = np.ones_like(x["reference_mask"])
+    return x
+
+
+def test_the_start_floor_moves_a_stopped_ego_and_leaves_a_moving_one_alone(small_cfg, contract):
+    x = _on_a_straight_line(contract, seed=4)
     x["ego_state"][0, :2] = [0.0, 0.0]  # stopped
     x["ego_state"][1, :2] = [8.0, 0.0]  # moving: above the floor's 1 m/s
     a, b, _ = _same_weights(_held_cfg(small_cfg, contract, lateral_return_mps=50.0),
@@ -593,11 +598,7 @@ def test_the_channel_wise_decoding_is_the_plain_one(contract):
 
 
 def test_the_speed_limit_caps_every_mode_on_the_lane_the_ego_is_on(small_cfg, contract):
-    spacing, origin = refline.reference_geometry(contract)
-    n = contract.cap("N_R")
-    x = random_inputs(batch=2, seed=6)
-    x["reference_line"] = np.concatenate([_arc(0.0, 0.0, 0.0, spacing, origin, n).numpy()] * 2)
-    x["reference_mask"] = np.ones_like(x["reference_mask"])
+    x = _on_a_straight_line(contract, seed=6)
     x["ego_state"][:, :2] = [15.0, 0.0]
     px, py = contract.channel("map_point", "x"), contract.channel("map_point", "y")
     route, lim, known = (contract.channel("map_attr", k) for k in ("on_route", "speed_limit", "has_speed_limit"))

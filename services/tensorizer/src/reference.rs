@@ -156,9 +156,6 @@ pub struct ReferenceStats {
     pub length_m: f64,
     /// Distance from the ego to the line at its projection, metres.
     pub start_distance_m: f64,
-    /// Where the line changes lanes: how far over the ego is, 0 (on the route's earlier lane)
-    /// to 1 (on the later one).
-    pub lane_change_from: Option<f64>,
 }
 
 /// Builds [`FeatureTensors::reference_line`]; holds the buffers.
@@ -234,7 +231,6 @@ impl ReferenceBuilder {
             route_lanes: 0,
             length_m: 0.0,
             start_distance_m: dist,
-            lane_change_from: None,
         };
         let change = if lane_change_m > 0.0 {
             self.find_lane_change(lanes, (lane_i, seg, foot))
@@ -247,7 +243,6 @@ impl ReferenceBuilder {
             return stats;
         };
         // both lanes' lines, then the blend
-        stats.lane_change_from = Some(w0);
         self.chain_from(lanes, from, &mut stats);
         self.resample(out);
         let first = out.reference_line;
@@ -256,7 +251,6 @@ impl ReferenceBuilder {
         self.chain_from(lanes, to, &mut second_stats);
         self.resample(out);
         stats.length_m = stats.length_m.min(second_stats.length_m);
-        stats.start_distance_m = 0.0;
         let u0 = smoothstep_inverse(w0);
         let mut blend = [[0.0f64; 4]; N_R];
         let mut mask = [0u8; N_R];
@@ -290,6 +284,8 @@ impl ReferenceBuilder {
             };
         }
         resample_by_arc_length(&blend, &mask, out);
+        let o = out.reference_line[REF_ORIGIN_INDEX];
+        stats.start_distance_m = f64::from(o[0]).hypot(f64::from(o[1]));
         stats
     }
 
