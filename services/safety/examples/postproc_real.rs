@@ -23,8 +23,9 @@ struct Row {
     max_us: f64,
     /// Frames whose answer carried each reason bit, as "name: count, ..."
     reasons: String,
-    /// FNV-1a over every frame's answer (points, status, candidate, reasons) in order: two
-    /// builds that publish the same answers on every frame have the same digest.
+    /// FNV-1a over every frame's answer (points, status, candidate) in order: two builds that
+    /// publish the same plans on every frame have the same digest (the reasons are counted in
+    /// their own column: a build may judge fewer candidates for the same plan).
     digest: u64,
 }
 
@@ -40,7 +41,6 @@ fn fold(digest: &mut u64, out: &SafeTrajectory) {
     }
     eat(&[out.status]);
     eat(&out.candidate_index.to_le_bytes());
-    eat(&out.reasons.to_le_bytes());
 }
 
 const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;

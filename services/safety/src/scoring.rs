@@ -9,7 +9,9 @@
 //! closed-loop score, then `+ probability_weight * p / p_max`. The most probable candidate is
 //! kept whenever its own rollout is safe (`keep_most_probable_when_safe`): the score picks
 //! among the others only when the network's choice would collide, leave the road, drive
-//! against the lane or come within the time-to-collision bound. Agents are checked twice: at the
+//! against the lane or come within the time-to-collision bound. Where it is safe, the others
+//! are not simulated at all (nor the braking proposal): the usual frame costs one tracked
+//! rollout, not 25, and its reasons are the kept candidate's. Agents are checked twice: at the
 //! model's own predictions (with the frame's box sizes) and at constant-velocity extrapolations
 //! of the frame's tracks; static objects stand still. Driving direction is a third multiplier
 //! (1 / 0.5 / 0 by the metres driven against the nearest lane's direction within 1 s).
@@ -692,8 +694,19 @@ impl PostProcessor for ScoringPostProcessor {
                     points: *points,
                 });
             }
+            if keeps_first(&settings.config, &scored) {
+                // the most probable candidate is safe and will be published whatever the others
+                // score: they are not simulated (the usual frame: one rollout instead of 24)
+                break;
+            }
         }
-        let brake = self.brake_proposal(&scored, &start, &obstacles, &mut lookups, frame, routed);
+        // the braking proposal is only published where the choice is not drivable, which the
+        // kept first candidate is
+        let brake = if keeps_first(&settings.config, &scored) {
+            None
+        } else {
+            self.brake_proposal(&scored, &start, &obstacles, &mut lookups, frame, routed)
+        };
         let result = choose(
             &settings,
             candidates,
@@ -769,6 +782,18 @@ struct Proposals<'a> {
     brake: Option<&'a ([[f64; TRAJ_CH]; T_F], RolloutScore)>,
 }
 
+/// Whether the most probable scored candidate is kept (see
+/// [`ScoringConfig::keep_most_probable_when_safe`]): its rollout has no at-fault collision,
+/// stays on the drivable area, drives with the lane and keeps the time to collision.
+/// `scored` is in probability order, so its first entry is the most probable candidate.
+fn keeps_first(config: &ScoringConfig, scored: &[Scored]) -> bool {
+    config.keep_most_probable_when_safe
+        && scored.first().is_some_and(|s| {
+            let r = &s.rollout;
+            r.collision_step.is_none() && !r.off_road && r.direction_multiplier == 1.0 && r.ttc_ok
+        })
+}
+
 /// The best of the `scored` rollouts of the `n` candidates (see the module docs), written into
 /// `out`; or the braking proposal; or the emergency stop; or none.
 fn choose(
@@ -805,11 +830,7 @@ fn choose(
         };
         r.multiplier() * r.weighted(&Weights::NUPLAN, progress) + config.probability_weight * p
     };
-    let safe = |r: &RolloutScore| {
-        r.collision_step.is_none() && !r.off_road && r.direction_multiplier == 1.0 && r.ttc_ok
-    };
-    // `scored` is in probability order: its first entry is the most probable candidate
-    let keep_first = config.keep_most_probable_when_safe && safe(&scored[0].rollout);
+    let keep_first = keeps_first(config, scored);
     let mut best = 0;
     let mut best_score = f64::NEG_INFINITY;
     for (i, s) in scored.iter().enumerate() {
@@ -1219,6 +1240,34 @@ mod tests {
             .process(&c, Some(&frame()), &mut out)
             .expect("a candidate");
         assert_eq!(choice.candidate_index, 0);
+    }
+
+    #[test]
+    fn a_safe_most_probable_candidate_is_published_without_judging_the_others() {
+        // the braking candidate 1 most probable and safe, the cruise behind it running into a
+        // car stopped 30 m ahead: the cruise is not simulated, so its collision is not among
+        // the reasons; with the policy off every candidate is judged and it is
+        let mut c = candidates();
+        c.probabilities[0] = 0.3;
+        c.probabilities[1] = 0.6;
+        let mut f = frame();
+        stopped_car_at(&mut f, 30.0);
+        let (r, _) = run(&c, &f);
+        let choice = r.expect("a candidate");
+        assert_eq!(
+            (choice.status, choice.candidate_index),
+            (plan_status::CANDIDATE, 1)
+        );
+        assert_eq!(choice.reasons & reason::COLLISION_RISK, 0);
+        let config = ScoringConfig {
+            keep_most_probable_when_safe: false,
+            ..ScoringConfig::default()
+        };
+        let mut p = ScoringPostProcessor::new(KinematicLimits::default(), config);
+        let mut out = SafeTrajectory::boxed_zeroed();
+        let choice = p.process(&c, Some(&f), &mut out).expect("a candidate");
+        assert_eq!(choice.candidate_index, 1);
+        assert_ne!(choice.reasons & reason::COLLISION_RISK, 0);
     }
 
     #[test]

@@ -354,16 +354,21 @@ impl ReferenceBuilder {
             let Some((_, seg, other, _)) = self.best_foot(i) else {
                 continue;
             };
+            let Some(dir) = self.direction_at(i, seg) else {
+                continue;
+            };
+            // The ego's offset from the other lane's foot, measured in that lane's own frame, so
+            // the test does not depend on the ego's heading: along is 0 where the foot lies inside
+            // a segment and grows only where the ego is before or past the lane.
+            let along = -(other[0] * dir[0] + other[1] * dir[1]);
+            let lateral = (other[0] * dir[1] - other[1] * dir[0]).abs();
             let across = norm(sub(other, foot));
-            if other[0].abs() > BESIDE_MAX_ALONG_M
-                || other[1].abs() > BESIDE_MAX_M
+            if along.abs() > BESIDE_MAX_ALONG_M
+                || lateral > BESIDE_MAX_M
                 || !(BESIDE_MIN_M..=BESIDE_MAX_M).contains(&across)
             {
                 continue;
             }
-            let Some(dir) = self.direction_at(i, seg) else {
-                continue;
-            };
             if angle_between(start_dir, dir) > BESIDE_MAX_ANGLE_RAD {
                 continue;
             }

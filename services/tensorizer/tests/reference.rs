@@ -144,9 +144,18 @@ fn a_curve_is_sampled_by_arc_length() {
 }
 
 /// Two parallel lanes along +x from x = -50 to 250: lane 1 at y = 0, lane 2 at y = 3.5, with
-/// route indices `k1` and `k2` (both on the route where given).
+/// route indices `k1` and `k2` (both on the route where given); the ego heading +x.
 fn two_lanes_side_by_side(ego: [f64; 2], k1: u8, k2: u8) -> Box<PerceptionFrame> {
-    let mut f = frame_with_ego(ego[0], ego[1], 0.0, 10.0, 0.0);
+    two_lanes_side_by_side_heading(ego, 0.0, k1, k2)
+}
+
+fn two_lanes_side_by_side_heading(
+    ego: [f64; 2],
+    heading: f64,
+    k1: u8,
+    k2: u8,
+) -> Box<PerceptionFrame> {
+    let mut f = frame_with_ego(ego[0], ego[1], heading, 10.0, 0.0);
     let a = push_lane(&mut f, 1, [-50.0, 0.0], [250.0, 0.0], 31, 1.75);
     let b = push_lane(&mut f, 2, [-50.0, 3.5], [250.0, 3.5], 31, 1.75);
     for (i, k) in [(a, k1), (b, k2)] {
@@ -159,9 +168,15 @@ fn two_lanes_side_by_side(ego: [f64; 2], k1: u8, k2: u8) -> Box<PerceptionFrame>
 /// The line's point `s` metres along (a multiple of the spacing), in the map frame (the ego at
 /// `ego`, heading +x).
 fn map_point(out: &FeatureTensors, ego: [f64; 2], s: f64) -> [f64; 2] {
+    map_point_heading(out, ego, 0.0, s)
+}
+
+fn map_point_heading(out: &FeatureTensors, ego: [f64; 2], heading: f64, s: f64) -> [f64; 2] {
     let r = REF_ORIGIN_INDEX + (s / REF_SPACING_M).round() as usize;
     let p = out.reference_line[r];
-    [ego[0] + f64::from(p[0]), ego[1] + f64::from(p[1])]
+    let (x, y) = (f64::from(p[0]), f64::from(p[1]));
+    let (sin, cos) = heading.sin_cos();
+    [ego[0] + cos * x - sin * y, ego[1] + sin * x + cos * y]
 }
 
 fn smoothstep(u: f64) -> f64 {
@@ -227,6 +242,31 @@ fn a_lane_change_is_the_same_curve_from_where_the_ego_has_got_to() {
         }
     }
 }
+
+#[test]
+fn a_lane_change_holds_with_the_ego_heading_well_off_the_lanes() {
+    // mid-change, the ego turned 0.45 rad (26 degrees) towards lane 2 or away from it: the foot
+    // on lane 2 lies 1.3 m ahead or behind along the ego's heading, yet the line is still the rest
+    // of the curve
+    let len = tensorizer::TensorizerConfig::default().lane_change_m;
+    let u0 = 0.25;
+    let ego = [u0 * len, 3.5 * smoothstep(u0)];
+    for heading in [0.45, -0.45] {
+        let (out, _) = run(&two_lanes_side_by_side_heading(ego, heading, 1, 2));
+        let end = map_point_heading(&out, ego, heading, 1.2 * len);
+        assert!(
+            (end[1] - 3.5).abs() < 0.05,
+            "heading {heading}: the line ends on lane 2, got {end:?}"
+        );
+        let p = map_point_heading(&out, ego, heading, 10.0);
+        let want = 3.5 * smoothstep(u0 + (p[0] - ego[0]) / len);
+        assert!(
+            (p[1] - want).abs() < 0.05,
+            "heading {heading}: {p:?} want y {want}"
+        );
+    }
+}
+
 #[test]
 fn no_lane_change_without_the_route_order_or_against_it_or_when_switched_off() {
     let ego = [0.0, 0.0];
