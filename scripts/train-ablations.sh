@@ -11,8 +11,9 @@
 #
 #   bash scripts/train-ablations.sh [DATA_ROOT] [RUNS_ROOT]
 #
-# Needs DATA_ROOT/gen-train, ds-cl and ds-visited-r6 (scripts/train-dagger-release.sh makes
-# them). Every step is skipped when its output is there; a training resumes from its last epoch.
+# Needs DATA_ROOT/gen-train, ds-cl and ds-visited-r6 (`ROUND=r6 FIRST=987 bash
+# scripts/train-dagger-release.sh` makes them, the visited states driven by today's release).
+# Every step is skipped when its output is there; a training resumes from its last epoch.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 data="${1:-/work/data}"
@@ -21,7 +22,7 @@ repeat="${REPEAT:-12}"
 cd "$root"
 source scripts/env.sh
 for d in ds-cl ds-visited-r6; do
-  [ -f "$data/$d/manifest.json" ] || { echo "error: $data/$d missing: run scripts/train-dagger-release.sh first (its data steps)" >&2; exit 2; }
+  [ -f "$data/$d/manifest.json" ] || { echo "error: $data/$d missing: run ROUND=r6 FIRST=987 bash scripts/train-dagger-release.sh first (its data steps)" >&2; exit 2; }
 done
 v6=()
 for _ in $(seq "$repeat"); do v6+=("$data/ds-visited-r6"); done

@@ -11,7 +11,9 @@
 #
 #   [ROUND=r7] [FIRST=1287] bash scripts/train-dagger-release.sh [DATA_ROOT] [RUNS_ROOT]
 #
-# Rounds so far: r5 drove files 688-987, r6 988-1287 (the session-13 release), r7 1288-1587.
+# Rounds so far: r5 drove files 688-987, r6 988-1287 (the session-13 release, from the session-12
+# weights), r7 1288-1587 (session 24, from the session-13 weights: not released, dev140 top-1
+# -0.70 and real five 68.55 / 86.58 against 70.80 / 89.99; docs/results/closed-loop-v2).
 # Every step is skipped when its output is there; the training resumes from its last epoch.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)

@@ -699,6 +699,17 @@ impl PostProcessor for ScoringPostProcessor {
                 // score: they are not simulated (the usual frame: one rollout instead of 24)
                 break;
             }
+            if scored.len() == 1 && tracing::enabled!(tracing::Level::TRACE) {
+                let r = &scored[0].rollout;
+                tracing::trace!(
+                    candidate = scored[0].index,
+                    collision_step = r.collision_step,
+                    off_road = r.off_road,
+                    direction = r.direction_multiplier,
+                    ttc_ok = r.ttc_ok,
+                    "the most probable candidate is not safe: every candidate is scored"
+                );
+            }
         }
         // the braking proposal is only published where the choice is not drivable, which the
         // kept first candidate is
