@@ -699,23 +699,23 @@ impl PostProcessor for ScoringPostProcessor {
                 // score: they are not simulated (the usual frame: one rollout instead of 24)
                 break;
             }
-            if scored.len() == 1 && tracing::enabled!(tracing::Level::TRACE) {
-                let r = &scored[0].rollout;
-                tracing::trace!(
-                    candidate = scored[0].index,
-                    collision_step = r.collision_step,
-                    off_road = r.off_road,
-                    direction = r.direction_multiplier,
-                    ttc_ok = r.ttc_ok,
-                    "the most probable candidate is not safe: every candidate is scored"
-                );
-            }
         }
         // the braking proposal is only published where the choice is not drivable, which the
         // kept first candidate is
         let brake = if keeps_first(&settings.config, &scored) {
             None
         } else {
+            if let Some(first) = scored.first() {
+                let r = &first.rollout;
+                tracing::trace!(
+                    candidate = first.index,
+                    collision_step = r.collision_step,
+                    off_road = r.off_road,
+                    direction = r.direction_multiplier,
+                    ttc_ok = r.ttc_ok,
+                    "the most probable candidate is not kept: every candidate is scored"
+                );
+            }
             self.brake_proposal(&scored, &start, &obstacles, &mut lookups, frame, routed)
         };
         let result = choose(
@@ -971,7 +971,16 @@ mod tests {
         c: &PlanCandidates,
         f: &PerceptionFrame,
     ) -> (Result<Choice, NoCandidate>, Box<SafeTrajectory>) {
-        let mut p = ScoringPostProcessor::new(KinematicLimits::default(), ScoringConfig::default());
+        run_with(ScoringConfig::default(), c, f)
+    }
+
+    /// One frame through a stage of `config`, engaged for a minute already (no retiming).
+    fn run_with(
+        config: ScoringConfig,
+        c: &PlanCandidates,
+        f: &PerceptionFrame,
+    ) -> (Result<Choice, NoCandidate>, Box<SafeTrajectory>) {
+        let mut p = ScoringPostProcessor::new(KinematicLimits::default(), config);
         p.engaged_at_us = Some(c.header.scenario_time_us - 60_000_000);
         p.last_frame_us = Some(c.header.scenario_time_us - 100_000);
         let mut out = SafeTrajectory::boxed_zeroed();
@@ -1245,11 +1254,7 @@ mod tests {
             keep_most_probable_when_safe: false,
             ..ScoringConfig::default()
         };
-        let mut p = ScoringPostProcessor::new(KinematicLimits::default(), config);
-        let mut out = SafeTrajectory::boxed_zeroed();
-        let choice = p
-            .process(&c, Some(&frame()), &mut out)
-            .expect("a candidate");
+        let choice = run_with(config, &c, &frame()).0.expect("a candidate");
         assert_eq!(choice.candidate_index, 0);
     }
 
@@ -1274,9 +1279,7 @@ mod tests {
             keep_most_probable_when_safe: false,
             ..ScoringConfig::default()
         };
-        let mut p = ScoringPostProcessor::new(KinematicLimits::default(), config);
-        let mut out = SafeTrajectory::boxed_zeroed();
-        let choice = p.process(&c, Some(&f), &mut out).expect("a candidate");
+        let choice = run_with(config, &c, &f).0.expect("a candidate");
         assert_eq!(choice.candidate_index, 1);
         assert_ne!(choice.reasons & reason::COLLISION_RISK, 0);
     }
