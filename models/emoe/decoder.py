@@ -269,8 +269,8 @@ class PlanningDecoder(nn.Module):
 
     def forward(self, memory: Tensor, memory_mask: Tensor, scene: Tensor, start_velocity: Tensor | None = None,
                 reference: Tensor | None = None, reference_mask: Tensor | None = None,
-                others: tuple[Tensor, Tensor, Tensor, Tensor] | None = None,
-                speed_cap: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:
+                others: tuple[Tensor, ...] | None = None,
+                speed_cap: Tensor | None = None, lane_limit: Tensor | None = None) -> tuple[Tensor, Tensor, Tensor]:
         """``start_velocity [B, 2]``: the ego's current (vx, vy) in its frame, m/s; the curve head
         (``trajectory_basis_degree > 0``) starts every mode with it; the per-step head ignores it.
         ``reference [B, N_R, 4]``: the route reference line; given (with ``reference_decode``),
@@ -279,7 +279,9 @@ class PlanningDecoder(nn.Module):
         speed envelope (curves, the route's end). ``others`` (with ``yield_to_agents``): the other
         road users now, ``(boxes [B, M, 6], velocity [B, M, 2], valid [B, M], ego size [B, 2])``
         (``reference.yield_stop``): every mode also stands short of the first it would meet.
-        ``speed_cap [B]`` (with ``speed_envelope``): no mode faster along the line, m/s."""
+        ``speed_cap [B]`` (with ``speed_envelope``): no mode faster along the line, m/s.
+        ``lane_limit [B]``: the speed limit of the ego's route lane (a large number where none is
+        known), the cruise floor's target."""
         q = self.mode_queries(scene)
         for layer in self.layers:
             q = layer(q, memory, memory_mask, scene)
@@ -352,13 +354,43 @@ class PlanningDecoder(nn.Module):
                     floor = u0[:, None, None] + torch.minimum(go, 0.5 * c.start_floor_accel_mps2 * t_s * t_s)
                     slow = (ego_v < c.start_floor_below_mps)[:, None, None]
                     u = torch.where(slow, torch.maximum(u, floor), u)
+                if c.cruise_floor_accel_mps2 > 0.0:
+                    # every mode never slower along the line than a drive from the ego's speed
+                    # now up to the lane's limit (the speed now held where none is known): its
+                    # speed is the larger of its own and the floor's at each step, so a mode
+                    # that slows below the floor runs on from where it is, with no jump in speed;
+                    # past the mode's own end the path runs on along the line (the offset is
+                    # looked up by step)
+                    ego_v = start_velocity.norm(dim=-1) if start_velocity is not None else torch.zeros_like(u0)
+                    target = ego_v
+                    if lane_limit is not None:
+                        target = torch.where(lane_limit < 1.0e8, lane_limit * c.cruise_floor_speed_factor, ego_v)
+                    t_s = torch.arange(1, u.shape[-1] + 1, dtype=u.dtype, device=u.device)[None, :] * self.dt_s
+                    v_f = torch.minimum(ego_v[:, None] + c.cruise_floor_accel_mps2 * t_s, target[:, None])[:, None, :]  # [B, 1, T]
+                    with_now = torch.cat([u0[:, None, None].expand(b, k, 1), u], dim=-1)
+                    v_own = (with_now[..., 1:] - with_now[..., :-1]) / self.dt_s
+                    u_f = u0[:, None, None] + torch.cumsum(torch.maximum(v_own, v_f) * self.dt_s, dim=-1)
+                    floored = torch.ones_like(u_f[..., 0], dtype=torch.bool)  # [B, K]
+                    if others is not None and c.cruise_floor_clear_s > 0.0:
+                        # only where the floored drive meets no road user on its path: where one
+                        # is, the network's own (slower) mode stands
+                        boxes, velocity, valid, ego_size, yaw_rate = others
+                        meet_f = refline.yield_stop(reference, refline.monotone_progress(u_f, u0), w, u0, boxes, velocity,
+                                                    valid, ego_size, ego_v, self.ref_spacing_m, self.ref_origin, self.dt_s,
+                                                    c.cruise_floor_clear_s, c.yield_gap_m, c.cruise_floor_headway_s,
+                                                    c.cruise_floor_margin_m, yaw_rate=yaw_rate)
+                        floored = meet_f > 1.0e3
+                    u = torch.where(floored[:, :, None], u_f, u)
+                    # a floored mode's speed is its progress's own, so that it never jumps where
+                    # the floor takes over from the network's speed
+                    speed = torch.where(floored[:, :, None, None], torch.maximum(v_own, v_f).unsqueeze(-1), speed)
                 v_allowed, u_stop = refline.speed_envelope(reference, reference_mask, self.ref_spacing_m, self.ref_origin,
                                                            c.envelope_lat_accel_mps2, c.envelope_decel_mps2, c.route_end_margin_m)
                 if speed_cap is not None:
                     v_allowed = torch.minimum(v_allowed, speed_cap[:, None])
                 if others is not None and c.yield_to_agents:
                     # a stop per mode, short of the first road user it would meet
-                    boxes, velocity, valid, ego_size = others
+                    boxes, velocity, valid, ego_size = others[:4]
                     ego_speed = start_velocity.norm(dim=-1) if start_velocity is not None else torch.zeros_like(u0)
                     knots = refline.monotone_progress(u, u0)
                     meet = refline.yield_stop(reference, knots, w, u0, boxes, velocity, valid, ego_size, ego_speed,

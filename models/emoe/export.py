@@ -31,7 +31,7 @@ import torch
 
 from .config import VARIANTS, Config, ConfigError, ModelConfig
 from .contract import Contract, load_contract
-from .model import INPUT_NAMES, OUTPUT_NAMES, EMoEPlanner, ExportWrapper, build_model
+from .model import INPUT_NAMES, OUTPUT_NAMES, TURN_STEPS, EMoEPlanner, ExportWrapper, build_model
 from .sample import as_torch, random_inputs
 
 OPSET = 17
@@ -46,7 +46,8 @@ class ExportError(RuntimeError):
 
 DECODING_FIELDS = ("speed_envelope", "envelope_lat_accel_mps2", "envelope_decel_mps2", "route_end_margin_m",
                    "lateral_limit_m", "lateral_return_mps", "held_heading_parallel", "start_floor_below_mps", "start_floor_accel_mps2",
-                   "speed_limit_factor", "speed_limit_lane_m", "yield_to_agents", "yield_horizon_s", "yield_gap_m",
+                   "cruise_floor_accel_mps2", "cruise_floor_speed_factor", "cruise_floor_clear_s", "cruise_floor_margin_m",
+                   "cruise_floor_headway_s", "speed_limit_factor", "speed_limit_lane_m", "yield_to_agents", "yield_horizon_s", "yield_gap_m",
                    "yield_headway_s", "yield_lateral_margin_m", "yield_decel_mps2", "yield_scenes")
 
 
@@ -59,6 +60,11 @@ def decoding_options(cfg: ModelConfig) -> dict[str, Any]:
         out["envelope_form"] = "closed"  # the time along the envelope, not session 8's 80-step recursion
     if cfg.yield_to_agents:
         out["yield_form"] = "ahead-now"  # only others ahead of the ego now (session 10), not those carried past it
+    if cfg.cruise_floor_accel_mps2 > 0.0:
+        # every setting of the floor, defaults too (a default may change), and its look ahead's form
+        for f in ("cruise_floor_speed_factor", "cruise_floor_clear_s", "cruise_floor_margin_m", "cruise_floor_headway_s"):
+            out[f] = getattr(cfg, f)
+        out["cruise_form"] = f"speed-max-turning-others-{TURN_STEPS}"
     return out
 
 
@@ -325,6 +331,20 @@ def main(argv: list[str] | None = None) -> int:
                          "acceleration from rest to its own 8-s progress; ModelConfig.start_floor_below_mps; default 0: off)")
     ap.add_argument("--start-accel", dest="start_floor_accel_mps2", type=float, metavar="M/S2",
                     help="with --start-floor: the start's acceleration from rest (ModelConfig.start_floor_accel_mps2; default 1)")
+    ap.add_argument("--cruise-floor", dest="cruise_floor_accel_mps2", type=float, metavar="M/S2",
+                    help="with --speed-envelope: every mode at least as far along as a drive from the ego's speed now, accelerating "
+                         "at this rate up to the route lane's speed limit (ModelConfig.cruise_floor_accel_mps2; default 0: off)")
+    ap.add_argument("--cruise-speed", dest="cruise_floor_speed_factor", type=float, metavar="FACTOR",
+                    help="with --cruise-floor: the floor's speed as a factor of the lane's limit (ModelConfig.cruise_floor_speed_factor; "
+                         "default 1)")
+    ap.add_argument("--cruise-clear", dest="cruise_floor_clear_s", type=float, metavar="S",
+                    help="with --cruise-floor: a mode is floored only where the floored drive meets no road user within this "
+                         "horizon (ModelConfig.cruise_floor_clear_s; default 8; 0: everywhere)")
+    ap.add_argument("--cruise-margin", dest="cruise_floor_margin_m", type=float, metavar="M",
+                    help="with --cruise-floor: the look ahead's margin beside the path (ModelConfig.cruise_floor_margin_m; default 0.3)")
+    ap.add_argument("--cruise-headway", dest="cruise_floor_headway_s", type=float, metavar="S",
+                    help="with --cruise-floor: the look ahead's headway behind a road user ahead, s per m/s of the ego's speed "
+                         "(ModelConfig.cruise_floor_headway_s; default 0.5)")
     ap.add_argument("--speed-limit", dest="speed_limit_factor", type=float, metavar="FACTOR",
                     help="with --speed-envelope: no mode faster than FACTOR x the speed limit of the route lane the ego is on "
                          "(ModelConfig.speed_limit_factor; no weights; default 0: off)")
@@ -355,7 +375,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.held_heading_parallel:
             changes["held_heading_parallel"] = True
         for name in ("yield_decel_mps2", "yield_horizon_s", "yield_headway_s", "lateral_return_mps", "start_floor_below_mps",
-                     "start_floor_accel_mps2", "speed_limit_factor"):
+                     "start_floor_accel_mps2", "cruise_floor_accel_mps2", "cruise_floor_speed_factor", "cruise_floor_clear_s",
+                     "cruise_floor_margin_m", "cruise_floor_headway_s", "speed_limit_factor"):
             if getattr(args, name) is not None:
                 changes[name] = getattr(args, name)
         if args.yield_scenes is not None:

@@ -19,6 +19,9 @@ from .decoder import PlanningDecoder, PredictionDecoder
 from .encoders import AgentEncoder, EgoStateEncoder, MapEncoder, SceneEncoder, StaticEncoder
 from .router import SceneRouter, choose_scene
 
+# the cruise floor's look ahead turns the agents at the heading change over this many history steps
+TURN_STEPS = 3
+
 INPUT_NAMES = (
     "ego_state",
     "agents",
@@ -140,12 +143,15 @@ class EMoEPlanner(nn.Module):
             raise ValueError("this model holds its modes inside the speed envelope, which needs the route's end: pass reference_mask")
         ref_mask = reference_mask if self.cfg.speed_envelope else None
         others = None
-        if self.cfg.yield_to_agents:
+        if self.cfg.yield_to_agents or self.cfg.cruise_floor_accel_mps2 > 0.0:
             others = self._others(agents, steps_mask, static_objects, s_mask, ego_state)
-        speed_cap = None
-        if self.cfg.speed_envelope and self.cfg.speed_limit_factor > 0.0:
-            speed_cap = self._lane_speed_limit(map_points, p_mask, map_attrs, m_mask) * self.cfg.speed_limit_factor
-        traj, mode_logits, ego_q = self.planner(enc, valid, scene, ego_state[:, vx : vx + 2], ref, ref_mask, others, speed_cap)
+        speed_cap = lane_limit = None
+        if self.cfg.speed_envelope and (self.cfg.speed_limit_factor > 0.0 or self.cfg.cruise_floor_accel_mps2 > 0.0):
+            lane_limit = self._lane_speed_limit(map_points, p_mask, map_attrs, m_mask)
+            if self.cfg.speed_limit_factor > 0.0:
+                speed_cap = lane_limit * self.cfg.speed_limit_factor
+        traj, mode_logits, ego_q = self.planner(enc, valid, scene, ego_state[:, vx : vx + 2], ref, ref_mask, others, speed_cap,
+                                                lane_limit)
         n_a = self.cfg.num_agents
         pred = self.predictor(enc[:, 1 : 1 + n_a], agent_pose, a_valid, ego_q)
         return {
@@ -178,7 +184,7 @@ class EMoEPlanner(nn.Module):
         return torch.where(found, torch.gather(lim, 1, nearest)[:, 0], torch.full_like(found, big, dtype=lim.dtype))
 
     def _others(self, agents: Tensor, steps_mask: Tensor, static_objects: Tensor, s_mask: Tensor,
-                ego_state: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+                ego_state: Tensor) -> tuple[Tensor, ...]:
         """The other road users now for ``yield_to_agents``: the agents' current boxes and
         velocities and the static objects (standing), ``(boxes [B, M, 6], velocity [B, M, 2],
         valid [B, M], ego size [B, 2])``."""
@@ -191,7 +197,19 @@ class EMoEPlanner(nn.Module):
         vel = torch.cat([a[..., [avx, svx]], torch.zeros_like(static_objects[..., 0:2])], dim=1)
         valid = torch.cat([steps_mask[:, :, -1], s_mask], dim=1)
         ego_size = ego_state[:, [c.channel("ego", "length"), c.channel("ego", "width")]]
-        return boxes, vel, valid, ego_size
+        if self.cfg.cruise_floor_accel_mps2 <= 0.0:
+            return boxes, vel, valid, ego_size
+        # the agents' turn rate now, for the cruise floor's look ahead: the heading change over
+        # the last TURN_STEPS history steps (0 where either step is missing), at most 1 rad/s
+        k = TURN_STEPS
+        ci, si = c.channel("agent", "cos_h"), c.channel("agent", "sin_h")
+        now, before = agents[:, :, -1], agents[:, :, -1 - k]
+        turn = torch.atan2(now[..., si] * before[..., ci] - now[..., ci] * before[..., si],
+                           now[..., ci] * before[..., ci] + now[..., si] * before[..., si])
+        both = steps_mask[:, :, -1] & steps_mask[:, :, -1 - k]
+        rate = torch.where(both, turn / (k * self.contract.dt_s), torch.zeros_like(turn)).clamp(-1.0, 1.0)
+        yaw = torch.cat([rate, torch.zeros_like(static_objects[..., 0])], dim=1)
+        return boxes, vel, valid, ego_size, yaw
 
     def mode_anchors(self, scene: Tensor, reference: Tensor | None) -> Tensor:
         """The routed scene's anchors as ego-frame endpoints ``[B, K, 2]``. With

@@ -238,7 +238,8 @@ def frenet_channels(ref: Tensor, pts: Tensor, spacing_m: float, origin_index: in
 
 def yield_stop(ref: Tensor, knots: Tensor, w_plan: Tensor, u_start: Tensor, boxes: Tensor, velocity: Tensor, valid: Tensor,
                ego_size: Tensor, ego_speed: Tensor, spacing_m: float, origin_index: int, dt_s: float, horizon_s: float,
-               gap_m: float, headway_s: float, lateral_margin_m: float, every: int = 5) -> Tensor:
+               gap_m: float, headway_s: float, lateral_margin_m: float, every: int = 5,
+               yaw_rate: Tensor | None = None) -> Tensor:
     """Per mode ``[B, K]``: where along the line the mode must stand so as not to meet another
     road user on its path, else far beyond the line (PDM-Closed's leading-agent rule, for
     crossing, oncoming and leading agents alike).
@@ -252,6 +253,10 @@ def yield_stop(ref: Tensor, knots: Tensor, w_plan: Tensor, u_start: Tensor, boxe
     ``gap_m + headway_s * ego_speed`` behind it, up to its far end, the other being ahead of the
     ego's front now (``u_start [B]``). The stop is that gap short of the first such meeting.
 
+    ``yaw_rate [B, M]`` (rad/s): the others move on along arcs at their turn rate now and their
+    speed (constant turn rate), their boxes turning with them, instead of straight on; a car
+    circling a roundabout or turning across a junction is then met where it will be.
+
     The tensors are laid out time first, the others last (``[B, S, K, M]``), so that no
     element-wise op broadcasts over a short last axis (slow in ONNX Runtime)."""
     b, k, t = knots.shape
@@ -260,11 +265,25 @@ def yield_stop(ref: Tensor, knots: Tensor, w_plan: Tensor, u_start: Tensor, boxe
     m = boxes.shape[1]
     # the others now (time 0, for "ahead") and at the sample times, projected in one call
     times = torch.tensor([0.0] + [(i + 1) * dt_s for i in steps], dtype=boxes.dtype, device=boxes.device)
-    pts = boxes[:, None, :, 0:2] + velocity[:, None, :, :] * times[None, :, None, None]  # [B, 1 + S, M, 2]
+    hc, hs = boxes[:, None, :, 2], boxes[:, None, :, 3]  # [B, 1, M]
+    if yaw_rate is None:
+        pts = boxes[:, None, :, 0:2] + velocity[:, None, :, :] * times[None, :, None, None]  # [B, 1 + S, M, 2]
+    else:
+        # p(t) = p0 + [[S, -C], [C, S]] v0 with S = sin(wt)/w, C = (1 - cos wt)/w (t and w t^2/2
+        # as w -> 0); the heading turns by w t
+        wt = yaw_rate[:, None, :] * times[None, :, None]  # [B, 1 + S, M]
+        small = yaw_rate.abs()[:, None, :] < 1.0e-3
+        w_safe = torch.where(small, torch.ones_like(wt), yaw_rate[:, None, :].expand_as(wt))
+        tt = times[None, :, None].expand_as(wt)
+        sn = torch.where(small, tt, torch.sin(wt) / w_safe)
+        cs = torch.where(small, 0.5 * wt * tt, (1.0 - torch.cos(wt)) / w_safe)
+        vx, vy = velocity[:, None, :, 0], velocity[:, None, :, 1]
+        pts = boxes[:, None, :, 0:2] + torch.stack([sn * vx - cs * vy, cs * vx + sn * vy], dim=-1)
+        cw, sw = torch.cos(wt), torch.sin(wt)
+        hc, hs = hc * cw - hs * sw, hs * cw + hc * sw  # [B, 1 + S, M]
     uu, ww, dx, dy = frenet_channels(ref, pts.reshape(b, (n_t + 1) * m, 2), spacing_m, origin_index)
     uu, ww = uu.reshape(b, n_t + 1, m), ww.reshape(b, n_t + 1, m)
     dx, dy = dx.reshape(b, n_t + 1, m), dy.reshape(b, n_t + 1, m)
-    hc, hs = boxes[:, None, :, 2], boxes[:, None, :, 3]  # [B, 1, M]
     cos_rel = (hc * dx + hs * dy).abs()
     sin_rel = (dx * hs - dy * hc).abs()
     length, width = boxes[:, None, :, 4], boxes[:, None, :, 5]

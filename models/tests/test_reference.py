@@ -511,9 +511,72 @@ def test_the_start_floor_moves_a_stopped_ego_and_leaves_a_moving_one_alone(small
     assert torch.allclose(a["probabilities"], b["probabilities"]), "the floor changes no mode's score"
 
 
+def test_the_cruise_floor_drives_on_to_the_lane_limit_unless_a_road_user_is_on_the_path(small_cfg, contract, tmp_path):
+    x = _on_a_straight_line(contract, seed=4)
+    ego = {c: contract.channel("ego", c) for c in ("vx", "vy", "length", "width")}
+    x["ego_state"][:] = 0.0
+    x["ego_state"][:, ego["vx"]], x["ego_state"][:, ego["length"]], x["ego_state"][:, ego["width"]] = 8.0, 4.8, 2.0
+    # the route lane under the ego, limit 20 m/s; no other polyline is on the route
+    attr = {c: contract.channel("map_attr", c) for c in ("on_route", "speed_limit", "has_speed_limit")}
+    px, py = contract.channel("map_point", "x"), contract.channel("map_point", "y")
+    x["map_attrs"][:, :, attr["on_route"]] = 0.0
+    x["map_attrs"][:, 0, [attr["on_route"], attr["speed_limit"], attr["has_speed_limit"]]] = [1.0, 20.0, 1.0]
+    x["map_mask"][:, 0] = 1
+    x["map_points_mask"][:, 0] = 1
+    x["map_points"][:, 0, :, px] = np.arange(x["map_points"].shape[2], dtype=np.float32) * 2.0
+    x["map_points"][:, 0, :, py] = 0.0
+    x["agents_mask"][:] = 0
+    x["static_mask"][:] = 0
+    plain = _held_cfg(small_cfg, contract, lateral_return_mps=50.0, yield_to_agents=True)
+    floored = dataclasses.replace(plain, cruise_floor_accel_mps2=1.0)
+    a, b, _ = _same_weights(plain, floored, x, contract)
+    # no road user: every mode at least as far along as 8 m/s rising at 1 m/s^2 towards 20
+    t = torch.arange(1, 81, dtype=torch.float32) * 0.1
+    v = torch.clamp(8.0 + t, max=20.0)
+    want = torch.cumsum(0.5 * (torch.cat([torch.tensor([8.0]), v[:-1]]) + v) * 0.1, dim=0)
+    s = b["trajectories"][..., 0]
+    assert bool((s >= want - 0.1).all()), float((want - s).max())
+    assert float((s - a["trajectories"][..., 0]).max()) > 5.0, "no mode was slower than the floor: this proves nothing"
+    assert torch.allclose(a["probabilities"], b["probabilities"]), "the floor changes no mode's score"
+    # a car standing in the lane 60 m ahead: every floored drive would meet it within 6 s, so
+    # every mode is the network's own
+    ch = {c: contract.channel("agent", c) for c in ("x", "y", "cos_h", "vx", "length", "width", "is_vehicle")}
+    x["agents"][:, 0] = 0.0
+    x["agents"][:, 0, :, ch["x"]], x["agents"][:, 0, :, ch["cos_h"]] = 60.0, 1.0
+    x["agents"][:, 0, :, ch["length"]], x["agents"][:, 0, :, ch["width"]], x["agents"][:, 0, :, ch["is_vehicle"]] = 4.6, 1.9, 1.0
+    x["agents_mask"][:, 0] = 1
+    a, b, model = _same_weights(plain, floored, x, contract)
+    assert torch.equal(a["trajectories"], b["trajectories"])
+    full = dataclasses.replace(small_cfg, model=floored)
+    assert export_model(model, tmp_path / "cruise.onnx", full, seed=5)["parity_max_abs"] < 1e-3
+
+
+def test_a_turning_car_is_met_where_its_arc_takes_it(contract):
+    # a car 10 m left of a straight path, driving along it at 5 m/s and turning right at 0.5 rad/s:
+    # straight on it never comes near the path; on its arc (centre on the path at x = 30) it
+    # reaches the path at x = 40 after pi s, where the ego, at 10 m/s, is then too
+    spacing, origin = refline.reference_geometry(contract)
+    ref = _arc(0.0, 0.0, 0.0, spacing, origin, contract.cap("N_R"))
+    t = torch.arange(1, 81, dtype=torch.float32) * 0.1
+    knots = (10.0 * t)[None, None, :]
+    w_plan = torch.zeros_like(knots)
+    boxes = torch.tensor([[[30.0, 10.0, 1.0, 0.0, 4.6, 1.9]]])
+    velocity = torch.tensor([[[5.0, 0.0]]])
+    valid = torch.ones(1, 1, dtype=torch.bool)
+    args = (ref, knots, w_plan, torch.zeros(1), boxes, velocity, valid, torch.tensor([[4.8, 2.0]]), torch.tensor([10.0]),
+            spacing, origin, 0.1, 6.0, 2.0, 0.5, 0.3)
+    straight = refline.yield_stop(*args)
+    still = refline.yield_stop(*args, yaw_rate=torch.zeros(1, 1))
+    turning = refline.yield_stop(*args, yaw_rate=torch.tensor([[-0.5]]))
+    assert float(straight[0, 0]) > 1.0e3, "straight on, the car stays 10 m beside the path"
+    assert torch.allclose(still, straight), "a turn rate of 0 is straight on"
+    assert float(turning[0, 0]) < 45.0, float(turning[0, 0])
+
+
 def test_decoding_options_out_of_range_are_refused(small_cfg, contract):
     for bad in ({"lateral_return_mps": 101.0}, {"start_floor_below_mps": -1.0},
-                {"start_floor_accel_mps2": 0.0}, {"held_heading_parallel": "yes"}):
+                {"start_floor_accel_mps2": 0.0}, {"held_heading_parallel": "yes"}, {"cruise_floor_accel_mps2": -1.0},
+                {"cruise_floor_speed_factor": 0.0}, {"cruise_floor_clear_s": 9.0}):
         with pytest.raises(ConfigError):
             _held_cfg(small_cfg, contract, **bad).resolved(contract)
 
