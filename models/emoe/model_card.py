@@ -190,7 +190,7 @@ def card(
                  f"at least as far along as a start at {exported.get('start_floor_accel_mps2', 1.0):g} m/s² from rest, up to "
                  "its own 8-s progress (`start_floor_below_mps`, no weights)")
     if exported.get("cruise_floor_accel_mps2"):
-        head += (f"; every mode at least as far along as a drive from the ego's speed now rising at "
+        head += (f"; every mode never slower along the line than a drive from the ego's speed now rising at "
                  f"{exported['cruise_floor_accel_mps2']:g} m/s² to {exported.get('cruise_floor_speed_factor', 1.0):g} x the route "
                  "lane's speed limit (the speed now held where none is known), where that drive meets no other road user within "
                  f"{exported.get('cruise_floor_clear_s', 8.0):g} s (the agents turning at their turn rate now, "
