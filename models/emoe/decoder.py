@@ -278,7 +278,8 @@ class PlanningDecoder(nn.Module):
         ``reference_mask [B, N_R]`` (with ``speed_envelope``): every mode is held inside a
         speed envelope (curves, the route's end). ``others`` (with ``yield_to_agents``): the other
         road users now, ``(boxes [B, M, 6], velocity [B, M, 2], valid [B, M], ego size [B, 2])``
-        (``reference.yield_stop``): every mode also stands short of the first it would meet.
+        (``reference.yield_stop``): every mode also stands short of the first it would meet; with
+        the cruise floor a fifth entry, their turn rates ``[B, M]``, for the floor's look ahead.
         ``speed_cap [B]`` (with ``speed_envelope``): no mode faster along the line, m/s.
         ``lane_limit [B]``: the speed limit of the ego's route lane (a large number where none is
         known), the cruise floor's target."""

@@ -185,9 +185,10 @@ class EMoEPlanner(nn.Module):
 
     def _others(self, agents: Tensor, steps_mask: Tensor, static_objects: Tensor, s_mask: Tensor,
                 ego_state: Tensor) -> tuple[Tensor, ...]:
-        """The other road users now for ``yield_to_agents``: the agents' current boxes and
-        velocities and the static objects (standing), ``(boxes [B, M, 6], velocity [B, M, 2],
-        valid [B, M], ego size [B, 2])``."""
+        """The other road users now for ``yield_to_agents`` and the cruise floor: the agents'
+        current boxes and velocities and the static objects (standing), ``(boxes [B, M, 6],
+        velocity [B, M, 2], valid [B, M], ego size [B, 2])``, and with the cruise floor their turn
+        rates ``[B, M]`` (rad/s; 0 for the static objects) last."""
         c = self.contract
         a = _zero_where_not(agents[:, :, -1], steps_mask[:, :, -1])  # the current step (history is oldest first)
         ai = [c.channel("agent", n) for n in ("x", "y", "cos_h", "sin_h", "length", "width")]
