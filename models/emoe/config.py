@@ -92,18 +92,17 @@ class ModelConfig:
     # (``--start-floor``, ``--start-accel``)
     start_floor_below_mps: float = 0.0
     start_floor_accel_mps2: float = 1.0
-    # with speed_envelope: every mode's progress along the line is never less than a drive that
-    # accelerates from the ego's speed now at cruise_floor_accel_mps2 up to
+    # with speed_envelope: every mode's speed along the line is never below that of a drive
+    # accelerating from the ego's speed now at cruise_floor_accel_mps2 up to
     # cruise_floor_speed_factor x the speed limit of the route lane the ego is on (the lane of
-    # speed_limit_factor; where no limit is known, the ego's speed now held). The path beyond
-    # the mode's own end runs on along the line at its last offset. The network's modes slow
-    # where the expert drives on (a free straight at 9 m/s: 55 m in 8 s against the expert's
-    # 127 m); the envelope (curves, the speed limit, the route's end) and the yield stops for
-    # the road users ahead apply after the floor. 0 = off. No weights (``--cruise-floor``,
-    # ``--cruise-speed``)
-    # A mode is floored only where the floored drive meets no other road user within
-    # cruise_floor_clear_s (the yield stop's test, at constant velocity): where one is on the
-    # path the network's own, slower, mode is kept
+    # speed_limit_factor; where no limit is known, the ego's speed now held): the larger of the
+    # two at each step, so the speed never jumps. Past the mode's own end the path runs on along
+    # the line. The network's modes slow where the expert drives on (a free straight at 9 m/s:
+    # 55 m in 8 s against the expert's 127 m). A mode is floored only where the floored drive
+    # meets no other road user within cruise_floor_clear_s (the yield stop's test, the agents
+    # turning at their turn rate now); where one is on the path the network's own mode is kept.
+    # The envelope (curves, the speed limit, the route's end) and the yield stops apply after
+    # the floor. 0 = off. No weights (``--cruise-floor`` and the ``--cruise-*`` options)
     cruise_floor_accel_mps2: float = 0.0
     cruise_floor_speed_factor: float = 1.0
     cruise_floor_clear_s: float = 8.0
@@ -241,21 +240,15 @@ class ModelConfig:
             raise ConfigError(f"config start_floor_accel_mps2 must be a number of m/s^2 in (0, 4], got {a!r}")
         if f > 0.0 and not cfg.speed_envelope:
             raise ConfigError("config start_floor_below_mps needs speed_envelope (the floor is a progress along the line)")
-        ca = cfg.cruise_floor_accel_mps2
-        if isinstance(ca, bool) or not isinstance(ca, (int, float)) or not 0.0 <= ca <= 4.0:
-            raise ConfigError(f"config cruise_floor_accel_mps2 must be a number of m/s^2 in [0, 4], got {ca!r}")
+        for name, hi in (("cruise_floor_accel_mps2", 4.0), ("cruise_floor_clear_s", 8.0), ("cruise_floor_margin_m", 5.0),
+                         ("cruise_floor_headway_s", 5.0)):
+            v = getattr(cfg, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 <= v <= hi:
+                raise ConfigError(f"config {name} must be a number in [0, {hi:g}], got {v!r}")
         cf = cfg.cruise_floor_speed_factor
         if isinstance(cf, bool) or not isinstance(cf, (int, float)) or not 0.0 < cf <= 1.5:
             raise ConfigError(f"config cruise_floor_speed_factor must be a factor in (0, 1.5], got {cf!r}")
-        cc = cfg.cruise_floor_clear_s
-        if isinstance(cc, bool) or not isinstance(cc, (int, float)) or not 0.0 <= cc <= 8.0:
-            raise ConfigError(f"config cruise_floor_clear_s must be a number of seconds in [0, 8], got {cc!r}")
-        cm = cfg.cruise_floor_margin_m
-        if isinstance(cm, bool) or not isinstance(cm, (int, float)) or not 0.0 <= cm <= 5.0:
-            raise ConfigError(f"config cruise_floor_margin_m must be a number of metres in [0, 5], got {cm!r}")
-        ch = cfg.cruise_floor_headway_s
-        if isinstance(ch, bool) or not isinstance(ch, (int, float)) or not 0.0 <= ch <= 5.0:
-            raise ConfigError(f"config cruise_floor_headway_s must be a number of seconds in [0, 5], got {ch!r}")
+        ca = cfg.cruise_floor_accel_mps2
         if ca > 0.0 and not cfg.speed_envelope:
             raise ConfigError("config cruise_floor_accel_mps2 needs speed_envelope (the floor is a progress along the line, held inside the envelope)")
         sl = cfg.speed_limit_factor

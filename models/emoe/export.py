@@ -332,8 +332,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--start-accel", dest="start_floor_accel_mps2", type=float, metavar="M/S2",
                     help="with --start-floor: the start's acceleration from rest (ModelConfig.start_floor_accel_mps2; default 1)")
     ap.add_argument("--cruise-floor", dest="cruise_floor_accel_mps2", type=float, metavar="M/S2",
-                    help="with --speed-envelope: every mode at least as far along as a drive from the ego's speed now, accelerating "
-                         "at this rate up to the route lane's speed limit (ModelConfig.cruise_floor_accel_mps2; default 0: off)")
+                    help="with --speed-envelope: every mode never slower along the line than a drive from the ego's speed now, "
+                         "accelerating at this rate up to the route lane's speed limit, where that drive meets no road user "
+                         "(ModelConfig.cruise_floor_accel_mps2; default 0: off)")
     ap.add_argument("--cruise-speed", dest="cruise_floor_speed_factor", type=float, metavar="FACTOR",
                     help="with --cruise-floor: the floor's speed as a factor of the lane's limit (ModelConfig.cruise_floor_speed_factor; "
                          "default 1)")
