@@ -8,8 +8,9 @@
 //! weighted mean (progress 5, time to collision 5, speed limit 4, comfort 2), as nuPlan's
 //! closed-loop score, then `+ probability_weight * p / p_max`. The most probable candidate is
 //! kept whenever its own rollout is safe (`keep_most_probable_when_safe`): the score picks
-//! among the others only when the network's choice would collide, leave the road, drive
-//! against the lane or come within the time-to-collision bound. Where it is safe, the others
+//! among the others only when the network's choice would collide, drive against the lane or
+//! come within the time-to-collision bound (or leave the road, with
+//! `keep_most_probable_off_road` off). Where it is safe, the others
 //! are not simulated at all (nor the braking proposal): the usual frame costs one tracked
 //! rollout, not 25, and its reasons are the kept candidate's. Agents are checked twice: at the
 //! model's own predictions (with the frame's box sizes) and at constant-velocity extrapolations
@@ -37,8 +38,10 @@
 //! edges, not beyond one), on the ego's box shrunk by nuPlan's 0.3 m allowance. When every
 //! candidate's rollout collides or leaves the road, a braking proposal (a stop along the most
 //! probable candidate's path at [`ScoringConfig::brake_decel_mps2`]) is published if its own
-//! rollout does neither; the emergency stop follows only when that fails too. Road users the
-//! ego already touches are not checked (see `Obstacles::fill`).
+//! rollout does neither. When that fails too: the emergency stop if every rollout collides
+//! within [`ScoringConfig::emergency_horizon_s`], otherwise the on-road candidate whose first
+//! contact comes latest ([`ScoringConfig::drive_latest_contact`]), judged anew a frame later.
+//! Road users the ego already touches are not checked (see `Obstacles::fill`).
 //!
 //! Reference points: candidates, the frame's ego pose and the published trajectory are about
 //! the ego's box centre (the contract's reference point); the tracker and the bicycle work at
@@ -94,6 +97,14 @@ pub struct ScoringConfig {
     /// progress and comfort it measures on 4 s of a tracked rollout, which is blind to what
     /// the network learned beyond it (where a U-turn or a roundabout exit leads).
     pub keep_most_probable_when_safe: bool,
+    /// With `keep_most_probable_when_safe`: the most probable candidate is kept also when only
+    /// the drivable-area check of its rollout fails (default true); the plan then carries the
+    /// `off_road` reason. The check is the rollout's 4 s on the frame's lanes, so it flags a
+    /// plan that cuts a junction's or a roundabout's corner where no lane is drawn. On 140
+    /// generated scenarios the veto cost a point (90.61 against 91.76 overall) and lowered the
+    /// drivable-area compliance (99.3 % against 100 %): the modes it switched to went off the
+    /// road, the network's own did not (`services/safety/README.md`, session 26).
+    pub keep_most_probable_off_road: bool,
     /// Deceleration of the braking proposal (default 4.0 m/s^2, inside nuPlan's comfortable
     /// 4.05; 0 turns it off): a stop along the most probable candidate's path, scored like the
     /// candidates and published (status `stop`) when every candidate's rollout would collide or
@@ -109,6 +120,14 @@ pub struct ScoringConfig {
     pub engage_ramp_s: f64,
     /// The jerk bound of the soft engagement (m/s^3, default 3.5, within nuPlan's 4.13).
     pub engage_jerk_mps3: f64,
+    /// When no rollout is safe, the braking proposal is not either and no collision is within
+    /// `emergency_horizon_s`: publish the on-road candidate whose first contact comes latest
+    /// (the more probable of equally late ones), status `candidate` with `collision_risk`
+    /// (default true). Off, the stage answers no candidate and the supervisor falls back (the
+    /// last valid plan while the ego is near it, then a stop), which in a junction leaves the
+    /// ego standing in the crossing traffic's way. A frame later the candidates are judged
+    /// anew, and the emergency stop still follows when the contact comes within its horizon.
+    pub drive_latest_contact: bool,
 }
 
 impl Default for ScoringConfig {
@@ -125,6 +144,8 @@ impl Default for ScoringConfig {
             brake_decel_mps2: 4.0,
             engage_ramp_s: 2.0,
             engage_jerk_mps3: 3.5,
+            keep_most_probable_off_road: true,
+            drive_latest_contact: true,
         }
     }
 }
@@ -730,6 +751,20 @@ impl PostProcessor for ScoringPostProcessor {
             reasons,
             out,
         );
+        if tracing::enabled!(tracing::Level::DEBUG) {
+            let first = scored.first().map(|s| &s.rollout);
+            tracing::debug!(
+                scenario_time_us = candidates.header.scenario_time_us,
+                most_probable = order[0],
+                published = result.as_ref().map_or(-2, |c| c.candidate_index),
+                status = result.as_ref().map_or(-1, |c| i32::from(c.status)),
+                first_collision_step = first.and_then(|r| r.collision_step),
+                first_ttc_ok = first.map(|r| r.ttc_ok),
+                first_off_road = first.map(|r| r.off_road),
+                scored = scored.len(),
+                "frame"
+            );
+        }
         self.buffers.obstacles = obstacles;
         self.buffers.lookups = lookups;
         self.buffers.scored = scored;
@@ -795,13 +830,15 @@ struct Proposals<'a> {
 
 /// Whether the most probable scored candidate is kept (see
 /// [`ScoringConfig::keep_most_probable_when_safe`]): its rollout has no at-fault collision,
-/// stays on the drivable area, drives with the lane and keeps the time to collision.
+/// stays on the drivable area (unless [`ScoringConfig::keep_most_probable_off_road`]), drives
+/// with the lane and keeps the time to collision.
 /// `scored` is in probability order, so its first entry is the most probable candidate.
 fn keeps_first(config: &ScoringConfig, scored: &[Scored]) -> bool {
     config.keep_most_probable_when_safe
         && scored.first().is_some_and(|s| {
             let r = &s.rollout;
-            r.collision_step.is_none() && !r.off_road && r.direction_multiplier == 1.0 && r.ttc_ok
+            let on_road = !r.off_road || config.keep_most_probable_off_road;
+            r.collision_step.is_none() && on_road && r.direction_multiplier == 1.0 && r.ttc_ok
         })
 }
 
@@ -865,7 +902,7 @@ fn choose(
     }
     let chosen = &scored[best];
     let r = &chosen.rollout;
-    if r.collision_step.is_none() && !r.off_road && r.direction_multiplier > 0.0 {
+    if keep_first || (r.collision_step.is_none() && !r.off_road && r.direction_multiplier > 0.0) {
         out.points = chosen.points;
         return Ok(Choice {
             status: plan_status::CANDIDATE,
@@ -922,6 +959,26 @@ fn choose(
             probability: 0.0,
             reasons: reasons | reason::COLLISION_RISK,
         });
+    }
+    if config.drive_latest_contact {
+        // `scored` is in probability order: of equally late contacts the first is kept
+        let latest = scored
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| !s.rollout.off_road && s.rollout.direction_multiplier > 0.0)
+            .max_by(|(i, a), (j, b)| {
+                let at = |s: &Scored| s.rollout.collision_step.unwrap_or(usize::MAX);
+                at(a).cmp(&at(b)).then(j.cmp(i))
+            });
+        if let Some((_, chosen)) = latest {
+            out.points = chosen.points;
+            return Ok(Choice {
+                status: plan_status::CANDIDATE,
+                candidate_index: chosen.index as i32,
+                probability: candidates.probabilities[chosen.index],
+                reasons: reasons | reason::COLLISION_RISK,
+            });
+        }
     }
     Err(NoCandidate { reasons })
 }
@@ -1120,14 +1177,49 @@ mod tests {
             "{:?}",
             out.points[T_F - 1]
         );
-        // without the proposal nothing is safe: the supervisor's fallback would answer
+        // without the proposal, nor the latest contact, nothing is safe: the supervisor's
+        // fallback would answer
         let off = ScoringConfig {
+            brake_decel_mps2: 0.0,
+            drive_latest_contact: false,
+            ..ScoringConfig::default()
+        };
+        let r = run_with(off, &c, &f).0;
+        assert_ne!(
+            r.expect_err("nothing safe").reasons & reason::COLLISION_RISK,
+            0
+        );
+    }
+
+    #[test]
+    fn when_every_rollout_collides_after_the_emergency_horizon_the_latest_contact_is_driven() {
+        // the scene above without the braking proposal: every candidate cruises at 10 m/s into
+        // the car stopped 25 m ahead, candidate 5 at 7 m/s, so its contact comes last
+        let mut c = candidates();
+        c.trajectories[1] = c.trajectories[0];
+        c.trajectories[5] = crate::limits::straight(7.0, 0.0);
+        let mut f = frame();
+        stopped_car_at(&mut f, 25.0);
+        let config = ScoringConfig {
             brake_decel_mps2: 0.0,
             ..ScoringConfig::default()
         };
-        let mut p = ScoringPostProcessor::new(KinematicLimits::default(), off);
-        let mut out = SafeTrajectory::boxed_zeroed();
-        assert!(p.process(&c, Some(&f), &mut out).is_err());
+        let (r, out) = run_with(config, &c, &f);
+        let choice = r.expect("the latest contact");
+        assert_eq!(
+            (choice.status, choice.candidate_index),
+            (plan_status::CANDIDATE, 5)
+        );
+        assert_ne!(choice.reasons & reason::COLLISION_RISK, 0);
+        assert_eq!(out.points, map_points(&c, 5));
+        // equally late contacts: the more probable is driven
+        c.trajectories[5] = c.trajectories[0];
+        let choice = run_with(config, &c, &f).0.expect("the latest contact");
+        assert_eq!(choice.candidate_index, 0);
+        // a contact within the emergency horizon in every rollout is still the emergency stop
+        stopped_car_at(&mut f, 9.0);
+        let choice = run_with(config, &c, &f).0.expect("an emergency stop");
+        assert_eq!(choice.status, plan_status::EMERGENCY_STOP);
     }
 
     #[test]
@@ -1166,21 +1258,33 @@ mod tests {
     fn a_corner_within_nuplans_allowance_is_on_the_road() {
         // the ego 0.8 m left of the centre of a 3.5 m lane, driving straight on: its left
         // corners 0.2 m beyond the boundary, inside nuPlan's 0.3 m; 0.5 m left of that, beyond
-        let run_at = |y: f64| {
+        // (with the most probable candidate not kept off the road: by default it is kept, and
+        // the plan says so)
+        let run_at = |y: f64, keep_most_probable_off_road: bool| {
             let mut f = frame();
             f.ego.history[T_H - 1].y = y;
             let mut c = candidates();
             c.map_from_ego = [0.0, y, 0.0];
-            run(&c, &f).0
+            let config = ScoringConfig {
+                keep_most_probable_off_road,
+                ..ScoringConfig::default()
+            };
+            run_with(config, &c, &f).0
         };
-        let inside = run_at(0.8).expect("the most probable candidate");
+        let inside = run_at(0.8, false).expect("the most probable candidate");
         assert_eq!(
             (inside.status, inside.candidate_index),
             (plan_status::CANDIDATE, 0)
         );
         assert_eq!(inside.reasons & reason::OFF_ROAD, 0);
-        let beyond = run_at(1.3).expect_err("every candidate off the road");
+        let beyond = run_at(1.3, false).expect_err("every candidate off the road");
         assert_ne!(beyond.reasons & reason::OFF_ROAD, 0);
+        let kept = run_at(1.3, true).expect("the most probable candidate");
+        assert_eq!(
+            (kept.status, kept.candidate_index),
+            (plan_status::CANDIDATE, 0)
+        );
+        assert_ne!(kept.reasons & reason::OFF_ROAD, 0);
     }
 
     #[test]
@@ -1287,12 +1391,45 @@ mod tests {
     #[test]
     fn leaving_the_lane_loses_to_staying_in_it() {
         let mut c = candidates();
-        // candidate 0: a 100 m radius left curve, out of the 3.5 m lane within 2 s
+        // candidate 0: a 100 m radius left curve, out of the 3.5 m lane within 2 s; with the
+        // most probable candidate not kept off the road, or not kept at all, the score decides
         c.trajectories[0] = left_curve_100m();
-        let (r, _) = run(&c, &frame());
-        let choice = r.expect("a candidate");
-        assert_ne!(choice.candidate_index, 0);
+        for config in [
+            ScoringConfig {
+                keep_most_probable_off_road: false,
+                ..ScoringConfig::default()
+            },
+            ScoringConfig {
+                keep_most_probable_when_safe: false,
+                ..ScoringConfig::default()
+            },
+        ] {
+            let choice = run_with(config, &c, &frame()).0.expect("a candidate");
+            assert_ne!(choice.candidate_index, 0, "{config:?}");
+            assert_ne!(choice.reasons & reason::OFF_ROAD, 0);
+        }
+    }
+
+    #[test]
+    fn a_most_probable_candidate_leaving_the_lane_is_kept_with_the_off_road_reason() {
+        // the curve above as the most probable candidate, by default: its only failing check is
+        // the drivable area's, so it is published, and the plan says so
+        let mut c = candidates();
+        c.trajectories[0] = left_curve_100m();
+        let (r, out) = run(&c, &frame());
+        let choice = r.expect("the most probable candidate");
+        assert_eq!(
+            (choice.status, choice.candidate_index),
+            (plan_status::CANDIDATE, 0)
+        );
         assert_ne!(choice.reasons & reason::OFF_ROAD, 0);
+        assert_eq!(out.points, map_points(&c, 0));
+        // a collision still vetoes it: a car stopped on the curve 25 m ahead
+        let mut f = frame();
+        stopped_car_at(&mut f, 25.0);
+        f.statics[0].y = f64::from(left_curve_100m()[24][1]);
+        let choice = run(&c, &f).0.expect("a candidate");
+        assert_ne!(choice.candidate_index, 0);
     }
 
     #[test]

@@ -171,7 +171,8 @@ mod tests {
     fn the_subtables_set_every_limit_and_refuse_unknown_or_out_of_range_values() {
         let t: toml::Table = toml::from_str(
             "[limits]\nmax_speed_mps = 20\nmax_lon_accel_mps2 = 3.0\nwheel_base_m = 2.8\n\
-             [stop]\ndecel_mps2 = 2.5\n[scoring]\ntop_k = 6\nkeep_most_probable_when_safe = false",
+             [stop]\ndecel_mps2 = 2.5\n[scoring]\ntop_k = 6\nkeep_most_probable_when_safe = false\n\
+             drive_latest_contact = false",
         )
         .expect("toml");
         let c = safety_config_from_section(&t).expect("valid subtables");
@@ -186,6 +187,7 @@ mod tests {
         assert_eq!(c.stop.decel_mps2, 2.5);
         assert_eq!(c.scoring.top_k, 6);
         assert!(!c.scoring.keep_most_probable_when_safe);
+        assert!(!c.scoring.drive_latest_contact && c.scoring.keep_most_probable_off_road);
         let refused = |text: &str| {
             let t: toml::Table = toml::from_str(text).expect("toml");
             safety_config_from_section(&t).expect_err(text).to_string()
