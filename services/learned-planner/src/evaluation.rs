@@ -253,6 +253,20 @@ pub fn safe_name(s: &str) -> String {
         .collect()
 }
 
+/// The report file `PREFIX.ext` of an output prefix (`--out`): the extension is appended, so a
+/// prefix with a dot in its name (`runs/pw0.5-dev`) keeps it; a prefix already ending in `.md`
+/// or `.json` has that ending replaced.
+pub fn report_path(prefix: &Path, ext: &str) -> PathBuf {
+    let stem = match prefix.extension().and_then(|e| e.to_str()) {
+        Some("md" | "json") => prefix.with_extension(""),
+        _ => prefix.to_path_buf(),
+    };
+    let mut s = stem.into_os_string();
+    s.push(".");
+    s.push(ext);
+    PathBuf::from(s)
+}
+
 /// The planners one worker owns: learned ones loaded once, baselines made per scenario.
 enum Slot {
     Baseline(String),
@@ -571,4 +585,17 @@ fn run_scenario(
         records.push(record);
     }
     Ok(records)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_report_path_appends_its_extension_to_the_whole_prefix() {
+        let at = |p: &str| report_path(Path::new(p), "md");
+        assert_eq!(at("out/pw0.5-dev140"), PathBuf::from("out/pw0.5-dev140.md"));
+        assert_eq!(at("out/report"), PathBuf::from("out/report.md"));
+        assert_eq!(at("out/report.json"), PathBuf::from("out/report.md"));
+    }
 }

@@ -27,7 +27,7 @@ mod top1;
 pub use convert::{candidate_to_trajectory, logged_point_state, safe_to_trajectory};
 pub use evaluation::{
     CustomPlanner, EvalError, EvalOptions, EvalOutcome, LearnedReport, PlannerFactory, PlannerSpec,
-    RenderedRun, SpeedRow, check_specs, evaluate_set, safe_name, scenario_files,
+    RenderedRun, SpeedRow, check_specs, evaluate_set, report_path, safe_name, scenario_files,
 };
 pub use planner::{
     DEFAULT_MODEL_PATH, EmoeCounters, EmoePlanner, EmoePlannerConfig, EmoePlannerError, reason_name,

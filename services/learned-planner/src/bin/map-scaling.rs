@@ -49,7 +49,7 @@ struct Cli {
     /// A run written earlier (PREFIX.json) to show beside this one.
     #[arg(long)]
     before: Option<PathBuf>,
-    /// Output prefix: writes PREFIX.md and PREFIX.json.
+    /// Output prefix: writes PREFIX.md and PREFIX.json (appended, a dot in PREFIX kept).
     #[arg(long, default_value = "docs/results/map-scaling")]
     out: PathBuf,
 }
@@ -181,8 +181,8 @@ fn main() -> Result<()> {
             );
         }
     }
-    let md_path = cli.out.with_extension("md");
-    let json_path = cli.out.with_extension("json");
+    let md_path = learned_planner::report_path(&cli.out, "md");
+    let json_path = learned_planner::report_path(&cli.out, "json");
     std::fs::write(&md_path, md).with_context(|| md_path.display().to_string())?;
     std::fs::write(&json_path, serde_json::to_string_pretty(&run)?)
         .with_context(|| json_path.display().to_string())?;

@@ -33,7 +33,7 @@ struct Cli {
     /// Use only the first N scenario files (0: all).
     #[arg(long, default_value_t = 0)]
     limit: usize,
-    /// Output prefix: writes PREFIX.md and PREFIX.json.
+    /// Output prefix: writes PREFIX.md and PREFIX.json (appended, a dot in PREFIX kept).
     #[arg(long)]
     out: PathBuf,
     /// The pipeline config emoe_ipc starts from (its sessions set no adapter warm-up, the
@@ -455,8 +455,8 @@ fn main() -> Result<()> {
     if let Some(dir) = cli.out.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    let md_path = cli.out.with_extension("md");
-    let json_path = cli.out.with_extension("json");
+    let md_path = learned_planner::report_path(&cli.out, "md");
+    let json_path = learned_planner::report_path(&cli.out, "json");
     std::fs::write(&md_path, &md).with_context(|| format!("writing {}", md_path.display()))?;
     std::fs::write(&json_path, serde_json::to_string_pretty(&json)?)
         .with_context(|| format!("writing {}", json_path.display()))?;
