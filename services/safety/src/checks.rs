@@ -462,10 +462,6 @@ pub(crate) struct Centerlines {
     /// [`Centerlines::focus`]'s area and the lanes that can be near a point in it, ascending.
     area: Aabb,
     focus: Vec<u16>,
-    /// The last look-up's answers (lane, segment): the nearest lane's and the route's. Their
-    /// distance to the next point bounds that point's answer, so that a rollout's look-ups,
-    /// step by step along a lane, skip every box farther than the lane it is on.
-    seeds: [Option<(usize, usize)>; 2],
 }
 
 impl Centerlines {
@@ -476,7 +472,6 @@ impl Centerlines {
             chunks: Vec::with_capacity(FRAME_LANES * CHUNKS_PER_LANE),
             area: EMPTY,
             focus: Vec::with_capacity(FRAME_LANES),
-            seeds: [None; 2],
         }
     }
 
@@ -512,7 +507,6 @@ impl Centerlines {
         self.chunks.clear();
         self.focus.clear();
         self.area = EMPTY;
-        self.seeds = [None; 2];
     }
 
     /// Narrows the look-ups at points within `area` (a rollout's box) to the lanes that can be
@@ -536,26 +530,15 @@ impl Centerlines {
     /// (within `route_max_m`), each with its direction there, among the lanes of `f` (the frame
     /// indexed by [`Centerlines::build`]). The same answer as a scan of every segment of every
     /// lane in order ([`nearest_lane_and_route`]): a lane, or a run of segments, whose box is
-    /// farther than what it could still improve is skipped, and from the start than the last
-    /// look-up's answers are from `p` (an answer is never farther than any segment offered).
+    /// farther than what it could still improve is skipped.
     pub(crate) fn nearest_lane_and_route<'f>(
-        &mut self,
+        &self,
         p: [f64; 2],
         f: &'f PerceptionFrame,
         route_max_m: f64,
     ) -> (Option<LaneAt<'f>>, Option<LaneAt<'f>>) {
         let lanes = &f.lanes[..self.bounds.len().min(FRAME_LANES)];
         let mut best = Nearest::new(route_max_m);
-        let seed_d2 = |seed: Option<(usize, usize)>, route: bool| {
-            let (i, k) = seed?;
-            let lane = lanes.get(i)?;
-            let c = &lane.centerline;
-            if k + 1 >= (c.count as usize).min(LANE_POINTS) || (route && lane.on_route != 1) {
-                return None;
-            }
-            Some(segment_distance2(p, pt(c.points[k]), pt(c.points[k + 1])))
-        };
-        best.bound(seed_d2(self.seeds[0], false), seed_d2(self.seeds[1], true));
         let reach = NEAREST_LANE_M.max(route_max_m);
         let a = &self.area;
         let focused =
@@ -575,8 +558,8 @@ impl Centerlines {
                 }
                 let from = k * CHUNK_SEGMENTS;
                 let to = (from + CHUNK_SEGMENTS + 1).min(n);
-                for (j, w) in c.points[from..to].windows(2).enumerate() {
-                    best.offer(p, lane, w, (i, from + j));
+                for w in c.points[from..to].windows(2) {
+                    best.offer(p, lane, w);
                 }
             }
         };
@@ -585,7 +568,6 @@ impl Centerlines {
         } else {
             (0..lanes.len()).for_each(scan);
         }
-        self.seeds = [best.any.map(|a| a.3), best.route.map(|r| r.3)];
         best.finish()
     }
 }
@@ -607,39 +589,16 @@ const NEAREST_LANE_M: f64 = 5.0;
 /// first of equally near ones kept.
 struct Nearest<'f> {
     route_max2: f64,
-    /// Upper bounds on the answers' squared distances known before the scan (see
-    /// [`Nearest::bound`]); the limits themselves when none is known.
-    any_cap2: f64,
-    route_cap2: f64,
-    /// The nearest segment so far: its squared distance, lane, direction, (lane, segment).
-    any: Option<NearestSegment<'f>>,
-    route: Option<NearestSegment<'f>>,
+    any: Option<(f64, &'f FrameLane, [f64; 2])>,
+    route: Option<(f64, &'f FrameLane, [f64; 2])>,
 }
-
-type NearestSegment<'f> = (f64, &'f FrameLane, [f64; 2], (usize, usize));
 
 impl<'f> Nearest<'f> {
     fn new(route_max_m: f64) -> Self {
-        let route_max2 = route_max_m * route_max_m;
         Nearest {
-            route_max2,
-            any_cap2: NEAREST_LANE_M * NEAREST_LANE_M,
-            route_cap2: route_max2,
+            route_max2: route_max_m * route_max_m,
             any: None,
             route: None,
-        }
-    }
-
-    /// Bounds the answers by the squared distances of segments the scan will offer (any lane's,
-    /// and a route lane's): the answer is the nearest of what is offered, so it is no farther,
-    /// and what is farther than a bound can be skipped before anything is offered. The answer
-    /// itself is still the scan's (the first of equally near segments, as without bounds).
-    fn bound(&mut self, any2: Option<f64>, route2: Option<f64>) {
-        if let Some(d2) = any2 {
-            self.any_cap2 = self.any_cap2.min(d2);
-        }
-        if let Some(d2) = route2 {
-            self.route_cap2 = self.route_cap2.min(d2);
         }
     }
 
@@ -647,26 +606,29 @@ impl<'f> Nearest<'f> {
     /// answer; a margin, since the box and the segment distances round differently.
     fn could_improve(&self, lower2: f64, on_route: bool) -> bool {
         let bound = |thr: f64| lower2 <= thr + 1e-9 * (1.0 + thr);
-        let any_thr = self.any.map_or(self.any_cap2, |a| a.0.min(self.any_cap2));
-        let route_thr = self
-            .route
-            .map_or(self.route_cap2, |r| r.0.min(self.route_cap2));
+        let any_thr = self
+            .any
+            .map_or(NEAREST_LANE_M * NEAREST_LANE_M, |(d2, _, _)| d2);
+        let route_thr = self.route.map_or(self.route_max2, |(d2, _, _)| d2);
         bound(any_thr) || (on_route && bound(route_thr))
     }
 
-    /// The segment `w` of `lane`'s centreline (`at`: the lane's index and the segment's).
-    fn offer(&mut self, p: [f64; 2], lane: &'f FrameLane, w: &[[f32; 2]], at: (usize, usize)) {
+    /// The segment `w` of `lane`'s centreline.
+    fn offer(&mut self, p: [f64; 2], lane: &'f FrameLane, w: &[[f32; 2]]) {
         let (a, b) = (pt(w[0]), pt(w[1]));
         let (ux, uy) = (b[0] - a[0], b[1] - a[1]);
         if ux * ux + uy * uy <= 1e-18 {
             return;
         }
         let d2 = segment_distance2(p, a, b);
-        if d2 <= NEAREST_LANE_M * NEAREST_LANE_M && self.any.is_none_or(|n| d2 < n.0) {
-            self.any = Some((d2, lane, [ux, uy], at));
+        if d2 <= NEAREST_LANE_M * NEAREST_LANE_M && self.any.is_none_or(|(bd2, _, _)| d2 < bd2) {
+            self.any = Some((d2, lane, [ux, uy]));
         }
-        if lane.on_route == 1 && d2 <= self.route_max2 && self.route.is_none_or(|n| d2 < n.0) {
-            self.route = Some((d2, lane, [ux, uy], at));
+        if lane.on_route == 1
+            && d2 <= self.route_max2
+            && self.route.is_none_or(|(bd2, _, _)| d2 < bd2)
+        {
+            self.route = Some((d2, lane, [ux, uy]));
         }
     }
 
@@ -685,23 +647,17 @@ pub(crate) fn nearest_lane_and_route(
     route_max_m: f64,
 ) -> (Option<LaneAt<'_>>, Option<LaneAt<'_>>) {
     let mut best = Nearest::new(route_max_m);
-    for (i, lane) in f.lanes[..(f.lane_count as usize).min(FRAME_LANES)]
-        .iter()
-        .enumerate()
-    {
+    for lane in &f.lanes[..(f.lane_count as usize).min(FRAME_LANES)] {
         let c = &lane.centerline;
-        for (k, w) in c.points[..(c.count as usize).min(LANE_POINTS)]
-            .windows(2)
-            .enumerate()
-        {
-            best.offer(p, lane, w, (i, k));
+        for w in c.points[..(c.count as usize).min(LANE_POINTS)].windows(2) {
+            best.offer(p, lane, w);
         }
     }
     best.finish()
 }
 
 /// The lane and its segment's direction made unit (one root, for the segment chosen).
-fn unit_direction((_, l, [ux, uy], _): NearestSegment<'_>) -> LaneAt<'_> {
+fn unit_direction((_, l, [ux, uy]): (f64, &FrameLane, [f64; 2])) -> LaneAt<'_> {
     let len = (ux * ux + uy * uy).sqrt();
     (l, [ux / len, uy / len])
 }
