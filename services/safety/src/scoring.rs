@@ -961,15 +961,17 @@ fn choose(
         });
     }
     if config.drive_latest_contact {
-        // `scored` is in probability order: of equally late contacts the first is kept
+        // `scored` is in probability order: of equally late contacts the first is kept. A
+        // contact within the emergency horizon is never driven into: that every rollout has
+        // one is the emergency stop's case above, and where only rollouts off the road or
+        // against the lane are clear of it, the supervisor's fallback answers
+        let at = |s: &Scored| s.rollout.collision_step.unwrap_or(usize::MAX);
         let latest = scored
             .iter()
             .enumerate()
             .filter(|(_, s)| !s.rollout.off_road && s.rollout.direction_multiplier > 0.0)
-            .max_by(|(i, a), (j, b)| {
-                let at = |s: &Scored| s.rollout.collision_step.unwrap_or(usize::MAX);
-                at(a).cmp(&at(b)).then(j.cmp(i))
-            });
+            .max_by(|(i, a), (j, b)| at(a).cmp(&at(b)).then(j.cmp(i)))
+            .filter(|(_, s)| at(s) >= imminent);
         if let Some((_, chosen)) = latest {
             out.points = chosen.points;
             return Ok(Choice {
@@ -1189,6 +1191,46 @@ mod tests {
             r.expect_err("nothing safe").reasons & reason::COLLISION_RISK,
             0
         );
+    }
+
+    #[test]
+    fn a_contact_within_the_emergency_horizon_is_not_driven_into_when_only_an_off_road_rollout_is_clear()
+     {
+        // candidates 0 and 1 meet a contact at step 5 (within the emergency horizon's 10);
+        // candidate 2 meets none but leaves the road, so not every rollout collides and the
+        // emergency stop's case does not hold: the latest on-road contact is too early to drive
+        let c = candidates();
+        let f = frame();
+        let p = ScoringPostProcessor::new(KinematicLimits::default(), ScoringConfig::default());
+        let start = p.settings.initial_state(&c, Some(&f));
+        let rollout = |collision_step: Option<usize>, off_road: bool| RolloutScore {
+            collision_step,
+            collision_multiplier: if collision_step.is_some() { 0.0 } else { 1.0 },
+            off_road,
+            progress_m: 20.0,
+            ttc_ok: collision_step.is_none(),
+            speed_score: 1.0,
+            comfortable: true,
+            direction_multiplier: 1.0,
+        };
+        let scored: Vec<Scored> = [(Some(5), false), (Some(5), false), (None, true)]
+            .into_iter()
+            .enumerate()
+            .map(|(k, (step, off_road))| Scored {
+                index: k,
+                rollout: rollout(step, off_road),
+                points: map_points(&c, k),
+            })
+            .collect();
+        let mut out = SafeTrajectory::boxed_zeroed();
+        let proposals = Proposals {
+            scored: &scored,
+            brake: None,
+        };
+        let r = choose(&p.settings, &c, &start, proposals, 3, 0, &mut out);
+        let refused = r.expect_err("no candidate: the supervisor's fallback answers");
+        assert_ne!(refused.reasons & reason::COLLISION_RISK, 0);
+        assert_ne!(refused.reasons & reason::OFF_ROAD, 0);
     }
 
     #[test]
