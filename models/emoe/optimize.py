@@ -369,7 +369,7 @@ def main(argv: list[str] | None = None) -> int:
             result = bench(_labelled(args.models), threads, args.runs, args.warmup)
             out = Path(args.out_dir)
             out.mkdir(parents=True, exist_ok=True)
-            command = "python -m emoe.optimize bench " + " ".join(argv if argv is not None else sys.argv[1:])
+            command = "python -m emoe.optimize " + " ".join(argv if argv is not None else sys.argv[1:])
             (out / f"{args.name}.json").write_text(json.dumps(result, indent=2) + "\n")
             (out / f"{args.name}.md").write_text(bench_markdown(result, command))
             print(f"wrote {out / (args.name + '.json')} and {out / (args.name + '.md')}")
