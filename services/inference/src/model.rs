@@ -151,6 +151,9 @@ fn ort_err<'a>(path: &'a Path, stage: &'static str) -> impl Fn(ort::Error) -> Lo
 // Logged once per process, not once per hot-swapped model.
 static CPU_FALLBACK_LOGGED: AtomicBool = AtomicBool::new(false);
 
+/// The name of the model files' leading batch axis (`docs/interfaces.md`, "Model file").
+const BATCH_AXIS: &str = "batch";
+
 fn session_builder(config: &InferenceConfig, path: &Path) -> Result<SessionBuilder, LoadError> {
     let env = environment().ok_or(LoadError::Runtime(crate::RuntimeError::NotConfigured))?;
     let e = ort_err(path, "configuring the session");
@@ -161,6 +164,12 @@ fn session_builder(config: &InferenceConfig, path: &Path) -> Result<SessionBuild
         .with_inter_threads(1)
         .map_err(|x| e(x.into()))?
         .with_intra_op_spinning(config.intra_op_spinning)
+        .map_err(|x| e(x.into()))?
+        // The stage runs one frame at a time: with the export's dynamic batch axis fixed to 1
+        // at load, ONNX Runtime folds the shape arithmetic the tracer wrote out (the release:
+        // about 2,900 of 4,441 nodes; the ORT call ~8 % cheaper, `docs/results/optimize`). A
+        // file whose batch axis is already 1 (`emoe.optimize build`) has no such axis: no-op.
+        .with_dimension_override(BATCH_AXIS, 1)
         .map_err(|x| e(x.into()))?;
     if config.intra_threads > 0 {
         b = b
@@ -445,6 +454,19 @@ impl Model {
     /// The execution provider it runs on.
     pub fn provider(&self) -> Provider {
         self.provider
+    }
+
+    /// The leading (batch) axis of the loaded graph's inputs: 1, the file's dynamic axis fixed
+    /// at load ([`BATCH_AXIS`]); -1 would mean it was not.
+    pub fn batch(&self) -> i64 {
+        self.session
+            .inputs()
+            .first()
+            .and_then(|o| match o.dtype() {
+                ValueType::Tensor { shape, .. } => shape.first().copied(),
+                _ => None,
+            })
+            .unwrap_or(-1)
     }
 
     /// Why it runs on the CPU although CUDA was configured (`None` when it runs on what was

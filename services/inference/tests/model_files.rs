@@ -11,6 +11,8 @@ fn a_valid_model_loads_and_answers_a_frame() {
     let mut model = Model::load(&config(&fixture("valid-a.onnx"))).expect("valid model loads");
     assert_eq!(model.version(), "test-a");
     assert_eq!(model.provider(), Provider::Cpu);
+    // the file's batch axis is dynamic ("batch"); the stage fixes it to one frame at load
+    assert_eq!(model.batch(), 1);
 
     let mut features = golden_features();
     features.header.frame_id = 7;
