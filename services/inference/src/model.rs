@@ -166,9 +166,10 @@ fn session_builder(config: &InferenceConfig, path: &Path) -> Result<SessionBuild
         .with_intra_op_spinning(config.intra_op_spinning)
         .map_err(|x| e(x.into()))?
         // The stage runs one frame at a time: with the export's dynamic batch axis fixed to 1
-        // at load, ONNX Runtime folds the shape arithmetic the tracer wrote out (the release:
-        // about 2,900 of 4,441 nodes; the ORT call ~8 % cheaper, `docs/results/optimize`). A
-        // file whose batch axis is already 1 (`emoe.optimize build`) has no such axis: no-op.
+        // at load, ONNX Runtime folds the shape arithmetic the tracer wrote out, as the offline
+        // b1 pass does (the release: 4,441 -> 1,553 nodes; the call -6 % at p50 in Python,
+        // `docs/results/optimize`, session 27). A file whose batch axis is already 1
+        // (`emoe.optimize build`) has no such axis: no-op.
         .with_dimension_override(BATCH_AXIS, 1)
         .map_err(|x| e(x.into()))?;
     if config.intra_threads > 0 {
