@@ -38,6 +38,8 @@ pub struct BasicPostProcessor {
     checks: CheckConfig,
     obstacles: Obstacles,
     lanes: DrivableArea,
+    /// The lane the drivable-area test found a point on last (where it looks first).
+    lane_hint: usize,
 }
 
 impl BasicPostProcessor {
@@ -47,6 +49,7 @@ impl BasicPostProcessor {
             checks,
             obstacles: Obstacles::with_capacity(CheckConfig::steps(checks.collision_horizon_s)),
             lanes: DrivableArea::new(),
+            lane_hint: 0,
         }
     }
 
@@ -73,6 +76,7 @@ impl BasicPostProcessor {
             CheckConfig::steps(c.drivable_horizon_s),
             CheckConfig::steps(c.drivable_interval_s),
             f,
+            &mut self.lane_hint,
         )?;
         Some((reason::OFF_ROAD, t))
     }

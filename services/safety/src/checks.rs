@@ -459,9 +459,34 @@ pub(crate) struct Centerlines {
     bounds: Vec<Aabb>,
     /// Lane `i`'s run `c` is `chunks[i * CHUNKS_PER_LANE + c]`.
     chunks: Vec<Aabb>,
-    /// [`Centerlines::focus`]'s area and the lanes that can be near a point in it, ascending.
+}
+
+/// An area and the lanes of a [`Centerlines`] index that can be near a point in it, ascending
+/// ([`Centerlines::focus`]): the look-ups of one rollout, each scoring thread its own.
+#[derive(Debug, Clone)]
+pub(crate) struct LaneFocus {
     area: Aabb,
-    focus: Vec<u16>,
+    lanes: Vec<u16>,
+}
+
+impl LaneFocus {
+    /// Room for a frame's lanes, and no area (a look-up scans every lane).
+    pub(crate) fn new() -> Self {
+        LaneFocus {
+            area: EMPTY,
+            lanes: Vec::with_capacity(FRAME_LANES),
+        }
+    }
+}
+
+impl Default for LaneFocus {
+    /// No area and no room (taken out of a buffer without allocating).
+    fn default() -> Self {
+        LaneFocus {
+            area: EMPTY,
+            lanes: Vec::new(),
+        }
+    }
 }
 
 impl Centerlines {
@@ -470,8 +495,6 @@ impl Centerlines {
         Centerlines {
             bounds: Vec::with_capacity(FRAME_LANES),
             chunks: Vec::with_capacity(FRAME_LANES * CHUNKS_PER_LANE),
-            area: EMPTY,
-            focus: Vec::with_capacity(FRAME_LANES),
         }
     }
 
@@ -505,15 +528,13 @@ impl Centerlines {
     pub(crate) fn clear(&mut self) {
         self.bounds.clear();
         self.chunks.clear();
-        self.focus.clear();
-        self.area = EMPTY;
     }
 
     /// Narrows the look-ups at points within `area` (a rollout's box) to the lanes that can be
-    /// near them; a look-up outside it scans every lane's box.
-    pub(crate) fn focus(&mut self, area: Aabb) {
-        self.area = area;
-        self.focus.clear();
+    /// near them, into `focus`; a look-up outside it scans every lane's box.
+    pub(crate) fn focus(&self, area: Aabb, focus: &mut LaneFocus) {
+        focus.area = area;
+        focus.lanes.clear();
         let reach = Self::REACH_M;
         for (i, b) in self.bounds.iter().enumerate() {
             if b[0] <= area[2] + reach
@@ -521,14 +542,14 @@ impl Centerlines {
                 && b[1] <= area[3] + reach
                 && area[1] <= b[3] + reach
             {
-                self.focus.push(i as u16);
+                focus.lanes.push(i as u16);
             }
         }
     }
 
     /// The lane nearest to `p` (within 5 m) and the route's lane (`on_route`) nearest to it
     /// (within `route_max_m`), each with its direction there, among the lanes of `f` (the frame
-    /// indexed by [`Centerlines::build`]). The same answer as a scan of every segment of every
+    /// indexed by [`Centerlines::build`]; `focus` from [`Centerlines::focus`], or none). The same answer as a scan of every segment of every
     /// lane in order ([`nearest_lane_and_route`]): a lane, or a run of segments, whose box is
     /// farther than what it could still improve is skipped.
     pub(crate) fn nearest_lane_and_route<'f>(
@@ -536,11 +557,12 @@ impl Centerlines {
         p: [f64; 2],
         f: &'f PerceptionFrame,
         route_max_m: f64,
+        focus: &LaneFocus,
     ) -> (Option<LaneAt<'f>>, Option<LaneAt<'f>>) {
         let lanes = &f.lanes[..self.bounds.len().min(FRAME_LANES)];
         let mut best = Nearest::new(route_max_m);
         let reach = NEAREST_LANE_M.max(route_max_m);
-        let a = &self.area;
+        let a = &focus.area;
         let focused =
             reach <= Self::REACH_M && a[0] <= p[0] && p[0] <= a[2] && a[1] <= p[1] && p[1] <= a[3];
         let mut scan = |i: usize| {
@@ -564,7 +586,7 @@ impl Centerlines {
             }
         };
         if focused {
-            self.focus.iter().for_each(|&i| scan(i as usize));
+            focus.lanes.iter().for_each(|&i| scan(i as usize));
         } else {
             (0..lanes.len()).for_each(scan);
         }
@@ -700,22 +722,10 @@ fn segments_cross(a: [f64; 2], b: [f64; 2], c: [f64; 2], d: [f64; 2]) -> bool {
 /// shoulders) that are drivable. Where the frame has road edges, a corner on no lane is off the
 /// road only when the way to it crosses one: the path of the box centre from the ego's current
 /// position, then the line from the centre to the corner. Without road edges the lanes decide.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub(crate) struct DrivableArea {
     bounds: Vec<Aabb>,
     edge_bounds: Vec<Aabb>,
-    hint: usize,
-}
-
-/// Empty and without room (taken out of a buffer for a frame without allocating).
-impl Default for DrivableArea {
-    fn default() -> Self {
-        DrivableArea {
-            bounds: Vec::new(),
-            edge_bounds: Vec::new(),
-            hint: 0,
-        }
-    }
 }
 
 impl DrivableArea {
@@ -723,7 +733,6 @@ impl DrivableArea {
         DrivableArea {
             bounds: Vec::with_capacity(FRAME_LANES),
             edge_bounds: Vec::with_capacity(FRAME_ROAD_EDGES),
-            hint: 0,
         }
     }
 
@@ -731,7 +740,6 @@ impl DrivableArea {
     pub fn clear(&mut self) {
         self.bounds.clear();
         self.edge_bounds.clear();
-        self.hint = 0;
     }
 
     /// Whether the segment a-b crosses one of the road edges of `f` (indexed by `build`).
@@ -787,15 +795,17 @@ impl DrivableArea {
     }
 
     /// Whether `p` is on one of the lanes of `f` (the frame [`DrivableArea::build`] indexed).
-    pub fn contains(&mut self, p: [f64; 2], f: &PerceptionFrame) -> bool {
+    /// `hint`: the lane to try first, set to the lane `p` is found on (the caller's, kept
+    /// between look-ups: each scoring thread its own; any value gives the same answer).
+    pub fn contains(&self, p: [f64; 2], f: &PerceptionFrame, hint: &mut usize) -> bool {
         let lanes = &f.lanes[..self.bounds.len().min(FRAME_LANES)];
-        let h = self.hint;
+        let h = *hint;
         if h < lanes.len() && contains(&self.bounds[h], p) && lane_polygon_contains(p, &lanes[h]) {
             return true;
         }
         for (i, lane) in lanes.iter().enumerate() {
             if i != h && contains(&self.bounds[i], p) && lane_polygon_contains(p, lane) {
-                self.hint = i;
+                *hint = i;
                 return true;
             }
         }
@@ -806,14 +816,16 @@ impl DrivableArea {
     /// which a corner of the ego's box along `points` leaves the drivable area of `f` (see the
     /// type's docs); `origin` is the ego's box centre now. `None` when the frame has no lanes
     /// (nothing to tell).
+    #[allow(clippy::too_many_arguments)]
     pub fn first_off_road(
-        &mut self,
+        &self,
         ego: &EgoShape,
         origin: [f64; 2],
         points: &[[f64; TRAJ_CH]; T_F],
         steps: usize,
         every: usize,
         f: &PerceptionFrame,
+        hint: &mut usize,
     ) -> Option<usize> {
         if self.is_empty() {
             return None;
@@ -826,7 +838,7 @@ impl DrivableArea {
         let (mut from, mut path_done) = (origin, 0);
         loop {
             let corners = ego.at(&points[t]).corners();
-            let off_lane = corners.map(|c| !self.contains(c, f));
+            let off_lane = corners.map(|c| !self.contains(c, f, hint));
             if off_lane.contains(&true) {
                 if self.edge_bounds.is_empty() {
                     return Some(t);
@@ -893,13 +905,14 @@ mod tests {
         f.lanes[39] = f.lanes[38];
         let mut index = Centerlines::new();
         index.build(&f);
+        let none = LaneFocus::new();
         let key = |x: Option<LaneAt<'_>>| x.map(|(l, d)| (l as *const FrameLane, d));
         let mut checked = 0;
         for gx in 0..60 {
             for gy in 0..50 {
                 let p = [-20.0 + gx as f64 * 4.1, -20.0 + gy as f64 * 4.3];
                 for radius in [2.0, 6.0, 12.0] {
-                    let (a, b) = index.nearest_lane_and_route(p, &f, radius);
+                    let (a, b) = index.nearest_lane_and_route(p, &f, radius, &none);
                     let (c, d) = nearest_lane_and_route(p, &f, radius);
                     assert_eq!(key(a), key(c), "{p:?}, radius {radius}");
                     assert_eq!(key(b), key(d), "{p:?}, radius {radius}");
@@ -909,11 +922,12 @@ mod tests {
         }
         assert!(checked > 1000, "the points must come near lanes: {checked}");
         // focused on an area: the same answers inside it and outside it
-        index.focus([30.0, 10.0, 90.0, 60.0]);
+        let mut focus = LaneFocus::new();
+        index.focus([30.0, 10.0, 90.0, 60.0], &mut focus);
         for gx in 0..40 {
             for gy in 0..30 {
                 let p = [10.0 + gx as f64 * 2.3, -5.0 + gy as f64 * 2.9];
-                let (a, b) = index.nearest_lane_and_route(p, &f, 6.0);
+                let (a, b) = index.nearest_lane_and_route(p, &f, 6.0, &focus);
                 let (c, d) = nearest_lane_and_route(p, &f, 6.0);
                 assert_eq!(key(a), key(c), "focused, {p:?}");
                 assert_eq!(key(b), key(d), "focused, {p:?}");
@@ -922,7 +936,7 @@ mod tests {
         index.clear();
         assert_eq!(
             index
-                .nearest_lane_and_route([10.0, 0.0], &f, 6.0)
+                .nearest_lane_and_route([10.0, 0.0], &f, 6.0, &none)
                 .0
                 .map(|x| x.1),
             None
@@ -941,10 +955,11 @@ mod tests {
         c.points[..2].copy_from_slice(&[[0.0, 20.0], [50.0, 20.0]]);
         let mut index = DrivableArea::new();
         index.build(&f);
+        let mut hint = 0;
         for x in [-30.0, -10.0, 0.0, 49.0, 299.0, 301.0] {
             for y in [-2.0, -1.7, 0.0, 1.8, 5.2, 5.3, 18.3, 20.0, 21.7, 22.0] {
                 assert_eq!(
-                    index.contains([x, y], &f),
+                    index.contains([x, y], &f, &mut hint),
                     on_a_lane([x, y], &f),
                     "({x}, {y})"
                 );
@@ -967,14 +982,17 @@ mod tests {
             *p = [10.0 * time, 1.0 * time, 0.0, 10.0];
         }
         assert_eq!(
-            index.first_off_road(&ego, [0.0, 0.0], &pts, 40, 5, &f),
+            index.first_off_road(&ego, [0.0, 0.0], &pts, 40, 5, &f, &mut 0),
             Some(9)
         );
         assert_eq!(
-            index.first_off_road(&ego, [0.0, 0.0], &pts, 40, 1, &f),
+            index.first_off_road(&ego, [0.0, 0.0], &pts, 40, 1, &f, &mut 0),
             Some(6)
         );
-        assert_eq!(index.first_off_road(&ego, [0.0, 0.0], &pts, 5, 5, &f), None);
+        assert_eq!(
+            index.first_off_road(&ego, [0.0, 0.0], &pts, 5, 5, &f, &mut 0),
+            None
+        );
     }
 
     #[test]
@@ -1001,18 +1019,18 @@ mod tests {
         }
         // the left corners pass 8.3 m when the centre is at 7.15 m: after 7.2 s
         assert_eq!(
-            index.first_off_road(&ego, [0.0, 0.0], &pts, 80, 1, &f),
+            index.first_off_road(&ego, [0.0, 0.0], &pts, 80, 1, &f, &mut 0),
             Some(71)
         );
         assert_eq!(
-            index.first_off_road(&ego, [0.0, 0.0], &pts, 60, 5, &f),
+            index.first_off_road(&ego, [0.0, 0.0], &pts, 60, 5, &f, &mut 0),
             None
         );
         // without the edges the gap is off the road
         f.road_edge_count = 0;
         index.build(&f);
         assert_eq!(
-            index.first_off_road(&ego, [0.0, 0.0], &pts, 60, 1, &f),
+            index.first_off_road(&ego, [0.0, 0.0], &pts, 60, 1, &f, &mut 0),
             Some(6)
         );
     }

@@ -25,6 +25,7 @@
 mod basic;
 mod checks;
 mod error;
+mod helpers;
 mod limits;
 mod retime;
 mod scoring;

@@ -49,14 +49,21 @@
 //! starts from the ego's rear-axle state, and footprints are the boxes around the simulated
 //! centres; all three conversions are `kinematics`'s ([`kinematics::VehicleParams::rear_axle_from_center`]).
 //!
+//! Threads ([`ScoringConfig::threads`]): where the most probable candidate is not kept, the
+//! others and the braking proposal are dealt out in turn over the calling thread and helper
+//! threads started with the stage (`helpers.rs`), each with its own rollout and look-up buffers
+//! (`Worker`), and merged back in probability order; the frame's obstacles and map indexes are
+//! shared read-only. The answer is the same on any number of threads (`tests/threads.rs`).
+//!
 //! Memory: every buffer a frame needs is sized in [`ScoringPostProcessor::new`] from the
-//! contract's capacities and the config, so that `process` allocates nothing
-//! (`tests/no_alloc.rs` counts it).
+//! contract's capacities and the config, so that `process` allocates nothing, on one thread or
+//! more (`tests/no_alloc.rs` counts it).
 
 use crate::basic::{ego_speed_mps, rank_by_probability};
 use crate::checks::{
-    Aabb, AgentFutures, Centerlines, DrivableArea, EgoShape, Obstacles, has_route_lanes,
+    Aabb, AgentFutures, Centerlines, DrivableArea, EgoShape, LaneFocus, Obstacles, has_route_lanes,
 };
+use crate::helpers::Helpers;
 use crate::limits::{KinematicLimits, check_candidate};
 use crate::retime::retime_jerk_limited;
 use crate::stop::{StartState, StopProfile, comfortable_stop};
@@ -71,6 +78,7 @@ use kinematics::{
     Controller, EgoState, OrientedBox, Pose2, RolloutBuffers, TrackError, Trajectory,
     TrajectoryPoint, VehicleParams,
 };
+use std::sync::{Mutex, MutexGuard, PoisonError};
 
 /// Tuning of the scoring post-processor.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
@@ -128,6 +136,12 @@ pub struct ScoringConfig {
     /// ego standing in the crossing traffic's way. A frame later the candidates are judged
     /// anew, and the emergency stop still follows when the contact comes within its horizon.
     pub drive_latest_contact: bool,
+    /// Threads the candidates are scored on where the most probable one is not kept (default
+    /// 1: the calling thread alone; at most [`MAX_THREADS`]). The others are helpers started
+    /// with the stage and woken per frame; the answer is the same on any number. The pipeline's
+    /// stages take turns with a frame (one in flight), so while the safety stage scores, the
+    /// inference stage's threads are idle.
+    pub threads: usize,
 }
 
 impl Default for ScoringConfig {
@@ -146,6 +160,7 @@ impl Default for ScoringConfig {
             engage_jerk_mps3: 3.5,
             keep_most_probable_off_road: true,
             drive_latest_contact: true,
+            threads: 1,
         }
     }
 }
@@ -155,6 +170,9 @@ impl ScoringConfig {
     pub fn validate(&self) -> Result<(), &'static str> {
         if !(1..=K_A).contains(&self.top_k) {
             return Err("scoring top_k must be in [1, 24] (the contract's K_A)");
+        }
+        if !(1..=MAX_THREADS).contains(&self.threads) {
+            return Err("scoring threads must be in [1, 8]");
         }
         if !(1..=ipc_types::T_F).contains(&self.horizon_steps) {
             return Err("scoring horizon_steps must be in [1, 80] steps of 0.1 s");
@@ -192,6 +210,9 @@ impl ScoringConfig {
     }
 }
 
+/// The most threads [`ScoringConfig::threads`] takes.
+pub const MAX_THREADS: usize = 8;
+
 /// Frames that stop for longer than this (scenario time, us) end an engagement: the next one
 /// starts the soft-engagement ramp again.
 pub const REENGAGE_GAP_US: i64 = 500_000;
@@ -221,6 +242,9 @@ struct Scored {
     points: [[f64; TRAJ_CH]; T_F],
 }
 
+/// The braking proposal: its points and its rollout's score.
+type Brake = ([[f64; TRAJ_CH]; T_F], RolloutScore);
+
 /// What the post-processor holds between frames so that a frame allocates nothing: every buffer
 /// sized in [`ScoringPostProcessor::new`] from the contract's capacities and the config.
 #[derive(Debug, Clone)]
@@ -228,14 +252,12 @@ struct Buffers {
     obstacles: Obstacles,
     /// The frame's lanes and road edges, indexed once per frame.
     lookups: Lookups,
-    /// The candidate being simulated, moved to the rear axle for the tracker.
-    reference: Trajectory,
-    rollout: RolloutBuffers,
-    states: Vec<EgoState>,
+    /// One per thread the candidates are scored on ([`ScoringConfig::threads`]).
+    workers: Vec<Slot>,
     scored: Vec<Scored>,
 }
 
-/// The frame's map, indexed once per frame for the rollouts' look-ups.
+/// The frame's map, indexed once per frame for the rollouts' look-ups (read by every thread).
 #[derive(Debug, Clone, Default)]
 struct Lookups {
     /// The basic post-processor's drivable-area test (lane polygons leave drivable gaps; road
@@ -243,8 +265,6 @@ struct Lookups {
     drivable: DrivableArea,
     /// The nearest lane and route lane at every simulated step.
     centerlines: Centerlines,
-    /// The obstacles that can come near the rollout being scored (see [`FrameScene::prepare`]).
-    near: Vec<u16>,
 }
 
 impl Lookups {
@@ -262,6 +282,63 @@ impl Lookups {
     }
 }
 
+/// What one thread needs of its own to simulate and score a candidate, and what it scored.
+#[derive(Debug, Clone)]
+struct Worker {
+    /// The lanes near the rollout being scored (see [`FrameScene::prepare`]).
+    focus: LaneFocus,
+    /// The obstacles that can come near it.
+    near: Vec<u16>,
+    /// The lane the drivable-area test found a point on last.
+    lane_hint: usize,
+    /// The candidate being simulated, moved to the rear axle for the tracker.
+    reference: Trajectory,
+    rollout: RolloutBuffers,
+    states: Vec<EgoState>,
+    /// This frame's share of the candidates: each one's rollout (none where it could not be
+    /// simulated) and the reasons it adds, in the order handed out.
+    results: Vec<(Option<Scored>, u32)>,
+    brake: Option<Brake>,
+}
+
+impl Worker {
+    fn new(config: &ScoringConfig) -> Self {
+        Worker {
+            focus: LaneFocus::new(),
+            near: Vec::with_capacity(Obstacles::MAX),
+            lane_hint: 0,
+            reference: Trajectory {
+                dt_s: DT_S,
+                points: Vec::with_capacity(T_F),
+            },
+            rollout: RolloutBuffers::with_capacity(T_F),
+            states: Vec::with_capacity(config.horizon_steps),
+            results: Vec::with_capacity(K_A),
+            brake: None,
+        }
+    }
+}
+
+/// A worker behind its lock, so that the threads of [`Helpers::run`] each take their own;
+/// aligned apart, so that two workers' lengths and hints (written at every step) never share
+/// a cache line.
+#[derive(Debug)]
+#[repr(align(128))]
+struct Slot(Mutex<Worker>);
+
+impl Slot {
+    fn lock(&self) -> MutexGuard<'_, Worker> {
+        // a worker is refilled from scratch at each use: a poisoned one is still usable
+        self.0.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+}
+
+impl Clone for Slot {
+    fn clone(&self) -> Self {
+        Slot(Mutex::new(self.lock().clone()))
+    }
+}
+
 /// What does not change between frames.
 #[derive(Debug, Clone, Copy)]
 struct Settings {
@@ -276,6 +353,8 @@ struct Settings {
 pub struct ScoringPostProcessor {
     settings: Settings,
     buffers: Buffers,
+    /// The threads besides the caller's that score the candidates ([`ScoringConfig::threads`]).
+    helpers: Helpers,
     /// Scenario time (us) of the engagement and of the last frame (see
     /// [`ScoringConfig::engage_ramp_s`]).
     engaged_at_us: Option<i64>,
@@ -287,6 +366,7 @@ impl core::fmt::Debug for ScoringPostProcessor {
         f.debug_struct("ScoringPostProcessor")
             .field("config", &self.settings.config)
             .field("limits", &self.settings.limits)
+            .field("threads", &self.helpers.threads())
             .finish_non_exhaustive()
     }
 }
@@ -294,6 +374,7 @@ impl core::fmt::Debug for ScoringPostProcessor {
 impl ScoringPostProcessor {
     pub fn new(limits: KinematicLimits, config: ScoringConfig) -> Self {
         let params = VehicleParams::pacifica();
+        let helpers = Helpers::new(config.threads.clamp(1, MAX_THREADS));
         ScoringPostProcessor {
             settings: Settings {
                 limits,
@@ -306,16 +387,13 @@ impl ScoringPostProcessor {
                 lookups: Lookups {
                     drivable: DrivableArea::new(),
                     centerlines: Centerlines::new(),
-                    near: Vec::with_capacity(Obstacles::MAX),
                 },
-                reference: Trajectory {
-                    dt_s: DT_S,
-                    points: Vec::with_capacity(T_F),
-                },
-                rollout: RolloutBuffers::with_capacity(T_F),
-                states: Vec::with_capacity(config.horizon_steps),
+                workers: (0..helpers.threads())
+                    .map(|_| Slot(Mutex::new(Worker::new(&config))))
+                    .collect(),
                 scored: Vec::with_capacity(config.top_k.min(K_A)),
             },
+            helpers,
             engaged_at_us: None,
             last_frame_us: None,
         }
@@ -334,41 +412,37 @@ impl ScoringPostProcessor {
         let ramp_us = (self.settings.config.engage_ramp_s * 1e6) as i64;
         self.engaged_at_us.is_some_and(|at| now_us - at < ramp_us)
     }
-
-    /// Forward-simulates candidate `k` (its map-frame points, box centre, in `points`) from
-    /// `start` (rear axle) into the buffers' states (rear axle). The tracker follows the rear
-    /// axle, so it is handed the rear-axle equivalent of each point; the footprints built from
-    /// the states are then the candidate's own boxes.
-    fn simulate(
-        &mut self,
-        points: &[[f64; TRAJ_CH]; T_F],
-        start: &EgoState,
-        steps: usize,
-    ) -> Result<&[EgoState], TrackError> {
-        let Settings {
-            controller, params, ..
-        } = &self.settings;
-        let b = &mut self.buffers;
-        b.reference.dt_s = DT_S;
-        b.reference.points.clear();
-        b.reference.points.extend(
-            points
-                .iter()
-                .map(|p| TrajectoryPoint::from_center(*p, params)),
-        );
-        controller.simulate_into(
-            start,
-            &b.reference,
-            steps,
-            DT_S,
-            &mut b.rollout,
-            &mut b.states,
-        )?;
-        Ok(&b.states)
-    }
 }
 
 impl Settings {
+    /// Forward-simulates `points` (map-frame box centres) from `start` (rear axle) into the
+    /// worker's states (rear axle). The tracker follows the rear axle, so it is handed the
+    /// rear-axle equivalent of each point; the footprints built from the states are then the
+    /// candidate's own boxes.
+    fn simulate<'w>(
+        &self,
+        w: &'w mut Worker,
+        points: &[[f64; TRAJ_CH]; T_F],
+        start: &EgoState,
+        steps: usize,
+    ) -> Result<&'w [EgoState], TrackError> {
+        w.reference.dt_s = DT_S;
+        w.reference.points.clear();
+        w.reference.points.extend(
+            points
+                .iter()
+                .map(|p| TrajectoryPoint::from_center(*p, &self.params)),
+        );
+        self.controller.simulate_into(
+            start,
+            &w.reference,
+            steps,
+            DT_S,
+            &mut w.rollout,
+            &mut w.states,
+        )?;
+        Ok(&w.states)
+    }
     /// A stop by `profile` from the ego's box centre (the published reference) along `path`
     /// (map-frame box centres), into `out`: the braking proposal and the emergency stop.
     fn stop_along(
@@ -416,37 +490,6 @@ impl Settings {
             }
         }
     }
-
-    /// Scores the rear-axle `states` simulated from `start` in the frame (see [`FrameScene`]);
-    /// progress along the route where the frame has route lanes (`routed`), else the path's
-    /// length.
-    fn score(
-        &self,
-        states: &[EgoState],
-        start: &EgoState,
-        obstacles: &Obstacles,
-        lookups: &mut Lookups,
-        frame: Option<&PerceptionFrame>,
-        routed: bool,
-    ) -> RolloutScore {
-        let mut scene = FrameScene {
-            obstacles,
-            lookups,
-            frame,
-            params: &self.params,
-            ttc_bound_s: self.config.ttc_bound_s,
-        };
-        let rules = Rules {
-            max_overspeed_mps: self.config.max_overspeed_mps,
-            progress: if routed {
-                Progress::AlongRouteLanes
-            } else {
-                Progress::PathLength
-            },
-            ..Rules::along_route(DT_S)
-        };
-        score_rollout(&mut scene, start, states, &self.params, &rules)
-    }
 }
 
 /// The frame as the scoring stage scores a rollout in it (a [`Scene`] of the shared scorer,
@@ -456,7 +499,10 @@ impl Settings {
 /// route lane at every step's box centre, and the basic post-processor's drivable-area test.
 struct FrameScene<'a> {
     obstacles: &'a Obstacles,
-    lookups: &'a mut Lookups,
+    lookups: &'a Lookups,
+    focus: &'a mut LaneFocus,
+    near: &'a mut Vec<u16>,
+    lane_hint: &'a mut usize,
     frame: Option<&'a PerceptionFrame>,
     params: &'a VehicleParams,
     ttc_bound_s: f64,
@@ -492,7 +538,7 @@ impl Scene for FrameScene<'_> {
             reach_m = reach_m.max(self.reach_m(s));
         }
         if self.frame.is_some() {
-            self.lookups.centerlines.focus(area);
+            self.lookups.centerlines.focus(area, self.focus);
         }
         // every box `contacts` tests at a step lies within the ego's circle grown by that
         // step's reach: an obstacle whose boxes over the horizon all stay out of the area
@@ -507,8 +553,8 @@ impl Scene for FrameScene<'_> {
             area[2] + grow,
             area[3] + grow,
         ];
-        self.lookups.near.clear();
-        self.obstacles.near(&grown, &mut self.lookups.near);
+        self.near.clear();
+        self.obstacles.near(&grown, self.near);
     }
 
     fn contacts(&mut self, t: usize, s: &EgoState, ego: &OrientedBox, pending: Pending) -> Contact {
@@ -542,7 +588,6 @@ impl Scene for FrameScene<'_> {
         });
         let obstacles = &self.obstacles;
         for b in self
-            .lookups
             .near
             .iter()
             .filter_map(|&i| obstacles.box_at(usize::from(i), t))
@@ -588,10 +633,12 @@ impl Scene for FrameScene<'_> {
         let Some(f) = self.frame else {
             return LanesAt::default();
         };
-        let (near, route) =
-            self.lookups
-                .centerlines
-                .nearest_lane_and_route(center, f, ROUTE_PROGRESS_RADIUS_M);
+        let (near, route) = self.lookups.centerlines.nearest_lane_and_route(
+            center,
+            f,
+            ROUTE_PROGRESS_RADIUS_M,
+            self.focus,
+        );
         LanesAt {
             lane: near.map(|(lane, direction)| LaneAt {
                 direction,
@@ -621,8 +668,145 @@ impl Scene for FrameScene<'_> {
         shape.width_m -= 2.0 * kinematics::nuplan::MAX_DRIVABLE_VIOLATION_M;
         self.lookups
             .drivable
-            .first_off_road(&shape, origin, &centres, states.len(), 5, f)
+            .first_off_road(&shape, origin, &centres, states.len(), 5, f, self.lane_hint)
             .is_some()
+    }
+}
+
+/// What every rollout of a frame is scored against, read by every thread while they are.
+struct FrameCtx<'a> {
+    settings: Settings,
+    candidates: &'a PlanCandidates,
+    frame: Option<&'a PerceptionFrame>,
+    obstacles: &'a Obstacles,
+    lookups: &'a Lookups,
+    /// The ego's rear-axle state now, and its box centre for the retiming.
+    start: EgoState,
+    retime_from: StartState,
+    /// Within the soft engagement: candidates are retimed.
+    retime: bool,
+    /// Progress is measured along the route.
+    routed: bool,
+    v0: Option<f64>,
+}
+
+impl FrameCtx<'_> {
+    /// Scores the rear-axle `states` simulated from the ego in the frame (see
+    /// [`FrameScene`]); progress along the route where the frame has route lanes, else the
+    /// path's length.
+    fn score(&self, states: &[EgoState], worker: &mut Worker) -> RolloutScore {
+        let s = &self.settings;
+        let mut scene = FrameScene {
+            obstacles: self.obstacles,
+            lookups: self.lookups,
+            focus: &mut worker.focus,
+            near: &mut worker.near,
+            lane_hint: &mut worker.lane_hint,
+            frame: self.frame,
+            params: &s.params,
+            ttc_bound_s: s.config.ttc_bound_s,
+        };
+        let rules = Rules {
+            max_overspeed_mps: s.config.max_overspeed_mps,
+            progress: if self.routed {
+                Progress::AlongRouteLanes
+            } else {
+                Progress::PathLength
+            },
+            ..Rules::along_route(DT_S)
+        };
+        score_rollout(&mut scene, &self.start, states, &s.params, &rules)
+    }
+
+    /// Forward-simulates `points` from the ego and scores the rollout; `None` where the
+    /// tracker fails.
+    fn track(&self, w: &mut Worker, points: &[[f64; TRAJ_CH]; T_F]) -> Option<RolloutScore> {
+        let s = &self.settings;
+        s.simulate(w, points, &self.start, s.config.horizon_steps)
+            .ok()?;
+        // the states are lent out while the worker's look-up buffers score them
+        let states = std::mem::take(&mut w.states);
+        let score = self.score(&states, w);
+        w.states = states;
+        Some(score)
+    }
+
+    /// Candidate `k` simulated and scored (none where its points are not finite or it cannot
+    /// be tracked), and the reasons it adds.
+    fn candidate(&self, w: &mut Worker, k: usize) -> (Option<Scored>, u32) {
+        let settings = &self.settings;
+        let mut reasons = reason::NONE;
+        // The kinematic limits on the regressed points are recorded, not a veto: what the
+        // vehicle drives is the tracked rollout, which is what gets scored (the network's
+        // modes start on the route line, so an ego beside it makes their first points jump
+        // sideways, and their paths carry the lane polylines' steering-rate spikes; the
+        // tracker absorbs both). Only non-finite points are refused outright.
+        if let Err(v) = check_candidate(&self.candidates.trajectories[k], self.v0, &settings.limits)
+        {
+            reasons |= v.reason();
+            if v.limit == crate::limits::Limit::NonFinite {
+                return (None, reasons);
+            }
+        }
+        let mut raw = [[0.0f64; TRAJ_CH]; T_F];
+        for (dst, src) in raw.iter_mut().zip(&self.candidates.trajectories[k]) {
+            *dst = ego_to_map(self.candidates.map_from_ego, *src);
+        }
+        let retimed = self.retime.then(|| {
+            let mut points = [[0.0f64; TRAJ_CH]; T_F];
+            retime_jerk_limited(
+                &self.retime_from,
+                &raw,
+                settings.config.engage_jerk_mps3,
+                RETIME_COMFORT_SHARE * MAX_LON_ACCEL,
+                -RETIME_COMFORT_SHARE * MIN_LON_ACCEL,
+                &mut points,
+            );
+            points
+        });
+        let first = retimed.as_ref().unwrap_or(&raw);
+        let mut pick = self.track(w, first);
+        if pick.is_none() {
+            reasons |= reason::KINEMATIC_LIMIT;
+        }
+        let mut points = first;
+        // the candidate as regressed where its retiming's rollout collides or leaves the
+        // road, kept if its own does not (or if the retiming could not be tracked)
+        if retimed.is_some() && !pick.as_ref().is_some_and(RolloutScore::drivable) {
+            match self.track(w, &raw) {
+                Some(r) if pick.is_none() || r.drivable() => {
+                    (pick, points) = (Some(r), &raw);
+                }
+                Some(_) => {}
+                None => reasons |= reason::KINEMATIC_LIMIT,
+            }
+        }
+        let scored = pick.map(|rollout| Scored {
+            index: k,
+            rollout,
+            points: *points,
+        });
+        (scored, reasons)
+    }
+
+    /// The braking proposal (see [`ScoringConfig::brake_decel_mps2`]): a stop from the ego's
+    /// box centre along the most probable scored candidate's path, and its tracked rollout's
+    /// score.
+    fn brake_proposal(&self, w: &mut Worker, first: &Scored) -> Option<Brake> {
+        let decel = self.settings.config.brake_decel_mps2;
+        if decel <= 0.0 {
+            return None;
+        }
+        let profile = StopProfile {
+            decel_mps2: decel,
+            jerk_mps3: kinematics::nuplan::MAX_ABS_LON_JERK_MPS3,
+            max_path_offset_m: 2.0,
+        };
+        let mut points = [[0.0f64; TRAJ_CH]; T_F];
+        self.settings
+            .stop_along(&self.start, &first.points, &profile, &mut points);
+        let rollout = self.track(w, &points)?;
+        Some((points, rollout))
     }
 }
 
@@ -641,13 +825,9 @@ impl PostProcessor for ScoringPostProcessor {
         let n = rank_by_probability(candidates, &mut order);
         let settings = self.settings;
         let top_k = settings.config.top_k.min(K_A);
-        let v0 = frame.map(ego_speed_mps);
         let start = settings.initial_state(candidates, frame);
-        let retime_from = settings.center_start(&start);
         let retime = self.engaging(candidates.header.scenario_time_us);
-        // once per frame: whether progress is measured along the route
-        let routed = frame.is_some_and(has_route_lanes);
-        // the buffers are taken out for the frame so that `simulate` can borrow `self`
+        // the buffers are taken out for the frame so that the workers can borrow them
         let mut obstacles = std::mem::take(&mut self.buffers.obstacles);
         let mut lookups = std::mem::take(&mut self.buffers.lookups);
         lookups.build(frame);
@@ -659,70 +839,37 @@ impl PostProcessor for ScoringPostProcessor {
             AgentFutures::PredictedAndConstantVelocity,
         );
         scored.clear();
+        let ctx = FrameCtx {
+            settings,
+            candidates,
+            frame,
+            obstacles: &obstacles,
+            lookups: &lookups,
+            start,
+            retime_from: settings.center_start(&start),
+            retime,
+            // once per frame: whether progress is measured along the route
+            routed: frame.is_some_and(has_route_lanes),
+            v0: frame.map(ego_speed_mps),
+        };
         let mut reasons = reason::NONE;
-        for &k in &order[..n] {
-            if scored.len() == top_k {
-                break;
-            }
-            // The kinematic limits on the regressed points are recorded, not a veto: what the
-            // vehicle drives is the tracked rollout, which is what gets scored (the network's
-            // modes start on the route line, so an ego beside it makes their first points jump
-            // sideways, and their paths carry the lane polylines' steering-rate spikes; the
-            // tracker absorbs both). Only non-finite points are refused outright.
-            if let Err(v) = check_candidate(&candidates.trajectories[k], v0, &settings.limits) {
-                reasons |= v.reason();
-                if v.limit == crate::limits::Limit::NonFinite {
-                    continue;
-                }
-            }
-            let mut raw = [[0.0f64; TRAJ_CH]; T_F];
-            for (dst, src) in raw.iter_mut().zip(&candidates.trajectories[k]) {
-                *dst = ego_to_map(candidates.map_from_ego, *src);
-            }
-            let retimed = retime.then(|| {
-                let mut points = [[0.0f64; TRAJ_CH]; T_F];
-                retime_jerk_limited(
-                    &retime_from,
-                    &raw,
-                    settings.config.engage_jerk_mps3,
-                    RETIME_COMFORT_SHARE * MAX_LON_ACCEL,
-                    -RETIME_COMFORT_SHARE * MIN_LON_ACCEL,
-                    &mut points,
-                );
-                points
-            });
-            let first = retimed.as_ref().unwrap_or(&raw);
-            let mut pick = self.track(first, &start, &obstacles, &mut lookups, frame, routed);
-            if pick.is_none() {
-                reasons |= reason::KINEMATIC_LIMIT;
-            }
-            let mut points = first;
-            // the candidate as regressed where its retiming's rollout collides or leaves the
-            // road, kept if its own does not (or if the retiming could not be tracked)
-            if retimed.is_some() && !pick.as_ref().is_some_and(RolloutScore::drivable) {
-                match self.track(&raw, &start, &obstacles, &mut lookups, frame, routed) {
-                    Some(r) if pick.is_none() || r.drivable() => {
-                        (pick, points) = (Some(r), &raw);
-                    }
-                    Some(_) => {}
-                    None => reasons |= reason::KINEMATIC_LIMIT,
-                }
-            }
-            if let Some(rollout) = pick {
-                scored.push(Scored {
-                    index: k,
-                    rollout,
-                    points: *points,
-                });
-            }
-            if keeps_first(&settings.config, &scored) {
-                // the most probable candidate is safe and will be published whatever the others
-                // score: they are not simulated (the usual frame: one rollout instead of 24)
-                break;
+        // the most probable candidate that can be simulated, on this thread
+        let mut next = 0;
+        {
+            let w = self.buffers.workers[0]
+                .0
+                .get_mut()
+                .unwrap_or_else(PoisonError::into_inner);
+            while next < n && scored.is_empty() {
+                let (s, r) = ctx.candidate(w, order[next]);
+                reasons |= r;
+                scored.extend(s);
+                next += 1;
             }
         }
         // the braking proposal is only published where the choice is not drivable, which the
-        // kept first candidate is
+        // kept first candidate is; and a kept first candidate is published whatever the others
+        // score: they are not simulated (the usual frame: one rollout instead of 24)
         let brake = if keeps_first(&settings.config, &scored) {
             None
         } else {
@@ -737,7 +884,38 @@ impl PostProcessor for ScoringPostProcessor {
                     "the most probable candidate is not kept: every candidate is scored"
                 );
             }
-            self.brake_proposal(&scored, &start, &obstacles, &mut lookups, frame, routed)
+            // the others and the braking proposal, dealt out over the threads in turn (the
+            // proposal as one more candidate); merged back in probability order below, so the
+            // answer is the same on any number of threads
+            let rest = &order[next..n];
+            let first = scored.first();
+            let workers = &self.buffers.workers[..self.helpers.threads()];
+            let threads = workers.len();
+            let brake_on = rest.len() % threads;
+            self.helpers.run(&|i| {
+                let mut w = workers[i].lock();
+                w.results.clear();
+                w.brake = None;
+                for &k in rest.iter().skip(i).step_by(threads) {
+                    let result = ctx.candidate(&mut w, k);
+                    w.results.push(result);
+                }
+                if i == brake_on
+                    && let Some(first) = first
+                {
+                    w.brake = ctx.brake_proposal(&mut w, first);
+                }
+            });
+            for j in 0..rest.len() {
+                if scored.len() == top_k {
+                    break;
+                }
+                let w = workers[j % threads].lock();
+                let (s, r) = &w.results[j / threads];
+                reasons |= r;
+                scored.extend(s);
+            }
+            workers[brake_on].lock().brake.take()
         };
         let result = choose(
             &settings,
@@ -772,60 +950,11 @@ impl PostProcessor for ScoringPostProcessor {
     }
 }
 
-impl ScoringPostProcessor {
-    /// The braking proposal (see [`ScoringConfig::brake_decel_mps2`]): a stop from the ego's
-    /// box centre along the most probable scored candidate's path, and its tracked rollout's
-    /// score.
-    fn brake_proposal(
-        &mut self,
-        scored: &[Scored],
-        start: &EgoState,
-        obstacles: &Obstacles,
-        lookups: &mut Lookups,
-        frame: Option<&PerceptionFrame>,
-        routed: bool,
-    ) -> Option<([[f64; TRAJ_CH]; T_F], RolloutScore)> {
-        let settings = self.settings;
-        let decel = settings.config.brake_decel_mps2;
-        let first = scored.first()?;
-        if decel <= 0.0 {
-            return None;
-        }
-        let profile = StopProfile {
-            decel_mps2: decel,
-            jerk_mps3: kinematics::nuplan::MAX_ABS_LON_JERK_MPS3,
-            max_path_offset_m: 2.0,
-        };
-        let mut points = [[0.0f64; TRAJ_CH]; T_F];
-        settings.stop_along(start, &first.points, &profile, &mut points);
-        let rollout = self.track(&points, start, obstacles, lookups, frame, routed)?;
-        Some((points, rollout))
-    }
-
-    /// Forward-simulates `points` from `start` and scores the rollout; `None` where the
-    /// tracker fails.
-    fn track(
-        &mut self,
-        points: &[[f64; TRAJ_CH]; T_F],
-        start: &EgoState,
-        obstacles: &Obstacles,
-        lookups: &mut Lookups,
-        frame: Option<&PerceptionFrame>,
-        routed: bool,
-    ) -> Option<RolloutScore> {
-        let settings = self.settings;
-        let states = self
-            .simulate(points, start, settings.config.horizon_steps)
-            .ok()?;
-        Some(settings.score(states, start, obstacles, lookups, frame, routed))
-    }
-}
-
 /// What a frame's scoring produced: the candidates' rollouts, most probable first, and the
 /// braking proposal's (its points and score).
 struct Proposals<'a> {
     scored: &'a [Scored],
-    brake: Option<&'a ([[f64; TRAJ_CH]; T_F], RolloutScore)>,
+    brake: Option<&'a Brake>,
 }
 
 /// Whether the most probable scored candidate is kept (see
@@ -1493,6 +1622,34 @@ mod tests {
         assert!(r.is_ok());
     }
 
+    /// Candidate `k` of `c` (map frame) tracked from the ego of `f` by a default stage: the
+    /// stage, the start, the points and the rollout's states.
+    fn tracked(
+        c: &PlanCandidates,
+        k: usize,
+        f: &PerceptionFrame,
+    ) -> (
+        ScoringPostProcessor,
+        EgoState,
+        [[f64; TRAJ_CH]; T_F],
+        Vec<EgoState>,
+    ) {
+        let p = ScoringPostProcessor::new(KinematicLimits::default(), ScoringConfig::default());
+        let start = p.settings.initial_state(c, Some(f));
+        let mut points = [[0.0f64; TRAJ_CH]; T_F];
+        for (dst, src) in points.iter_mut().zip(&c.trajectories[k]) {
+            *dst = ego_to_map(c.map_from_ego, *src);
+        }
+        let mut w = Worker::new(&ScoringConfig::default());
+        let horizon = ScoringConfig::default().horizon_steps;
+        let states = p
+            .settings
+            .simulate(&mut w, &points, &start, horizon)
+            .expect("tracked")
+            .to_vec();
+        (p, start, points, states)
+    }
+
     /// Simulates candidate `k` the way `process` does and returns, per simulated step, the
     /// box-centre pose and the footprint, next to the candidate's own map-frame point.
     fn simulated_boxes(
@@ -1500,16 +1657,8 @@ mod tests {
         k: usize,
         f: &PerceptionFrame,
     ) -> Vec<(Pose2, OrientedBox, [f64; TRAJ_CH])> {
-        let mut p = ScoringPostProcessor::new(KinematicLimits::default(), ScoringConfig::default());
-        let start = p.settings.initial_state(c, Some(f));
+        let (p, _, points, states) = tracked(c, k, f);
         let params = p.settings.params;
-        let mut points = [[0.0f64; TRAJ_CH]; T_F];
-        for (dst, src) in points.iter_mut().zip(&c.trajectories[k]) {
-            *dst = ego_to_map(c.map_from_ego, *src);
-        }
-        let states = p
-            .simulate(&points, &start, ScoringConfig::default().horizon_steps)
-            .expect("tracked");
         states
             .iter()
             .zip(&points)
@@ -1613,30 +1762,25 @@ mod tests {
     /// Route progress of candidate 0 (10 m/s straight along +x for the 4 s scored).
     fn progress_of_candidate_0(f: &PerceptionFrame) -> f64 {
         let c = candidates();
-        let mut p = ScoringPostProcessor::new(KinematicLimits::default(), ScoringConfig::default());
-        let start = p.settings.initial_state(&c, Some(f));
-        let mut points = [[0.0f64; TRAJ_CH]; T_F];
-        for (dst, src) in points.iter_mut().zip(&c.trajectories[0]) {
-            *dst = ego_to_map(c.map_from_ego, *src);
-        }
-        let states = p
-            .simulate(&points, &start, ScoringConfig::default().horizon_steps)
-            .expect("tracked")
-            .to_vec();
+        let (p, start, _, states) = tracked(&c, 0, f);
+        let mut w = Worker::new(&ScoringConfig::default());
         let mut obstacles = Obstacles::with_capacity(40);
         obstacles.fill(&c, Some(f), 40, AgentFutures::PredictedAndConstantVelocity);
         let mut lookups = Lookups::default();
         lookups.build(Some(f));
-        p.settings
-            .score(
-                &states,
-                &start,
-                &obstacles,
-                &mut lookups,
-                Some(f),
-                has_route_lanes(f),
-            )
-            .progress_m
+        let ctx = FrameCtx {
+            settings: p.settings,
+            candidates: &c,
+            frame: Some(f),
+            obstacles: &obstacles,
+            lookups: &lookups,
+            start,
+            retime_from: p.settings.center_start(&start),
+            retime: false,
+            routed: has_route_lanes(f),
+            v0: None,
+        };
+        ctx.score(&states, &mut w).progress_m
     }
 
     #[test]

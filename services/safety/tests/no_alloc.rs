@@ -87,11 +87,26 @@ fn the_counter_sees_an_allocation() {
 
 #[test]
 fn scoring_allocates_nothing_per_frame_after_warm_up() {
+    scoring_allocates_nothing(ScoringConfig::default());
+}
+
+/// On two threads: the calling thread's allocations are counted (the hand-over to the helper
+/// and the merge of its results); the helper works in buffers sized at start-up, as the caller
+/// does.
+#[test]
+fn scoring_on_two_threads_allocates_nothing_per_frame_after_warm_up() {
+    scoring_allocates_nothing(ScoringConfig {
+        threads: 2,
+        ..ScoringConfig::default()
+    });
+}
+
+fn scoring_allocates_nothing(config: ScoringConfig) {
     let scn = longest_real_scenario();
     let mut frames = RealFrames::new(&scn);
     let steps = frames.steps();
     assert!(steps.len() > FRAMES, "{} steps", steps.len());
-    let mut post = ScoringPostProcessor::new(KinematicLimits::default(), ScoringConfig::default());
+    let mut post = ScoringPostProcessor::new(KinematicLimits::default(), config);
     let mut out = SafeTrajectory::boxed_zeroed();
     let (mut total, mut bytes, mut chosen, mut frames_done) = (0, 0, 0, 0);
     let mut per_frame = Vec::with_capacity(FRAMES + 1);
@@ -109,9 +124,9 @@ fn scoring_allocates_nothing_per_frame_after_warm_up() {
         frames_done += 1;
     }
     println!(
-        "scoring: {total} allocations ({bytes} bytes) in {FRAMES} frames after warm-up; warm-up \
-         frame {}; {chosen} frames chose a candidate",
-        per_frame[0]
+        "scoring on {} thread(s): {total} allocations ({bytes} bytes) in {FRAMES} frames after \
+         warm-up; warm-up frame {}; {chosen} frames chose a candidate",
+        config.threads, per_frame[0]
     );
     // the frames exercised the whole path: candidates were simulated and chosen
     assert!(

@@ -394,9 +394,12 @@ fn main() -> Result<()> {
     };
     let safety = match &config {
         Some(config) if cli.safety_from_config => {
-            let s = safety::safety_config_from_section(&config.safety)
+            let mut s = safety::safety_config_from_section(&config.safety)
                 .with_context(|| format!("{}: [safety]", cli.config.display()))?;
-            tracing::info!(config = %cli.config.display(), "emoe planners take this [safety] tuning");
+            // the evaluation spreads scenarios over --threads; the stage's own helper threads
+            // would only compete with them (its answers are the same on any number)
+            s.scoring.threads = 1;
+            tracing::info!(config = %cli.config.display(), "emoe planners take this [safety] tuning (scoring on one thread)");
             Some(s)
         }
         _ => None,
