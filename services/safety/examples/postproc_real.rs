@@ -115,17 +115,37 @@ fn block_the_path(frames: &mut common::RealFrames) {
     f.static_count += 1;
 }
 
-/// (label, post-processor, blocked, per-frame times in µs, candidates chosen, reason counts,
-/// digest of the answers)
-type Tally = (
-    &'static str,
-    &'static str,
-    bool,
-    Vec<f64>,
-    usize,
-    [usize; 12],
-    u64,
-);
+/// One way of running the stage, and what it did over every scenario.
+struct Variant {
+    label: &'static str,
+    post_processor: &'static str,
+    /// A parked car on the logged ego path 3 s ahead (see `block_the_path`).
+    blocked: bool,
+    /// `[safety.scoring] threads`.
+    threads: usize,
+    /// `keep_most_probable_when_safe` off: every frame scores all 24 candidates.
+    every_candidate: bool,
+    us: Vec<f64>,
+    chosen: usize,
+    reasons: [usize; 12],
+    digest: u64,
+}
+
+impl Variant {
+    fn new(label: &'static str, post_processor: &'static str) -> Self {
+        Variant {
+            label,
+            post_processor,
+            blocked: false,
+            threads: 1,
+            every_candidate: false,
+            us: Vec::new(),
+            chosen: 0,
+            reasons: [0; 12],
+            digest: FNV_OFFSET,
+        }
+    }
+}
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let out_dir = std::env::args().nth(1).map_or_else(
@@ -133,40 +153,43 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         std::path::PathBuf::from,
     );
     let mut rows = Vec::new();
-    // (label, post-processor, blocked): "blocked" puts a parked car on the logged ego path 3 s
-    // ahead, so that every candidate is checked and refused (the default's worst case: 24
-    // candidates through every check, then the emergency-brake test and the fallback)
-    let mut all: Vec<Tally> = vec![
-        ("basic", "basic", false, Vec::new(), 0, [0; 12], FNV_OFFSET),
-        (
-            "scoring",
-            "scoring",
-            false,
-            Vec::new(),
-            0,
-            [0; 12],
-            FNV_OFFSET,
-        ),
-        (
-            "basic, blocked",
-            "basic",
-            true,
-            Vec::new(),
-            0,
-            [0; 12],
-            FNV_OFFSET,
-        ),
+    // "blocked" puts a parked car on the logged ego path 3 s ahead, so that every candidate is
+    // checked and refused (the default's worst case: 24 candidates through every check, then
+    // the emergency-brake test and the fallback); "every candidate": the scoring stage scores
+    // all 24 on every frame, on one thread and on two (the same answers: the same digest)
+    let mut all = vec![
+        Variant::new("basic", "basic"),
+        Variant::new("scoring", "scoring"),
+        Variant {
+            threads: 2,
+            ..Variant::new("scoring, 2 threads", "scoring")
+        },
+        Variant {
+            every_candidate: true,
+            ..Variant::new("scoring, every candidate", "scoring")
+        },
+        Variant {
+            every_candidate: true,
+            threads: 2,
+            ..Variant::new("scoring, every candidate, 2 threads", "scoring")
+        },
+        Variant {
+            blocked: true,
+            ..Variant::new("basic, blocked", "basic")
+        },
     ];
     for path in common::real_scenarios() {
         let scn = common::load(&path);
         let name = path
             .file_stem()
             .map_or_else(String::new, |s| s.to_string_lossy().into());
-        for (label, pp, blocked, all_us, all_chosen, all_reasons, all_digest) in &mut all {
-            let config = SafetyConfig {
-                post_processor: (*pp).into(),
+        for v in &mut all {
+            let mut config = SafetyConfig {
+                post_processor: v.post_processor.into(),
                 ..Default::default()
             };
+            config.scoring.threads = v.threads;
+            config.scoring.keep_most_probable_when_safe = !v.every_candidate;
             let mut supervisor = Supervisor::new(config)?;
             let mut frames = common::RealFrames::new(&scn);
             let mut out = SafeTrajectory::boxed_zeroed();
@@ -178,7 +201,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 if !frames.build(t) {
                     continue;
                 }
-                if *blocked {
+                if v.blocked {
                     block_the_path(&mut frames);
                 }
                 let start = Instant::now();
@@ -187,13 +210,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 us.push(start.elapsed().as_secs_f64() * 1e6);
                 chosen += usize::from(o.status == plan_status::CANDIDATE);
                 count_reasons(&mut reasons, o.reasons);
-                count_reasons(all_reasons, o.reasons);
+                count_reasons(&mut v.reasons, o.reasons);
                 fold(&mut digest, &out);
-                fold(all_digest, &out);
+                fold(&mut v.digest, &out);
             }
-            all_us.extend_from_slice(&us);
-            *all_chosen += chosen;
-            let r = row(&name, label, &mut us, chosen, &reasons, digest);
+            v.us.extend_from_slice(&us);
+            v.chosen += chosen;
+            let r = row(&name, v.label, &mut us, chosen, &reasons, digest);
             println!(
                 "{:>8} {name}: p50 {:.0} us  p99 {:.0} us  max {:.0} us  ({} frames, {} chose a candidate; reasons {})",
                 r.post_processor, r.p50_us, r.p99_us, r.max_us, r.frames, r.chosen, r.reasons
@@ -201,8 +224,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             rows.push(r);
         }
     }
-    for (label, _, _, us, chosen, reasons, digest) in &mut all {
-        let r = row("all", label, us, *chosen, reasons, *digest);
+    for v in &mut all {
+        let r = row("all", v.label, &mut v.us, v.chosen, &v.reasons, v.digest);
         println!(
             "{:>8} all: p50 {:.0} us  p99 {:.0} us  max {:.0} us  ({} frames, answers' digest {:016x})",
             r.post_processor, r.p50_us, r.p99_us, r.max_us, r.frames, r.digest
@@ -223,7 +246,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
          call per frame (validation, the post-processor, the stage's bookkeeping), every step with \
          a full ego history of the {} real scenarios; frames from the perception adapter, 24 \
          candidates shaped from the logged ego future (`services/safety/tests/common`). One \
-         thread; {cores} cores, load average {load} when it ended. \"basic, blocked\": the same \
+         thread unless the row says 2 (`[safety.scoring] threads`: the caller and a helper); \
+         {cores} cores, load average {load} when it ended. \"every candidate\": \
+         `keep_most_probable_when_safe` off, so every frame scores all 24 candidates and the \
+         braking proposal (the stage's worst case; with the released model most frames of \
+         `3bffdcff` do). \"basic, blocked\": the same \
          frames with a parked car put where the most probable candidate is 3 s ahead, so every \
          candidate goes through the default checks and is refused (the worst case). Reasons: \
          frames whose answer carried each reason bit.\n",
