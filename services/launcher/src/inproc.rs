@@ -7,7 +7,7 @@ use crate::LauncherError;
 use chain::{Chain, Validation};
 use inference::{InferenceConfig, Model};
 use ipc_link::PlannerConfig;
-use ipc_types::{PerceptionFrame, SafeTrajectory};
+use ipc_types::{PerceptionFrame, PlanCandidates, SafeTrajectory};
 use safety::Supervisor;
 use tensorizer::{Tensorizer, TensorizerConfig};
 
@@ -38,6 +38,11 @@ impl InProcessChain {
 
     pub fn model_version(&self) -> &str {
         self.chain.model().version()
+    }
+
+    /// The last frame's model output.
+    pub fn candidates(&self) -> &PlanCandidates {
+        self.chain.candidates()
     }
 
     /// One frame through the chain into `out`. Refuses a frame the tensorizer stage would
