@@ -64,16 +64,19 @@ struct Results {
     rows: Vec<Row>,
 }
 
-fn bytes<T: Zeroable>(x: &T) -> &[u8] {
-    // SAFETY: the contract's messages are plain `#[repr(C)]` data (`Zeroable`), every byte
-    // initialised (padding fields included), read here as bytes only
-    unsafe { std::slice::from_raw_parts((x as *const T).cast::<u8>(), size_of::<T>()) }
-}
-
+/// Folds one answer (its points' bits, status, candidate and reasons) into an FNV-1a digest.
 fn fold(digest: &mut u64, out: &SafeTrajectory) {
-    for &b in bytes(out) {
-        *digest = (*digest ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+    let mut eat = |bytes: &[u8]| {
+        for &b in bytes {
+            *digest = (*digest ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
+        }
+    };
+    for p in out.points.iter().flatten() {
+        eat(&p.to_le_bytes());
     }
+    eat(&[out.status]);
+    eat(&out.candidate_index.to_le_bytes());
+    eat(&out.reasons.to_le_bytes());
 }
 
 fn main() -> anyhow::Result<()> {

@@ -549,9 +549,10 @@ impl Centerlines {
 
     /// The lane nearest to `p` (within 5 m) and the route's lane (`on_route`) nearest to it
     /// (within `route_max_m`), each with its direction there, among the lanes of `f` (the frame
-    /// indexed by [`Centerlines::build`]; `focus` from [`Centerlines::focus`], or none). The same answer as a scan of every segment of every
-    /// lane in order ([`nearest_lane_and_route`]): a lane, or a run of segments, whose box is
-    /// farther than what it could still improve is skipped.
+    /// indexed by [`Centerlines::build`]; `focus` from [`Centerlines::focus`], or none). The
+    /// same answer as a scan of every segment of every lane in order
+    /// ([`nearest_lane_and_route`]): a lane, or a run of segments, whose box is farther than what
+    /// it could still improve is skipped.
     pub(crate) fn nearest_lane_and_route<'f>(
         &self,
         p: [f64; 2],
