@@ -317,6 +317,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--speed-envelope", action="store_true",
                     help="hold every mode inside the speed envelope along the reference line: curves, the route's end (ModelConfig.speed_envelope; no weights, "
                          "so it applies to any reference-decoding checkpoint)")
+    ap.add_argument("--envelope-lat-accel", dest="envelope_lat_accel_mps2", type=float, metavar="M/S2",
+                    help="with --speed-envelope: the lateral acceleration the envelope allows in curves, sqrt(A / |curvature|) "
+                         "(ModelConfig.envelope_lat_accel_mps2; default 2.5)")
     ap.add_argument("--lateral-limit", metavar="SCENE=M,...",
                     help="the largest offset beside the reference line a mode may take, per scene name (ModelConfig.lateral_limit_m; no weights; "
                          "e.g. left_turn_junction=2,right_turn_junction=2)")
@@ -375,7 +378,7 @@ def main(argv: list[str] | None = None) -> int:
             changes["yield_to_agents"] = True
         if args.held_heading_parallel:
             changes["held_heading_parallel"] = True
-        for name in ("yield_decel_mps2", "yield_horizon_s", "yield_headway_s", "lateral_return_mps", "start_floor_below_mps",
+        for name in ("envelope_lat_accel_mps2", "yield_decel_mps2", "yield_horizon_s", "yield_headway_s", "lateral_return_mps", "start_floor_below_mps",
                      "start_floor_accel_mps2", "cruise_floor_accel_mps2", "cruise_floor_speed_factor", "cruise_floor_clear_s",
                      "cruise_floor_margin_m", "cruise_floor_headway_s", "speed_limit_factor"):
             if getattr(args, name) is not None:

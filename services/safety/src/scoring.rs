@@ -43,6 +43,14 @@
 //! contact comes latest ([`ScoringConfig::drive_latest_contact`]), judged anew a frame later.
 //! Road users the ego already touches are not checked (see `Obstacles::fill`).
 //!
+//! Tracker compensation ([`ScoringConfig::compensation_rounds`], off by default): the published
+//! plan is rolled out once more with the same tracker, and each of its first
+//! `COMPENSATION_STEPS` points is moved sideways by what that rollout misses it by (turned with
+//! the shift along the path, the shift fading out after them), so that the tracked drive lies on
+//! the chosen path. nuPlan's LQR weighs the heading error 10 against the lateral error 1 and
+//! smooths its curvature in time: its ego cuts into a tight curve and leaves it beside the line,
+//! the main way the network's on-road plans failed nuPlan's drivable-area compliance.
+//!
 //! Reference points: candidates, the frame's ego pose and the published trajectory are about
 //! the ego's box centre (the contract's reference point); the tracker and the bicycle work at
 //! the rear axle. Each candidate is handed to the tracker moved to the rear axle, the rollout
@@ -142,6 +150,19 @@ pub struct ScoringConfig {
     /// stages take turns with a frame (one in flight), so while the safety stage scores, the
     /// inference stage's threads are idle.
     pub threads: usize,
+    /// Rounds of the tracker compensation (default 0: off; at most
+    /// [`MAX_COMPENSATION_ROUNDS`]). The published plan is rolled out with the stage's own
+    /// tracker and motion model (nuPlan's LQR and kinematic bicycle, as every rollout here),
+    /// and each point is moved sideways by `compensation_gain` times what the rollout misses it
+    /// by, beside the point's heading, and turned with that shift along the path; each round
+    /// measures the last round's plan against the first. nuPlan's LQR weighs the heading error
+    /// 10 against the lateral error 1, and its curvature is smoothed in time, so a tracked ego
+    /// cuts into a tight curve and leaves it beside the line; the compensated plan is the one
+    /// whose rollout stays on the chosen path. It models the stage's tracker: a vehicle whose
+    /// controller differs should leave it off.
+    pub compensation_rounds: usize,
+    /// The share of the rollout's miss moved per round (default 1.0; (0, 1.5]).
+    pub compensation_gain: f64,
 }
 
 impl Default for ScoringConfig {
@@ -161,6 +182,8 @@ impl Default for ScoringConfig {
             keep_most_probable_off_road: true,
             drive_latest_contact: true,
             threads: 1,
+            compensation_rounds: 0,
+            compensation_gain: 1.0,
         }
     }
 }
@@ -173,6 +196,12 @@ impl ScoringConfig {
         }
         if !(1..=MAX_THREADS).contains(&self.threads) {
             return Err("scoring threads must be in [1, 8]");
+        }
+        if self.compensation_rounds > MAX_COMPENSATION_ROUNDS {
+            return Err("scoring compensation_rounds must be in [0, 4] (0: off)");
+        }
+        if !(self.compensation_gain > 0.0 && self.compensation_gain <= 1.5) {
+            return Err("scoring compensation_gain must be in (0, 1.5]");
         }
         if !(1..=ipc_types::T_F).contains(&self.horizon_steps) {
             return Err("scoring horizon_steps must be in [1, 80] steps of 0.1 s");
@@ -212,6 +241,13 @@ impl ScoringConfig {
 
 /// The most threads [`ScoringConfig::threads`] takes.
 pub const MAX_THREADS: usize = 8;
+/// The most rounds [`ScoringConfig::compensation_rounds`] takes.
+pub const MAX_COMPENSATION_ROUNDS: usize = 4;
+/// The tracker compensation moves no point further than this beside the chosen path (m).
+const MAX_COMPENSATION_M: f64 = 1.0;
+/// Steps the tracker compensation rolls out and moves (2 s: the tracker's horizon is 1 s and
+/// the plan is replaced every 0.1 s); beyond them the shift fades to 0 over as many again.
+const COMPENSATION_STEPS: usize = 20;
 
 /// Frames that stop for longer than this (scenario time, us) end an engagement: the next one
 /// starts the soft-engagement ramp again.
@@ -443,6 +479,59 @@ impl Settings {
         )?;
         Ok(&w.states)
     }
+    /// The tracker compensation of `points` (map-frame box centres, published), see
+    /// [`ScoringConfig::compensation_rounds`]; left as they are where a rollout fails.
+    fn compensate(&self, w: &mut Worker, start: &EgoState, points: &mut [[f64; TRAJ_CH]; T_F]) {
+        let rounds = self.config.compensation_rounds;
+        if rounds == 0 {
+            return;
+        }
+        let target = *points;
+        let mut shift = [0.0f64; T_F];
+        let n = COMPENSATION_STEPS;
+        for _ in 0..rounds {
+            let Ok(states) = self.simulate(w, points, start, n) else {
+                *points = target;
+                return;
+            };
+            for (k, st) in states.iter().enumerate() {
+                let c = st.center_pose(&self.params);
+                let [x, y, h, _] = target[k];
+                let (sh, ch) = h.sin_cos();
+                // the rollout's miss beside the target point (left positive)
+                let miss = -(c.x_m - x) * sh + (c.y_m - y) * ch;
+                shift[k] = (shift[k] - self.config.compensation_gain * miss)
+                    .clamp(-MAX_COMPENSATION_M, MAX_COMPENSATION_M);
+            }
+            for k in n..T_F {
+                let fade = 1.0 - (k + 1 - n) as f64 / n as f64;
+                shift[k] = shift[n - 1] * fade.max(0.0);
+            }
+            for k in 0..T_F {
+                let [x, y, h, v] = target[k];
+                let (sh, ch) = h.sin_cos();
+                // turned with the shift along the path: the change of the shift per metre
+                let (prev_shift, step_m) = if k == 0 {
+                    (shift[0], 1.0)
+                } else {
+                    let [px, py, ..] = target[k - 1];
+                    (shift[k - 1], (x - px).hypot(y - py))
+                };
+                let turn = if step_m > 0.05 {
+                    ((shift[k] - prev_shift) / step_m).atan()
+                } else {
+                    0.0
+                };
+                points[k] = [
+                    x - shift[k] * sh,
+                    y + shift[k] * ch,
+                    wrap_angle(h + turn),
+                    v,
+                ];
+            }
+        }
+    }
+
     /// A stop by `profile` from the ego's box centre (the published reference) along `path`
     /// (map-frame box centres), into `out`: the braking proposal and the emergency stop.
     fn stop_along(
@@ -929,6 +1018,17 @@ impl PostProcessor for ScoringPostProcessor {
             reasons,
             out,
         );
+        if settings.config.compensation_rounds > 0
+            && result
+                .as_ref()
+                .is_ok_and(|c| c.status != plan_status::EMERGENCY_STOP)
+        {
+            let w = self.buffers.workers[0]
+                .0
+                .get_mut()
+                .unwrap_or_else(PoisonError::into_inner);
+            settings.compensate(w, &start, &mut out.points);
+        }
         if tracing::enabled!(tracing::Level::DEBUG) {
             let first = scored.first().map(|s| &s.rollout);
             tracing::debug!(
@@ -1715,6 +1815,144 @@ mod tests {
         assert_eq!(choice.reasons, reason::NONE);
     }
 
+    /// What the tracker compensation makes of candidate 0 along `path(s)` (x, y, heading at
+    /// `s` m along it) at `v`, the ego at the origin heading +x at `v`, no lanes: the published
+    /// plan with one round and with none, the candidate's points, and the rollouts (rear axle,
+    /// [`COMPENSATION_STEPS`]) of the candidate and of the compensated plan.
+    struct Compensated {
+        p: ScoringPostProcessor,
+        points: [[f64; TRAJ_CH]; T_F],
+        with: Box<SafeTrajectory>,
+        without: Box<SafeTrajectory>,
+        plain: Vec<EgoState>,
+        compensated: Vec<EgoState>,
+    }
+
+    /// A frame with no lanes, the ego at the origin heading +x with velocity (`vx`, `vy`).
+    fn open_frame(vx: f64, vy: f64) -> Box<PerceptionFrame> {
+        let mut f = frame();
+        f.lane_count = 0;
+        f.ego.history[T_H - 1] = MapState {
+            x: 0.0,
+            y: 0.0,
+            heading: 0.0,
+            vx,
+            vy,
+        };
+        f
+    }
+
+    fn compensated(v: f64, path: impl Fn(f64) -> [f64; 3]) -> Compensated {
+        let f = open_frame(v, 0.0);
+        let mut c = candidates();
+        for (t, p) in c.trajectories[0].iter_mut().enumerate() {
+            let [x, y, h] = path(v * (t + 1) as f64 * DT_S);
+            *p = [x as f32, y as f32, h as f32, v as f32];
+        }
+        let (p, start, points, mut plain) = tracked(&c, 0, &f);
+        plain.truncate(COMPENSATION_STEPS);
+        let config = ScoringConfig {
+            compensation_rounds: 1,
+            ..ScoringConfig::default()
+        };
+        let (r, with) = run_with(config, &c, &f);
+        assert_eq!(r.expect("a candidate").candidate_index, 0);
+        let (_, without) = run_with(ScoringConfig::default(), &c, &f);
+        let mut w = Worker::new(&ScoringConfig::default());
+        let compensated = p
+            .settings
+            .simulate(&mut w, &with.points, &start, COMPENSATION_STEPS)
+            .expect("tracked")
+            .to_vec();
+        Compensated {
+            p,
+            points,
+            with,
+            without,
+            plain,
+            compensated,
+        }
+    }
+
+    #[test]
+    fn the_tracker_compensation_brings_the_rollout_onto_the_chosen_path() {
+        // A straight candidate 0.6 m left of the ego, parallel to its heading: nuPlan's LQR
+        // (heading weighed 10, lateral error 1) closes the gap slowly. With one round of the
+        // compensation the published plan is moved beyond the path where the rollout lags,
+        // and its own rollout lies nearer the candidate's path than the candidate's does.
+        let r = compensated(6.0, |s| [s, 0.6, 0.0]);
+        assert_eq!(
+            r.without.points, r.points,
+            "off by default: the candidate as it is"
+        );
+        assert!(
+            r.with.points[0][1] > 0.6 + 0.05,
+            "moved beyond the path: {:?}",
+            r.with.points[0]
+        );
+        let params = &r.p.settings.params;
+        let miss = |states: &[EgoState]| -> f64 {
+            states[5..]
+                .iter()
+                .map(|s| (s.center_pose(params).y_m - 0.6).abs())
+                .sum::<f64>()
+        };
+        let (before, after) = (miss(&r.plain), miss(&r.compensated));
+        assert!(
+            after < 0.95 * before,
+            "compensated {after} m against {before} m"
+        );
+        // out of range
+        for bad in [
+            ScoringConfig {
+                compensation_rounds: MAX_COMPENSATION_ROUNDS + 1,
+                ..ScoringConfig::default()
+            },
+            ScoringConfig {
+                compensation_gain: 0.0,
+                ..ScoringConfig::default()
+            },
+        ] {
+            assert!(bad.validate().is_err());
+        }
+    }
+
+    #[test]
+    fn the_tracker_compensation_keeps_a_tight_turn_on_its_path() {
+        // 1 s straight on at 4.5 m/s, then a right turn of 7.35 m radius (a junction's right
+        // turn): the LQR's smoothed curvature turns the ego in early and it cuts inside. One
+        // round of the compensation halves the rollout's worst miss of the path.
+        let (v, radius) = (4.5f64, 7.35f64);
+        let r = compensated(v, |s| {
+            if s <= v {
+                [s, 0.0, 0.0]
+            } else {
+                let th = (s - v) / radius;
+                [v + radius * th.sin(), -radius * (1.0 - th.cos()), -th]
+            }
+        });
+        let params = &r.p.settings.params;
+        // the distance of each box centre from the path (the circle's centre at (v, -radius))
+        let miss = |states: &[EgoState]| -> f64 {
+            states
+                .iter()
+                .map(|s| {
+                    let q = s.center_pose(params);
+                    if q.x_m <= v {
+                        q.y_m.abs()
+                    } else {
+                        ((q.x_m - v).hypot(q.y_m + radius) - radius).abs()
+                    }
+                })
+                .fold(0.0, f64::max)
+        };
+        let (before, after) = (miss(&r.plain), miss(&r.compensated));
+        assert!(
+            after < 0.5 * before,
+            "compensated {after} m against {before} m"
+        );
+    }
+
     #[test]
     fn a_turning_candidate_is_tracked_by_its_box_centre() {
         // A bicycle driving a 20 m radius left turn at 6 m/s, its rear axle on the circle: the
@@ -1725,15 +1963,7 @@ mod tests {
         let d = params.rear_axle_to_center_m();
         let (radius, v) = (20.0f64, 6.0f64);
         let yaw_rate = v / radius;
-        let mut f = frame();
-        f.lane_count = 0;
-        f.ego.history[T_H - 1] = MapState {
-            x: 0.0,
-            y: 0.0,
-            heading: 0.0,
-            vx: v,
-            vy: yaw_rate * d,
-        };
+        let mut f = open_frame(v, yaw_rate * d);
         f.ego.yaw_rate_radps = yaw_rate;
         f.ego.steering_rad = (params.wheel_base_m / radius).atan();
         let mut c = candidates();

@@ -101,6 +101,15 @@ fn scoring_on_two_threads_allocates_nothing_per_frame_after_warm_up() {
     });
 }
 
+/// With the tracker compensation (one more rollout of the published plan per frame).
+#[test]
+fn scoring_with_the_tracker_compensation_allocates_nothing_per_frame_after_warm_up() {
+    scoring_allocates_nothing(ScoringConfig {
+        compensation_rounds: 1,
+        ..ScoringConfig::default()
+    });
+}
+
 fn scoring_allocates_nothing(config: ScoringConfig) {
     let scn = longest_real_scenario();
     let mut frames = RealFrames::new(&scn);
