@@ -64,21 +64,6 @@ struct Results {
     rows: Vec<Row>,
 }
 
-/// Folds one answer (its points' bits, status, candidate and reasons) into an FNV-1a digest.
-fn fold(digest: &mut u64, out: &SafeTrajectory) {
-    let mut eat = |bytes: &[u8]| {
-        for &b in bytes {
-            *digest = (*digest ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
-        }
-    };
-    for p in out.points.iter().flatten() {
-        eat(&p.to_le_bytes());
-    }
-    eat(&[out.status]);
-    eat(&out.candidate_index.to_le_bytes());
-    eat(&out.reasons.to_le_bytes());
-}
-
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
     if args.passes == 0 {
@@ -134,7 +119,7 @@ fn main() -> anyhow::Result<()> {
         "validate FeatureTensors",
     ];
     let mut least = vec![vec![f64::INFINITY; n]; calls.len() + supervisors.len()];
-    let mut digests = vec![0xcbf2_9ce4_8422_2325u64; supervisors.len()];
+    let mut digests = vec![safety::ANSWERS_DIGEST_START; supervisors.len()];
     for pass in 0..args.passes {
         for (i, (frame, _)) in frames.iter().enumerate() {
             let t0 = Instant::now();
@@ -157,7 +142,7 @@ fn main() -> anyhow::Result<()> {
                 let slot = &mut least[calls.len() + s][i];
                 *slot = slot.min(d);
                 if pass == 0 {
-                    fold(&mut digests[s], &out);
+                    safety::fold_answer(&mut digests[s], &out, true);
                 }
             }
         }

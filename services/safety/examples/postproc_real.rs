@@ -29,22 +29,6 @@ struct Row {
     digest: u64,
 }
 
-/// Folds one answer into an FNV-1a digest.
-fn fold(digest: &mut u64, out: &SafeTrajectory) {
-    let mut eat = |bytes: &[u8]| {
-        for &b in bytes {
-            *digest = (*digest ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3);
-        }
-    };
-    for p in out.points.iter().flatten() {
-        eat(&p.to_le_bytes());
-    }
-    eat(&[out.status]);
-    eat(&out.candidate_index.to_le_bytes());
-}
-
-const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
-
 /// Frames per reason bit, as "name: count, ...".
 fn reason_counts(counts: &[usize; reason::NAMES.len()]) -> String {
     let parts: Vec<String> = reason::NAMES
@@ -142,7 +126,7 @@ impl Variant {
             us: Vec::new(),
             chosen: 0,
             reasons: [0; 12],
-            digest: FNV_OFFSET,
+            digest: safety::ANSWERS_DIGEST_START,
         }
     }
 }
@@ -196,7 +180,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let mut us = Vec::new();
             let mut chosen = 0;
             let mut reasons = [0usize; reason::NAMES.len()];
-            let mut digest = FNV_OFFSET;
+            let mut digest = safety::ANSWERS_DIGEST_START;
             for t in frames.steps() {
                 if !frames.build(t) {
                     continue;
@@ -211,8 +195,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 chosen += usize::from(o.status == plan_status::CANDIDATE);
                 count_reasons(&mut reasons, o.reasons);
                 count_reasons(&mut v.reasons, o.reasons);
-                fold(&mut digest, &out);
-                fold(&mut v.digest, &out);
+                safety::fold_answer(&mut digest, &out, false);
+                safety::fold_answer(&mut v.digest, &out, false);
             }
             v.us.extend_from_slice(&us);
             v.chosen += chosen;

@@ -24,6 +24,7 @@
 
 mod basic;
 mod checks;
+mod digest;
 mod error;
 mod helpers;
 mod limits;
@@ -37,6 +38,7 @@ mod transform;
 
 pub use basic::BasicPostProcessor;
 pub use checks::CheckConfig;
+pub use digest::{ANSWERS_DIGEST_START, fold_answer};
 pub use error::{NoCandidate, SafetyError};
 pub use limits::{KinematicLimits, Limit, Violation, check_candidate};
 pub use scoring::{ScoringConfig, ScoringPostProcessor};

@@ -479,13 +479,12 @@ impl Settings {
         )?;
         Ok(&w.states)
     }
+
     /// The tracker compensation of `points` (map-frame box centres, published), see
-    /// [`ScoringConfig::compensation_rounds`]; left as they are where a rollout fails.
+    /// [`ScoringConfig::compensation_rounds`] (the caller skips it at 0); left as they are
+    /// where a rollout fails.
     fn compensate(&self, w: &mut Worker, start: &EgoState, points: &mut [[f64; TRAJ_CH]; T_F]) {
         let rounds = self.config.compensation_rounds;
-        if rounds == 0 {
-            return;
-        }
         let target = *points;
         let mut shift = [0.0f64; T_F];
         let n = COMPENSATION_STEPS;
