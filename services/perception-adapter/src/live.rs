@@ -612,7 +612,9 @@ impl LiveFeed {
 /// every ObjectList stamped no later than the next EgoStatus is taken before that EgoStatus's
 /// cycle, a later one waits for the cycle after. A producer that sends each step's ObjectList
 /// before its EgoStatus (the replay publisher does) so gets each frame built from the objects of
-/// its own step, however the two queues are drained.
+/// its own step, however the two queues are drained, also while it goes on sending: an
+/// ObjectList is taken with no EgoStatus waiting only after the ego queue was read again once
+/// the list was in hand (any EgoStatus sent before the list is then seen).
 pub struct StepMerge {
     ego: Option<EgoStatus>,
     objects: Box<ObjectList>,
@@ -652,6 +654,12 @@ impl StepMerge {
             loop {
                 if !self.objects_pending {
                     self.objects_pending = next_objects(&mut self.objects)?;
+                }
+                if self.objects_pending && self.ego.is_none() {
+                    // the producer may have sent an EgoStatus since the ego queue was last
+                    // read, and this ObjectList after it (the next step's): with it taken
+                    // now, the list waits for the cycle after that EgoStatus's
+                    self.ego = next_ego()?;
                 }
                 let due = self.objects_pending
                     && self

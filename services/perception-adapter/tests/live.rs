@@ -410,10 +410,43 @@ fn bytes_of(f: &PerceptionFrame) -> &[u8] {
     }
 }
 
-/// The replay publisher's inputs through the step merge, in bursts of three steps (as queues
-/// fill when the adapter is slower than the feed), give every replayed frame byte for byte.
-#[test]
-fn every_real_scenario_played_as_inputs_gives_the_replayed_frames() {
+/// How the replay publisher's messages reach the adapter's two queues in a merge test.
+#[derive(Clone, Copy)]
+enum Delivery {
+    /// Three steps at a time, then the adapter drains (as queues fill when the adapter is
+    /// slower than the feed).
+    BurstsOfThree,
+    /// One message more (the next ObjectList or EgoStatus in sending order) lands before each
+    /// read of either queue: the publisher sends while the adapter is draining.
+    DuringEveryRead,
+}
+
+/// What the publisher has sent and the adapter not yet taken, in sending order: each step's
+/// ObjectList, then its EgoStatus.
+struct Wire {
+    unsent: VecDeque<(Box<ObjectList>, EgoStatus)>,
+    /// The next message out is the EgoStatus of this step (its ObjectList went).
+    ego_next: Option<EgoStatus>,
+    egos: VecDeque<EgoStatus>,
+    lists: VecDeque<Box<ObjectList>>,
+}
+
+impl Wire {
+    fn send_one(&mut self) {
+        if let Some(e) = self.ego_next.take() {
+            self.egos.push_back(e);
+        } else if let Some((l, e)) = self.unsent.pop_front() {
+            self.lists.push_back(l);
+            self.ego_next = Some(e);
+        }
+    }
+
+    fn drained(&self) -> bool {
+        self.unsent.is_empty() && self.ego_next.is_none() && self.egos.is_empty()
+    }
+}
+
+fn played_as_inputs_gives_the_replayed_frames(delivery: Delivery) {
     let start_step = T_H - 1;
     for path in real_scenarios() {
         let s = Scenario::load(&path).expect("loads");
@@ -432,25 +465,30 @@ fn every_real_scenario_played_as_inputs_gives_the_replayed_frames() {
         let mut merge = StepMerge::new();
         let mut live = PerceptionFrame::boxed_zeroed();
         let mut expected = PerceptionFrame::boxed_zeroed();
-        let mut egos: VecDeque<EgoStatus> = VecDeque::new();
-        let mut lists: VecDeque<Box<ObjectList>> = VecDeque::new();
+        let wire = std::cell::RefCell::new(Wire {
+            unsent: VecDeque::new(),
+            ego_next: None,
+            egos: VecDeque::new(),
+            lists: VecDeque::new(),
+        });
         let mut cycles = 0usize;
         let mut compared = 0usize;
-        for t in 0..s.num_steps {
-            let mut e = EgoStatus::default();
-            let mut l = ObjectList::boxed_zeroed();
-            inputs.fill(t, &mut e, &mut l).expect("inputs");
-            lists.push_back(l);
-            egos.push_back(e);
-            if t % 3 != 2 && t + 1 < s.num_steps {
-                continue;
-            }
+        let mut pump = |f: &mut LiveFeed, send_during_reads: bool| {
+            let read = || {
+                if send_during_reads {
+                    wire.borrow_mut().send_one();
+                }
+            };
             merge
                 .pump(
-                    &mut f,
-                    || Ok::<_, String>(egos.pop_front()),
+                    f,
+                    || {
+                        read();
+                        Ok::<_, String>(wire.borrow_mut().egos.pop_front())
+                    },
                     |out| {
-                        Ok(match lists.pop_front() {
+                        read();
+                        Ok(match wire.borrow_mut().lists.pop_front() {
                             Some(l) => {
                                 copy_object_list(&l, out);
                                 true
@@ -481,10 +519,57 @@ fn every_real_scenario_played_as_inputs_gives_the_replayed_frames() {
                     },
                 )
                 .expect("pump");
+        };
+        for t in 0..s.num_steps {
+            let mut e = EgoStatus::default();
+            let mut l = ObjectList::boxed_zeroed();
+            inputs.fill(t, &mut e, &mut l).expect("inputs");
+            wire.borrow_mut().unsent.push_back((l, e));
+            match delivery {
+                Delivery::BurstsOfThree => {
+                    if t % 3 != 2 && t + 1 < s.num_steps {
+                        continue;
+                    }
+                    let mut w = wire.borrow_mut();
+                    while !w.unsent.is_empty() || w.ego_next.is_some() {
+                        w.send_one();
+                    }
+                    drop(w);
+                    pump(&mut f, false);
+                }
+                Delivery::DuringEveryRead => {}
+            }
+        }
+        if let Delivery::DuringEveryRead = delivery {
+            let mut rounds = 0;
+            while !wire.borrow().drained() {
+                pump(&mut f, true);
+                rounds += 1;
+                assert!(
+                    rounds < 10 * s.num_steps,
+                    "the merge stopped taking messages"
+                );
+            }
         }
         assert_eq!(compared, s.num_steps - start_step, "{}", path.display());
         assert_eq!(f.counters().ego_refused + f.counters().objects_refused, 0);
     }
+}
+
+/// The replay publisher's inputs through the step merge, in bursts of three steps (as queues
+/// fill when the adapter is slower than the feed), give every replayed frame byte for byte.
+#[test]
+fn every_real_scenario_played_as_inputs_gives_the_replayed_frames() {
+    played_as_inputs_gives_the_replayed_frames(Delivery::BurstsOfThree);
+}
+
+/// The same when the publisher sends while the adapter drains (a message lands before every
+/// read): an ObjectList taken while no EgoStatus was waiting may be the next step's, sent after
+/// an EgoStatus that came in meanwhile; it must wait for the cycle after that EgoStatus's.
+/// (The race behind a CI failure of `live_feed.rs`: frames 1, 4 and 5 of 3bffdcff differed.)
+#[test]
+fn every_real_scenario_sent_while_the_adapter_drains_gives_the_replayed_frames() {
+    played_as_inputs_gives_the_replayed_frames(Delivery::DuringEveryRead);
 }
 
 #[test]
