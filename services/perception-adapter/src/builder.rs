@@ -10,7 +10,7 @@ use ipc_types::{
     tristate, validate_perception_frame,
 };
 use scenario::{
-    Agent, AgentType, BoxGrid, Lane, LaneGraph, LaneIndex, LaneKind, Scenario, aabb_of,
+    Agent, AgentType, BoxGrid, Lane, LaneGraph, LaneIndex, LaneKind, LightState, Scenario, aabb_of,
 };
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -120,15 +120,33 @@ pub(crate) trait TrackSource {
     /// The state `back` steps before the frame's current step (0: now), `None` where not
     /// observed. Headings wrapped.
     fn state(&self, i: usize, back: usize) -> Option<MapState>;
+    /// The [`traffic_light`] code of map lane `lane` (scenario order) now; unknown by default
+    /// (the live feed has no light input yet).
+    fn light(&self, _lane: usize) -> u8 {
+        traffic_light::UNKNOWN
+    }
 }
 
 /// The scenario's agents at step `t`: replay and the simulator.
 struct LogTracks<'s> {
     scenario: &'s Scenario,
     t: usize,
+    /// Per map lane, its entry in the scenario's `traffic_lights` ([`PreparedMap`]'s).
+    light_of: &'s [Option<usize>],
 }
 
 impl TrackSource for LogTracks<'_> {
+    fn light(&self, lane: usize) -> u8 {
+        let state = self
+            .light_of
+            .get(lane)
+            .copied()
+            .flatten()
+            .and_then(|k| self.scenario.traffic_lights.get(k))
+            .and_then(|l| l.state.get(self.t).copied())
+            .unwrap_or_default();
+        light_code(state)
+    }
     fn len(&self) -> usize {
         self.scenario.agents.len()
     }
@@ -220,6 +238,18 @@ pub struct PreparedMap {
     road_edges: Vec<Polyline<ROAD_EDGE_POINTS>>,
     road_edge_grid: BoxGrid,
     route_derived: bool,
+    /// Per scenario lane, its entry in the scenario's `traffic_lights`, if it has a light.
+    light_of: Vec<Option<usize>>,
+}
+
+/// The frame's [`traffic_light`] code of a scenario light state.
+pub fn light_code(state: LightState) -> u8 {
+    match state {
+        LightState::Unknown => traffic_light::UNKNOWN,
+        LightState::Green => traffic_light::GREEN,
+        LightState::Yellow => traffic_light::YELLOW,
+        LightState::Red => traffic_light::RED,
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -359,6 +389,12 @@ impl PreparedMap {
         for e in &scenario.road_edges {
             chunks(e, &mut road_edges);
         }
+        let mut light_of = vec![None; scenario.lanes.len()];
+        for (k, light) in scenario.traffic_lights.iter().enumerate() {
+            if let Some(i) = scenario.lanes.iter().position(|l| l.id == light.lane_id) {
+                light_of[i] = Some(k);
+            }
+        }
         Ok(Self {
             config,
             fingerprint: Fingerprint::of(scenario),
@@ -370,6 +406,7 @@ impl PreparedMap {
             road_edge_grid: grid_of(road_edges.iter()),
             road_edges,
             route_derived,
+            light_of,
         })
     }
 
@@ -550,7 +587,12 @@ impl<'a> FrameBuilder<'a> {
             ego_width_m: ego.width_m,
             flags: 0,
         };
-        let tracks = LogTracks { scenario: sc, t };
+        let map = Arc::clone(&self.core.map);
+        let tracks = LogTracks {
+            scenario: sc,
+            t,
+            light_of: &map.light_of,
+        };
         self.core.finish(&sc.lanes, &tracks, meta, out)
     }
 }
@@ -717,6 +759,7 @@ impl BuilderCore {
         stats.truncated |= self.picks.len() > FRAME_LANES;
         for (slot, &(_, i)) in self.picks.iter().take(FRAME_LANES).enumerate() {
             out.lanes[slot] = map.lanes[i];
+            out.lanes[slot].traffic_light = tracks.light(i);
             stats.lanes_sent += 1;
         }
         out.lane_count = stats.lanes_sent;

@@ -77,6 +77,7 @@ fn straight_scenario() -> Scenario {
         drivable_areas: vec![],
         crosswalks: vec![vec![[30.0, -4.0], [33.0, -4.0], [33.0, 4.0], [30.0, 4.0]]],
         route: None,
+        traffic_lights: Vec::new(),
     }
 }
 
@@ -311,6 +312,43 @@ fn external_ego_history_replaces_the_log() {
         b.build_logged(N, 4, &mut f),
         Err(BuildError::StepOutOfRange { .. })
     ));
+}
+
+#[test]
+fn each_lane_carries_its_light_of_the_step() {
+    let mut s = straight_scenario();
+    s.lanes
+        .push(lane("102", (0..=20).map(|k| [k as f64, 3.5]).collect()));
+    // lane 102 red for the first 10 steps, then green; lane 101 has no light
+    s.traffic_lights = vec![scenario::TrafficLight {
+        lane_id: "102".into(),
+        state: (0..N)
+            .map(|t| {
+                if t < 10 {
+                    scenario::LightState::Red
+                } else {
+                    scenario::LightState::Green
+                }
+            })
+            .collect(),
+    }];
+    let light_of = |f: &PerceptionFrame, id: &str| {
+        f.lanes[..f.lane_count as usize]
+            .iter()
+            .find(|l| l.lane_id == lane_id_of(id))
+            .map(|l| l.traffic_light)
+    };
+    let (f, _) = built(&s, 5);
+    assert_eq!(light_of(&f, "102"), Some(traffic_light::RED));
+    assert_eq!(light_of(&f, "101"), Some(traffic_light::UNKNOWN));
+    let (f, _) = built(&s, 25);
+    assert_eq!(light_of(&f, "102"), Some(traffic_light::GREEN));
+    // a light on a lane the map does not have is refused with the field named
+    s.traffic_lights[0].lane_id = "999".into();
+    match FrameBuilder::new(&s, FrameBuilderConfig::default()) {
+        Err(e) => assert!(e.to_string().contains("traffic_lights[0].lane_id"), "{e}"),
+        Ok(_) => panic!("a light on an unknown lane was accepted"),
+    }
 }
 
 #[test]

@@ -64,6 +64,7 @@ fn map_scenario(lane_id: &str) -> Scenario {
         drivable_areas: vec![],
         crosswalks: vec![],
         route: None,
+        traffic_lights: Vec::new(),
     }
 }
 

@@ -127,6 +127,7 @@ impl PostProcessor for BasicPostProcessor {
             frame,
             horizon,
             AgentFutures::PredictedElseConstantVelocity,
+            self.checks.red_light_max_decel_mps2,
         );
         match frame {
             Some(f) => self.lanes.build(f),

@@ -41,6 +41,12 @@ pub struct CheckConfig {
     /// Deceleration of that emergency brake, m/s^2 (default 7.0: hard, under the kinematic
     /// limit of 8).
     pub emergency_decel_mps2: f64,
+    /// Red lights: a route lane whose light is red in the frame is closed at its entry by a
+    /// stop line (an obstacle of both post-processors, for collisions only, not for the time to
+    /// collision) while the ego can still stop before it at this deceleration, m/s^2 (default
+    /// 3.0: the world's drivers stop where 0.8 x their 3.8 m/s^2 does, and go on past that, as
+    /// at an amber light). 0: lights are not looked at.
+    pub red_light_max_decel_mps2: f64,
 }
 
 impl Default for CheckConfig {
@@ -51,6 +57,7 @@ impl Default for CheckConfig {
             drivable_interval_s: 0.5,
             emergency_ttc_s: 1.5,
             emergency_decel_mps2: 7.0,
+            red_light_max_decel_mps2: 3.0,
         }
     }
 }
@@ -74,6 +81,9 @@ impl CheckConfig {
         }
         if !(self.emergency_decel_mps2 > 0.0 && self.emergency_decel_mps2 <= 9.8) {
             return Err("emergency_decel_mps2 must be in (0, 9.8] m/s^2");
+        }
+        if !(self.red_light_max_decel_mps2 >= 0.0 && self.red_light_max_decel_mps2 <= 9.8) {
+            return Err("red_light_max_decel_mps2 must be in [0, 9.8] m/s^2 (0: lights ignored)");
         }
         Ok(())
     }
@@ -170,16 +180,23 @@ pub(crate) struct Obstacles {
     boxes: Vec<OrientedBox>,
     spans: Vec<(usize, usize)>,
     bounds: Vec<Aabb>,
+    /// The obstacles that are red lights' stop lines (a range: they are pushed together).
+    stop_lines: core::ops::Range<usize>,
 }
+
+/// The depth of a red light's stop line (its box, beyond the lane's entry), m.
+const STOP_LINE_DEPTH_M: f64 = 1.0;
 
 impl Obstacles {
     /// Room for every obstacle a frame can hold over `horizon_steps`.
     pub fn with_capacity(horizon_steps: usize) -> Self {
         let moving = N_A + FRAME_AGENTS;
+        let standing = FRAME_STATICS + FRAME_LANES;
         Obstacles {
-            boxes: Vec::with_capacity(moving * horizon_steps + FRAME_STATICS),
-            spans: Vec::with_capacity(moving + FRAME_STATICS),
-            bounds: Vec::with_capacity(moving + FRAME_STATICS),
+            boxes: Vec::with_capacity(moving * horizon_steps + standing),
+            spans: Vec::with_capacity(moving + standing),
+            bounds: Vec::with_capacity(moving + standing),
+            stop_lines: 0..0,
         }
     }
 
@@ -187,6 +204,12 @@ impl Obstacles {
         self.boxes.clear();
         self.spans.clear();
         self.bounds.clear();
+        self.stop_lines = 0..0;
+    }
+
+    /// Whether obstacle `i` is a red light's stop line (no road user: no time to collision).
+    pub fn is_stop_line(&self, i: usize) -> bool {
+        self.stop_lines.contains(&i)
     }
 
     fn push(&mut self, boxes: impl Iterator<Item = OrientedBox>) {
@@ -230,18 +253,20 @@ impl Obstacles {
     }
 
     /// The number of obstacles a frame can hold (the capacity of [`Obstacles::near`]'s list).
-    pub const MAX: usize = N_A + FRAME_AGENTS + FRAME_STATICS;
+    pub const MAX: usize = N_A + FRAME_AGENTS + FRAME_STATICS + FRAME_LANES;
 
     /// Fills the obstacles of a frame over `horizon_steps` steps of 0.1 s (t = 0 is 0.1 s
     /// ahead, as the candidates' points): the model's predictions (ego frame -> map frame, with
-    /// the frame's box sizes), the frame's tracks at constant velocity as `futures` says, and
-    /// the static objects standing still.
+    /// the frame's box sizes), the frame's tracks at constant velocity as `futures` says, the
+    /// static objects standing still, and the stop lines of red lights the ego can still stop
+    /// for at `red_light_max_decel_mps2` ([`CheckConfig::red_light_max_decel_mps2`]; 0: none).
     pub fn fill(
         &mut self,
         c: &PlanCandidates,
         frame: Option<&PerceptionFrame>,
         horizon_steps: usize,
         futures: AgentFutures,
+        red_light_max_decel_mps2: f64,
     ) {
         let n = horizon_steps;
         self.clear();
@@ -305,6 +330,46 @@ impl Obstacles {
                 Pose2::new(s.x, s.y, s.heading),
                 f64::from(s.length_m),
                 f64::from(s.width_m),
+            )));
+        }
+        if red_light_max_decel_mps2 > 0.0 {
+            let from = self.spans.len();
+            self.push_stop_lines(f, red_light_max_decel_mps2);
+            self.stop_lines = from..self.spans.len();
+        }
+    }
+
+    /// A stop line across the entry of every route lane whose light is red, that the ego is not
+    /// in yet and can still stop before at `max_decel_mps2` (see
+    /// [`CheckConfig::red_light_max_decel_mps2`]): a box [`STOP_LINE_DEPTH_M`] deep from the
+    /// entry into the lane, as wide as the lane there.
+    fn push_stop_lines(&mut self, f: &PerceptionFrame, max_decel_mps2: f64) {
+        let e = f.ego.history[T_H - 1];
+        let (hs, hc) = e.heading.sin_cos();
+        let half_length_m = 0.5 * EgoShape::of(Some(f)).length_m;
+        let v = crate::basic::ego_speed_mps(f);
+        for lane in &f.lanes[..(f.lane_count as usize).min(FRAME_LANES)] {
+            let n = (lane.centerline.count as usize).min(LANE_POINTS);
+            if lane.on_route != 1 || lane.traffic_light != traffic_light::RED || n < 2 {
+                continue;
+            }
+            let (p0, p1) = (pt(lane.centerline.points[0]), pt(lane.centerline.points[1]));
+            let heading = (p1[1] - p0[1]).atan2(p1[0] - p0[0]);
+            // the ego's front to the entry, along the ego's heading
+            let gap_m = (p0[0] - e.x) * hc + (p0[1] - e.y) * hs - half_length_m;
+            if gap_m <= 0.0 || lane_polygon_contains([e.x, e.y], lane) {
+                continue;
+            }
+            if v * v > 2.0 * max_decel_mps2 * gap_m {
+                continue;
+            }
+            let width_m = lane_width_at_entry(lane).unwrap_or(2.0 * DEFAULT_HALF_WIDTH_M);
+            let (sh, ch) = heading.sin_cos();
+            let d = 0.5 * STOP_LINE_DEPTH_M;
+            self.push(std::iter::once(OrientedBox::new(
+                Pose2::new(p0[0] + d * ch, p0[1] + d * sh, heading),
+                STOP_LINE_DEPTH_M,
+                width_m,
             )));
         }
     }
@@ -434,6 +499,17 @@ pub(crate) fn lane_polygon_contains(p: [f64; 2], lane: &FrameLane) -> bool {
     c.points[..n].windows(2).any(|w| {
         segment_distance2(p, pt(w[0]), pt(w[1])) <= DEFAULT_HALF_WIDTH_M * DEFAULT_HALF_WIDTH_M
     })
+}
+
+/// The distance between a lane's two boundaries at its first points, where it has both.
+fn lane_width_at_entry(lane: &FrameLane) -> Option<f64> {
+    let (l, r) = (&lane.left_boundary, &lane.right_boundary);
+    if l.count < 1 || r.count < 1 {
+        return None;
+    }
+    let (a, b) = (pt(l.points[0]), pt(r.points[0]));
+    let w = (a[0] - b[0]).hypot(a[1] - b[1]);
+    (w.is_finite() && w > 0.5).then_some(w)
 }
 
 /// Whether `p` is on any of the frame's lanes (no index: the tests' reference).
@@ -1036,11 +1112,129 @@ mod tests {
         );
     }
 
+    /// The ego at the origin heading +x at `v` m/s on route lane 0 (x -20..30); route lane 1
+    /// (x 30..300) behind a light `light`.
+    fn before_a_light(v: f64, light: u8) -> Box<PerceptionFrame> {
+        let mut f = PerceptionFrame::boxed_zeroed();
+        f.ego.history_valid = [1; T_H];
+        f.ego.history[T_H - 1] = MapState {
+            x: 0.0,
+            y: 0.0,
+            heading: 0.0,
+            vx: v,
+            vy: 0.0,
+        };
+        f.lane_count = 2;
+        for (i, (x0, x1)) in [(-20.0f32, 30.0f32), (30.0, 300.0)].into_iter().enumerate() {
+            let lane = &mut f.lanes[i];
+            lane.centerline.count = 2;
+            lane.centerline.points[..2].copy_from_slice(&[[x0, 0.0], [x1, 0.0]]);
+            lane.left_boundary.count = 2;
+            lane.left_boundary.points[..2].copy_from_slice(&[[x0, 1.75], [x1, 1.75]]);
+            lane.right_boundary.count = 2;
+            lane.right_boundary.points[..2].copy_from_slice(&[[x0, -1.75], [x1, -1.75]]);
+            lane.on_route = 1;
+            lane.route_index = i as u8 + 1;
+        }
+        f.lanes[1].traffic_light = light;
+        f
+    }
+
+    #[test]
+    fn a_red_light_closes_its_route_lane_while_the_ego_can_stop_before_it() {
+        let c = PlanCandidates::boxed_zeroed();
+        let ego = EgoShape::of(None);
+        let mut o = Obstacles::with_capacity(40);
+        let stop_lines = |o: &Obstacles| (0..o.len()).filter(|&i| o.is_stop_line(i)).count();
+        // 10 m/s, the front 30 - 2.588 = 27.4 m from the entry: 1.8 m/s^2 stops it
+        let f = before_a_light(10.0, traffic_light::RED);
+        o.fill(
+            &c,
+            Some(&f),
+            40,
+            AgentFutures::PredictedElseConstantVelocity,
+            3.0,
+        );
+        assert_eq!(stop_lines(&o), 1);
+        // driving on at 10 m/s meets it when the front reaches x = 30: step 27 (2.8 s)
+        let mut pts = [[0.0; TRAJ_CH]; T_F];
+        for (t, p) in pts.iter_mut().enumerate() {
+            *p = [10.0 * (t + 1) as f64 * DT_S, 0.0, 0.0, 10.0];
+        }
+        assert_eq!(o.first_collision(&ego, &pts, 40), Some(27));
+        // standing before it: no contact
+        pts.fill([25.0, 0.0, 0.0, 0.0]);
+        assert_eq!(o.first_collision(&ego, &pts, 40), None);
+        // lights not looked at, a green light, a lane off the route: open
+        o.fill(
+            &c,
+            Some(&f),
+            40,
+            AgentFutures::PredictedElseConstantVelocity,
+            0.0,
+        );
+        assert_eq!(stop_lines(&o), 0);
+        let green = before_a_light(10.0, traffic_light::GREEN);
+        o.fill(
+            &c,
+            Some(&green),
+            40,
+            AgentFutures::PredictedElseConstantVelocity,
+            3.0,
+        );
+        assert_eq!(stop_lines(&o), 0);
+        let mut off_route = before_a_light(10.0, traffic_light::RED);
+        off_route.lanes[1].on_route = 0;
+        o.fill(
+            &c,
+            Some(&off_route),
+            40,
+            AgentFutures::PredictedElseConstantVelocity,
+            3.0,
+        );
+        assert_eq!(stop_lines(&o), 0);
+        // 15 m/s needs 4.1 m/s^2: past the point of a comfortable stop, it drives on
+        let fast = before_a_light(15.0, traffic_light::RED);
+        o.fill(
+            &c,
+            Some(&fast),
+            40,
+            AgentFutures::PredictedElseConstantVelocity,
+            3.0,
+        );
+        assert_eq!(stop_lines(&o), 0);
+        o.fill(
+            &c,
+            Some(&fast),
+            40,
+            AgentFutures::PredictedElseConstantVelocity,
+            4.5,
+        );
+        assert_eq!(stop_lines(&o), 1);
+        // already in the lane (its front past the entry): nothing to stop for
+        let mut inside = before_a_light(5.0, traffic_light::RED);
+        inside.ego.history[T_H - 1].x = 29.0;
+        o.fill(
+            &c,
+            Some(&inside),
+            40,
+            AgentFutures::PredictedElseConstantVelocity,
+            3.0,
+        );
+        assert_eq!(stop_lines(&o), 0);
+    }
+
     #[test]
     fn contacts_are_at_fault_only_when_moving_into_something_ahead() {
         let mut o = Obstacles::with_capacity(40);
         let c = PlanCandidates::boxed_zeroed();
-        o.fill(&c, None, 40, AgentFutures::PredictedElseConstantVelocity);
+        o.fill(
+            &c,
+            None,
+            40,
+            AgentFutures::PredictedElseConstantVelocity,
+            0.0,
+        );
         assert_eq!(o.len(), 0);
         // a box standing 20 m ahead
         o.push(std::iter::once(OrientedBox::new(
@@ -1070,7 +1264,13 @@ mod tests {
     fn near_lists_the_obstacles_whose_horizon_reaches_the_area_in_order() {
         let mut o = Obstacles::with_capacity(40);
         let c = PlanCandidates::boxed_zeroed();
-        o.fill(&c, None, 40, AgentFutures::PredictedElseConstantVelocity);
+        o.fill(
+            &c,
+            None,
+            40,
+            AgentFutures::PredictedElseConstantVelocity,
+            0.0,
+        );
         // 0: standing 30 m ahead; 1: driving from 100 m towards the area, its last box at
         // 61 m; 2: standing far to the side
         o.push(std::iter::once(OrientedBox::new(

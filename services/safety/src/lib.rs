@@ -98,10 +98,10 @@ pub fn post_processor_by_name(
             config.limits,
             config.checks,
         ))),
-        "scoring" => Ok(Box::new(ScoringPostProcessor::new(
-            config.limits,
-            config.scoring,
-        ))),
+        "scoring" => Ok(Box::new(
+            ScoringPostProcessor::new(config.limits, config.scoring)
+                .with_red_light_max_decel(config.checks.red_light_max_decel_mps2),
+        )),
         _ => Err(SafetyError::UnknownPostProcessor),
     }
 }

@@ -380,6 +380,8 @@ impl Clone for Slot {
 struct Settings {
     limits: KinematicLimits,
     config: ScoringConfig,
+    /// [`crate::CheckConfig::red_light_max_decel_mps2`]: the stop lines of red lights.
+    red_light_max_decel_mps2: f64,
     controller: Controller,
     params: VehicleParams,
 }
@@ -415,6 +417,7 @@ impl ScoringPostProcessor {
             settings: Settings {
                 limits,
                 config,
+                red_light_max_decel_mps2: crate::CheckConfig::default().red_light_max_decel_mps2,
                 controller: Controller::default(),
                 params,
             },
@@ -433,6 +436,13 @@ impl ScoringPostProcessor {
             engaged_at_us: None,
             last_frame_us: None,
         }
+    }
+
+    /// The post-processor with red lights' stop lines at `max_decel_mps2` (see
+    /// [`crate::CheckConfig::red_light_max_decel_mps2`]; the default's otherwise; 0: none).
+    pub fn with_red_light_max_decel(mut self, max_decel_mps2: f64) -> Self {
+        self.settings.red_light_max_decel_mps2 = max_decel_mps2;
+        self
     }
 
     /// Whether the frame at scenario time `now_us` is within the soft-engagement ramp, the
@@ -675,11 +685,10 @@ impl Scene for FrameScene<'_> {
             )
         });
         let obstacles = &self.obstacles;
-        for b in self
-            .near
-            .iter()
-            .filter_map(|&i| obstacles.box_at(usize::from(i), t))
-        {
+        for (i, b) in self.near.iter().filter_map(|&i| {
+            let i = usize::from(i);
+            obstacles.box_at(i, t).map(|b| (i, b))
+        }) {
             let (dx, dy) = (b.center.x_m - sweep[0], b.center.y_m - sweep[1]);
             let far = sweep_r + b.radius_m();
             if dx * dx + dy * dy > far * far || swept.is_some_and(|w| !w.intersects(b)) {
@@ -693,7 +702,8 @@ impl Scene for FrameScene<'_> {
                     collision = false;
                 }
             }
-            if ttc {
+            // a stop line is no road user: nuPlan's TTC looks at tracks only
+            if ttc && !obstacles.is_stop_line(i) {
                 // nuPlan's TTC: the ego pushed ahead at its speed for up to the bound
                 for tau in TTC_STEPS_S {
                     if tau > self.ttc_bound_s {
@@ -925,6 +935,7 @@ impl PostProcessor for ScoringPostProcessor {
             frame,
             settings.config.horizon_steps,
             AgentFutures::PredictedAndConstantVelocity,
+            settings.red_light_max_decel_mps2,
         );
         scored.clear();
         let ctx = FrameCtx {
@@ -1994,7 +2005,13 @@ mod tests {
         let (p, start, _, states) = tracked(&c, 0, f);
         let mut w = Worker::new(&ScoringConfig::default());
         let mut obstacles = Obstacles::with_capacity(40);
-        obstacles.fill(&c, Some(f), 40, AgentFutures::PredictedAndConstantVelocity);
+        obstacles.fill(
+            &c,
+            Some(f),
+            40,
+            AgentFutures::PredictedAndConstantVelocity,
+            0.0,
+        );
         let mut lookups = Lookups::default();
         lookups.build(Some(f));
         let ctx = FrameCtx {

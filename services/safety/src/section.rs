@@ -18,7 +18,7 @@ pub struct SectionError {
 }
 
 /// Every flat key `[safety]` knows.
-pub const KEYS: [&str; 8] = [
+pub const KEYS: [&str; 9] = [
     "post_processor",
     "min_horizon_s",
     "max_plan_deviation_m",
@@ -27,6 +27,7 @@ pub const KEYS: [&str; 8] = [
     "drivable_interval_s",
     "emergency_ttc_s",
     "emergency_decel_mps2",
+    "red_light_max_decel_mps2",
 ];
 
 /// The subtables of `[safety]`.
@@ -42,6 +43,7 @@ fn number_field<'a>(c: &'a mut SafetyConfig, key: &str) -> Option<&'a mut f64> {
         "drivable_interval_s" => &mut c.checks.drivable_interval_s,
         "emergency_ttc_s" => &mut c.checks.emergency_ttc_s,
         "emergency_decel_mps2" => &mut c.checks.emergency_decel_mps2,
+        "red_light_max_decel_mps2" => &mut c.checks.red_light_max_decel_mps2,
         _ => return None,
     })
 }

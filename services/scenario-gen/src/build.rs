@@ -50,6 +50,8 @@ pub struct Scene {
     pub ego_order: f64,
     pub route: Vec<String>,
     pub actors: Vec<(f64, Actor)>,
+    /// The traffic lights of a signalised junction, as the drivers obey them.
+    pub lights: Vec<scenario::TrafficLight>,
 }
 
 /// Builder state shared by the families.

@@ -170,6 +170,7 @@ fn simulate(scene: Scene, seed: u64) -> Result<Generated, String> {
         ego_order,
         route,
         actors,
+        lights,
     } = scene;
     // Driving order; the ego is entry `None`.
     let mut order: Vec<(f64, Option<usize>)> = actors
@@ -251,6 +252,7 @@ fn simulate(scene: Scene, seed: u64) -> Result<Generated, String> {
         drivable_areas: map.drivable_areas,
         crosswalks: map.crosswalks,
         route: Some(route),
+        traffic_lights: lights,
     };
     scenario
         .validate()

@@ -75,8 +75,17 @@ impl Scenario {
 
     /// Decodes the bincode twin without validating.
     pub fn from_bincode_bytes(bytes: &[u8]) -> Result<Scenario, String> {
-        let (scenario, _) = bincode::serde::decode_from_slice(bytes, bincode_config())
-            .map_err(|e| e.to_string())?;
+        let (scenario, _) =
+            bincode::serde::decode_from_slice(bytes, bincode_config()).map_err(|e| {
+                let hint = match e {
+                    bincode::error::DecodeError::UnexpectedEnd { .. } => {
+                        " (a .bin written before its last field, `traffic_lights`, was added: \
+                         write it again with scenario-gen or from its JSON)"
+                    }
+                    _ => "",
+                };
+                format!("{e}{hint}")
+            })?;
         Ok(scenario)
     }
 

@@ -36,4 +36,7 @@ pub use map::{
 };
 pub use spatial::{Aabb, BoxGrid, aabb_of, aabb_overlap};
 pub use synthetic::GridCity;
-pub use types::{Agent, AgentType, FORMAT_NAME, FORMAT_VERSION, Lane, LaneKind, Point2, Scenario};
+pub use types::{
+    Agent, AgentType, FORMAT_NAME, FORMAT_VERSION, Lane, LaneKind, LightState, Point2, Scenario,
+    TrafficLight,
+};

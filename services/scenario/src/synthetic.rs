@@ -264,6 +264,7 @@ impl GridCity {
             drivable_areas: Vec::new(),
             crosswalks,
             route: None,
+            traffic_lights: Vec::new(),
         }
     }
 

@@ -52,6 +52,31 @@ pub struct Scenario {
     /// [`Scenario::route_or_derived`]).
     #[serde(default)]
     pub route: Option<Vec<String>>,
+    /// Traffic-light states per lane and step, as nuPlan's per-lane-connector status: the
+    /// light that governs entering the lane (a junction's connector lanes), one state per step.
+    /// An extension of format v1 (readers that do not know it ignore it); lanes not listed, and
+    /// every lane of a source without lights, are `unknown`.
+    #[serde(default)]
+    pub traffic_lights: Vec<TrafficLight>,
+}
+
+/// The light of one lane over the scenario (see [`Scenario::traffic_lights`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrafficLight {
+    pub lane_id: String,
+    /// One state per step (length `num_steps`).
+    pub state: Vec<LightState>,
+}
+
+/// A traffic light's state at one step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LightState {
+    #[default]
+    Unknown,
+    Green,
+    Yellow,
+    Red,
 }
 
 /// Type of a tracked object.

@@ -154,7 +154,40 @@ impl Scenario {
                 }
             }
         }
+        // a light governs a lane of the map, one state per step, at most one light per lane
+        let mut lit = HashSet::new();
+        for (i, light) in self.traffic_lights.iter().enumerate() {
+            let id = light.lane_id.as_str();
+            if !ids.contains(id) {
+                return Err(ValidationError::new(
+                    format!("traffic_lights[{i}].lane_id"),
+                    format!("unknown lane id {id:?}"),
+                ));
+            }
+            if !lit.insert(id) {
+                return Err(ValidationError::new(
+                    format!("traffic_lights[{i}].lane_id"),
+                    format!("lane {id:?} has a light already"),
+                ));
+            }
+            if light.state.len() != n {
+                return Err(ValidationError::new(
+                    format!("traffic_lights[{i}].state"),
+                    format!("length {} != num_steps {n}", light.state.len()),
+                ));
+            }
+        }
         Ok(())
+    }
+
+    /// The light state of lane `lane_id` at step `t` (`unknown` where the lane has no light or
+    /// `t` is beyond the steps).
+    pub fn light_state(&self, lane_id: &str, t: usize) -> crate::types::LightState {
+        self.traffic_lights
+            .iter()
+            .find(|l| l.lane_id == lane_id)
+            .and_then(|l| l.state.get(t).copied())
+            .unwrap_or_default()
     }
 
     /// The ego's track. Loaded scenarios are validated, so the index is in range; for a

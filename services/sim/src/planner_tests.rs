@@ -143,3 +143,67 @@ fn baselines_by_name() {
     }
     assert!(baseline("nope").is_none());
 }
+
+/// A road whose second lane (x 60..600) is behind a light red for the first 8 s, then green.
+fn road_with_a_light() -> World {
+    use crate::testutil::straight_lane;
+    let mut s = two_lane_road(150, 8.0, Some(12.0), vec![]);
+    let mut before = straight_lane("r", 0.0, -50.0, 60.0, Some(12.0));
+    let mut after = straight_lane("j", 0.0, 60.0, 600.0, Some(12.0));
+    before.successors = vec!["j".into()];
+    after.predecessors = vec!["r".into()];
+    s.lanes = vec![before, after];
+    s.route = Some(vec!["r".into(), "j".into()]);
+    s.traffic_lights = vec![scenario::TrafficLight {
+        lane_id: "j".into(),
+        state: (0..150)
+            .map(|t| {
+                if t < 80 {
+                    scenario::LightState::Red
+                } else {
+                    scenario::LightState::Green
+                }
+            })
+            .collect(),
+    }];
+    World::new(s).expect("world")
+}
+
+#[test]
+fn idm_and_pdm_closed_stop_at_a_red_light_and_go_at_green() {
+    let world = road_with_a_light();
+    let front_length = SimConfig::default().params.front_length_m;
+    for planner in [
+        &mut IdmPlanner::default() as &mut dyn Planner,
+        &mut PdmClosed::default(),
+    ] {
+        let name = planner.name().to_string();
+        let (result, report) = run(&world, planner, false);
+        assert!(
+            report.collisions.is_empty(),
+            "{name}: {:?}",
+            report.collisions
+        );
+        // never past the line while red, and slowed to a near stand before it
+        let fronts: Vec<(f64, f64)> = result.history.ego[..80]
+            .iter()
+            .map(|e| (e.pose.x_m + front_length, e.speed_mps))
+            .collect();
+        let (front, v) = fronts[79];
+        assert!(
+            fronts.iter().all(|f| f.0 < 60.0),
+            "{name}: past the line while red"
+        );
+        assert!(
+            front > 50.0 && v < 3.0,
+            "{name}: front at {front}, {v} m/s while red"
+        );
+        // through after it turned green
+        let last = result.history.ego.last().expect("ego");
+        assert!(
+            last.pose.x_m > 65.0,
+            "{name}: at {} after green",
+            last.pose.x_m
+        );
+    }
+}

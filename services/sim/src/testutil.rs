@@ -83,5 +83,6 @@ pub fn two_lane_road(
         drivable_areas: vec![],
         crosswalks: vec![],
         route: Some(vec!["r".into()]),
+        traffic_lights: Vec::new(),
     }
 }

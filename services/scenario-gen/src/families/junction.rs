@@ -294,6 +294,24 @@ pub fn build(ctx: &mut Ctx<'_>, family: SceneType) -> Option<Scene> {
             Actor::Moving(Box::new(spec)),
         ));
     }
+    // The lights the drivers obey, on the connector lanes they govern: red while the stop
+    // line at their entry holds, green otherwise (no amber phase: the drivers have none).
+    let mut lights = Vec::new();
+    if signal {
+        for c in &connectors {
+            let mut state = vec![scenario::LightState::Green; crate::build::NUM_STEPS];
+            for stop in stops_for(c.0, 0.0) {
+                let to = stop.to_step.min(state.len());
+                for s in &mut state[stop.from_step.min(to)..to] {
+                    *s = scenario::LightState::Red;
+                }
+            }
+            lights.push(scenario::TrafficLight {
+                lane_id: c.5.clone(),
+                state,
+            });
+        }
+    }
     let control = if signal { "signal" } else { "priority" };
     let mv = match want {
         Movement::Left => "left",
@@ -308,5 +326,6 @@ pub fn build(ctx: &mut Ctx<'_>, family: SceneType) -> Option<Scene> {
         ego_order,
         route,
         actors,
+        lights,
     })
 }

@@ -287,6 +287,7 @@ pub fn straight(ctx: &mut Ctx<'_>) -> Option<Scene> {
         ego_order,
         route,
         actors,
+        lights: Vec::new(),
     })
 }
 
@@ -408,6 +409,7 @@ pub fn u_turn(ctx: &mut Ctx<'_>) -> Option<Scene> {
         ego_order,
         route,
         actors,
+        lights: Vec::new(),
     })
 }
 
@@ -703,5 +705,6 @@ pub fn other(ctx: &mut Ctx<'_>) -> Option<Scene> {
         ego_order,
         route,
         actors,
+        lights: Vec::new(),
     })
 }

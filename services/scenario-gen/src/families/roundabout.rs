@@ -272,6 +272,7 @@ pub fn build(ctx: &mut Ctx<'_>) -> Option<Scene> {
         ego_order,
         route,
         actors,
+        lights: Vec::new(),
     })
 }
 

@@ -92,6 +92,7 @@ pub fn scenario(agents: Vec<Agent>, lanes: Vec<Lane>, route: Option<Vec<&str>>) 
         drivable_areas: vec![],
         crosswalks: Vec::new(),
         route: route.map(|r| r.iter().map(|s| s.to_string()).collect()),
+        traffic_lights: Vec::new(),
     };
     s.validate().expect("hand-built scenario is valid");
     s

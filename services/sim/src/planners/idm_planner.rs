@@ -1,6 +1,6 @@
 //! IDM lane follower: the route's centreline at the IDM speed behind the nearest object on it.
 
-use super::{HORIZON_STEPS, RouteCursor, target_speed_mps};
+use super::{HORIZON_STEPS, RouteCursor, nearer_leader, red_light_leader, target_speed_mps};
 use crate::idm::{IdmParams, idm_trajectory, leader_on_path_predictive};
 use crate::planner::{Plan, PlanError, Planner, PlannerInput};
 use crate::world::World;
@@ -42,6 +42,8 @@ impl Planner for IdmPlanner {
             None,
             &PREDICT_S,
         );
+        let red = red_light_leader(world, input.step, front, ego.speed_mps, LOOKAHEAD_M);
+        let leader = nearer_leader(leader, red);
         let target = target_speed_mps(world, ego, input.params);
         let trajectory = idm_trajectory(
             &world.route_line,

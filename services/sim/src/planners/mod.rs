@@ -71,6 +71,59 @@ impl RouteCursor {
     }
 }
 
+/// The deceleration up to which the baselines stop for a red light (the world's drivers stop
+/// where 0.8 x their 3.8 m/s^2 does and go on past it, as the safety stage's default
+/// `red_light_max_decel_mps2`).
+pub const RED_LIGHT_MAX_DECEL_MPS2: f64 = 3.0;
+
+/// The red light the ego meets next on its route, as a standing leader for the baselines' IDM:
+/// `(bumper gap, 0 m/s)` from the ego's front at `front_s_m` on the route line to the entry of
+/// the first route lane within `lookahead_m` whose light is red at `step`, where the ego at
+/// `speed_mps` can still stop before it at [`RED_LIGHT_MAX_DECEL_MPS2`]. `None` where none is.
+pub fn red_light_leader(
+    world: &World,
+    step: usize,
+    front_s_m: f64,
+    speed_mps: f64,
+    lookahead_m: f64,
+) -> Option<(f64, f64)> {
+    let sc = &world.scenario;
+    if sc.traffic_lights.is_empty() {
+        return None;
+    }
+    let mut best: Option<f64> = None;
+    for &i in &world.route_lanes {
+        let lane = &sc.lanes[i];
+        if sc.light_state(&lane.id, step) != scenario::LightState::Red {
+            continue;
+        }
+        let Some(&entry) = lane.centerline.first() else {
+            continue;
+        };
+        let Some(pr) =
+            world
+                .route_line
+                .project_window(entry, front_s_m - 5.0, front_s_m + lookahead_m)
+        else {
+            continue;
+        };
+        let gap = pr.s_m - front_s_m;
+        if gap <= 0.0 || speed_mps * speed_mps > 2.0 * RED_LIGHT_MAX_DECEL_MPS2 * gap {
+            continue;
+        }
+        best = Some(best.map_or(gap, |b: f64| b.min(gap)));
+    }
+    best.map(|gap| (gap, 0.0))
+}
+
+/// The nearer of two IDM leaders `(gap, speed)`.
+pub fn nearer_leader(a: Option<(f64, f64)>, b: Option<(f64, f64)>) -> Option<(f64, f64)> {
+    match (a, b) {
+        (Some(x), Some(y)) => Some(if x.0 <= y.0 { x } else { y }),
+        (x, y) => x.or(y),
+    }
+}
+
 /// The speed limit where the ego is (or of the route's lanes nearby), else the default.
 pub fn target_speed_mps(world: &World, ego: &EgoState, params: &VehicleParams) -> f64 {
     let lanes = world.map.car_lanes_at(ego.center(params));

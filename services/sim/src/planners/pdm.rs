@@ -3,7 +3,7 @@
 //! each forward-simulated with the same LQR tracker and bicycle model as the ego, scored with
 //! nuPlan-like rules against constant-velocity forecasts, the best one driven.
 
-use super::{HORIZON_STEPS, RouteCursor, target_speed_mps};
+use super::{HORIZON_STEPS, RouteCursor, nearer_leader, red_light_leader, target_speed_mps};
 use crate::idm::{Forecast, IdmParams, idm_trajectory, leader_on_path_predictive};
 use crate::metrics::{CollisionType, MetricConfig, classify_collision};
 use crate::planner::{Plan, PlanError, Planner, PlannerInput};
@@ -285,6 +285,13 @@ impl Planner for PdmClosed {
         let rules = scene.rules();
         let mut proposals: Vec<Trajectory> = Vec::new();
         let mut scores: Vec<ProposalScore> = Vec::new();
+        let red = red_light_leader(
+            world,
+            input.step,
+            front,
+            ego.speed_mps,
+            self.config.lookahead_m,
+        );
         for &offset in &self.config.lateral_offsets_m {
             let leader = leader_on_path_predictive(
                 &world.route_line,
@@ -296,6 +303,9 @@ impl Planner for PdmClosed {
                 None,
                 &self.config.predict_s,
             );
+            // a red light is a standing leader at its stop line, as tuplan_garage's PDM-Closed
+            // closes red lane connectors
+            let leader = nearer_leader(leader, red);
             for &fraction in &self.config.speed_fractions {
                 let traj = idm_trajectory(
                     &world.route_line,
