@@ -182,6 +182,8 @@ pub(crate) struct Obstacles {
     bounds: Vec<Aabb>,
     /// The obstacles that are red lights' stop lines (a range: they are pushed together).
     stop_lines: core::ops::Range<usize>,
+    /// The ego's front to the nearest stop line's entry, along its heading, m.
+    nearest_stop_line_m: Option<f64>,
 }
 
 /// The depth of a red light's stop line (its box, beyond the lane's entry), m.
@@ -197,6 +199,7 @@ impl Obstacles {
             spans: Vec::with_capacity(moving + standing),
             bounds: Vec::with_capacity(moving + standing),
             stop_lines: 0..0,
+            nearest_stop_line_m: None,
         }
     }
 
@@ -205,6 +208,13 @@ impl Obstacles {
         self.spans.clear();
         self.bounds.clear();
         self.stop_lines = 0..0;
+        self.nearest_stop_line_m = None;
+    }
+
+    /// The ego's front to the nearest red light's stop line, along its heading (m), where
+    /// [`Obstacles::fill`] closed a lane.
+    pub fn nearest_stop_line_m(&self) -> Option<f64> {
+        self.nearest_stop_line_m
     }
 
     /// Whether obstacle `i` is a red light's stop line (no road user: no time to collision).
@@ -363,6 +373,8 @@ impl Obstacles {
             if v * v > 2.0 * max_decel_mps2 * gap_m {
                 continue;
             }
+            self.nearest_stop_line_m =
+                Some(self.nearest_stop_line_m.map_or(gap_m, |g| g.min(gap_m)));
             let width_m = lane_width_at_entry(lane).unwrap_or(2.0 * DEFAULT_HALF_WIDTH_M);
             let (sh, ch) = heading.sin_cos();
             let d = 0.5 * STOP_LINE_DEPTH_M;

@@ -376,6 +376,14 @@ impl Clone for Slot {
 }
 
 /// What does not change between frames.
+/// The braking proposal before a red light's stop line stands this far short of it, m.
+const STOP_LINE_MARGIN_M: f64 = 1.5;
+/// ... braking at this multiple of the deceleration that would stand exactly there (the
+/// jerk-limited onset takes some room).
+const STOP_LINE_DECEL_FACTOR: f64 = 1.2;
+/// ... and at least this firmly, m/s^2.
+const STOP_LINE_MIN_DECEL_MPS2: f64 = 0.5;
+
 #[derive(Debug, Clone, Copy)]
 struct Settings {
     limits: KinematicLimits,
@@ -891,9 +899,18 @@ impl FrameCtx<'_> {
     /// box centre along the most probable scored candidate's path, and its tracked rollout's
     /// score.
     fn brake_proposal(&self, w: &mut Worker, first: &Scored) -> Option<Brake> {
-        let decel = self.settings.config.brake_decel_mps2;
+        let mut decel = self.settings.config.brake_decel_mps2;
         if decel <= 0.0 {
             return None;
+        }
+        if let Some(gap_m) = self.obstacles.nearest_stop_line_m() {
+            // a red light ahead: stand short of its line, braked into as gently as that allows
+            // (the proposal at its own deceleration would stand metres short of it, and the
+            // network's modes go on again at the next frame: stop and go)
+            let room_m = (gap_m - STOP_LINE_MARGIN_M).max(0.1);
+            let v = self.start.speed_mps.max(0.0);
+            decel = (STOP_LINE_DECEL_FACTOR * v * v / (2.0 * room_m))
+                .clamp(STOP_LINE_MIN_DECEL_MPS2, decel);
         }
         let profile = StopProfile {
             decel_mps2: decel,
