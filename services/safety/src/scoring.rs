@@ -1415,6 +1415,51 @@ mod tests {
     }
 
     #[test]
+    fn a_red_light_ahead_is_stood_for_at_its_line_braked_into_gently() {
+        // every candidate cruises through a red light 30 m ahead (the route's second lane
+        // starts there); the braking proposal stands short of its line, not metres before it
+        let mut c = candidates();
+        c.trajectories[1] = c.trajectories[0];
+        let mut f = frame();
+        f.lane_count = 2;
+        f.lanes[1] = f.lanes[0];
+        for (i, (x0, x1)) in [(-20.0f32, 30.0f32), (30.0, 300.0)].into_iter().enumerate() {
+            let lane = &mut f.lanes[i];
+            for line in [
+                &mut lane.centerline,
+                &mut lane.left_boundary,
+                &mut lane.right_boundary,
+            ] {
+                line.points[0][0] = x0;
+                line.points[1][0] = x1;
+            }
+            lane.on_route = 1;
+            lane.route_index = i as u8 + 1;
+        }
+        f.lanes[1].traffic_light = traffic_light::RED;
+        let (r, out) = run(&c, &f);
+        let choice = r.expect("the braking proposal");
+        assert_eq!(
+            (choice.status, choice.candidate_index),
+            (plan_status::STOP, -1)
+        );
+        let last = out.points[T_F - 1];
+        assert_eq!(last[3], 0.0);
+        let front = last[0] + 0.5 * EgoShape::of(Some(&f)).length_m;
+        assert!(front < 30.0 && front > 26.0, "the front stands at {front}");
+        let hardest = out
+            .points
+            .windows(2)
+            .map(|w| (w[0][3] - w[1][3]) / DT_S)
+            .fold(0.0f64, f64::max);
+        assert!(hardest < 2.5, "braked at {hardest} m/s^2");
+        // green: the candidates drive on
+        f.lanes[1].traffic_light = traffic_light::GREEN;
+        let (r, _) = run(&c, &f);
+        assert_eq!(r.expect("a candidate").status, plan_status::CANDIDATE);
+    }
+
+    #[test]
     fn every_candidate_colliding_brakes_along_the_path() {
         // every candidate cruises into a car stopped 25 m ahead (the contact 2 s away, after
         // the emergency horizon); braking at 4 m/s^2 stops short of it
