@@ -1157,17 +1157,20 @@ mod tests {
         let c = PlanCandidates::boxed_zeroed();
         let ego = EgoShape::of(None);
         let mut o = Obstacles::with_capacity(40);
-        let stop_lines = |o: &Obstacles| (0..o.len()).filter(|&i| o.is_stop_line(i)).count();
+        // fills `o` from frame `f` with lights stopped for at `decel`: the stop lines it holds
+        let stop_lines = |o: &mut Obstacles, f: &PerceptionFrame, decel: f64| {
+            o.fill(
+                &c,
+                Some(f),
+                40,
+                AgentFutures::PredictedElseConstantVelocity,
+                decel,
+            );
+            (0..o.len()).filter(|&i| o.is_stop_line(i)).count()
+        };
         // 10 m/s, the front 30 - 2.588 = 27.4 m from the entry: 1.8 m/s^2 stops it
         let f = before_a_light(10.0, traffic_light::RED);
-        o.fill(
-            &c,
-            Some(&f),
-            40,
-            AgentFutures::PredictedElseConstantVelocity,
-            3.0,
-        );
-        assert_eq!(stop_lines(&o), 1);
+        assert_eq!(stop_lines(&mut o, &f, 3.0), 1);
         // driving on at 10 m/s meets it when the front reaches x = 30: step 27 (2.8 s)
         let mut pts = [[0.0; TRAJ_CH]; T_F];
         for (t, p) in pts.iter_mut().enumerate() {
@@ -1178,62 +1181,20 @@ mod tests {
         pts.fill([25.0, 0.0, 0.0, 0.0]);
         assert_eq!(o.first_collision(&ego, &pts, 40), None);
         // lights not looked at, a green light, a lane off the route: open
-        o.fill(
-            &c,
-            Some(&f),
-            40,
-            AgentFutures::PredictedElseConstantVelocity,
-            0.0,
-        );
-        assert_eq!(stop_lines(&o), 0);
+        assert_eq!(stop_lines(&mut o, &f, 0.0), 0);
         let green = before_a_light(10.0, traffic_light::GREEN);
-        o.fill(
-            &c,
-            Some(&green),
-            40,
-            AgentFutures::PredictedElseConstantVelocity,
-            3.0,
-        );
-        assert_eq!(stop_lines(&o), 0);
+        assert_eq!(stop_lines(&mut o, &green, 3.0), 0);
         let mut off_route = before_a_light(10.0, traffic_light::RED);
         off_route.lanes[1].on_route = 0;
-        o.fill(
-            &c,
-            Some(&off_route),
-            40,
-            AgentFutures::PredictedElseConstantVelocity,
-            3.0,
-        );
-        assert_eq!(stop_lines(&o), 0);
+        assert_eq!(stop_lines(&mut o, &off_route, 3.0), 0);
         // 15 m/s needs 4.1 m/s^2: past the point of a comfortable stop, it drives on
         let fast = before_a_light(15.0, traffic_light::RED);
-        o.fill(
-            &c,
-            Some(&fast),
-            40,
-            AgentFutures::PredictedElseConstantVelocity,
-            3.0,
-        );
-        assert_eq!(stop_lines(&o), 0);
-        o.fill(
-            &c,
-            Some(&fast),
-            40,
-            AgentFutures::PredictedElseConstantVelocity,
-            4.5,
-        );
-        assert_eq!(stop_lines(&o), 1);
+        assert_eq!(stop_lines(&mut o, &fast, 3.0), 0);
+        assert_eq!(stop_lines(&mut o, &fast, 4.5), 1);
         // already in the lane (its front past the entry): nothing to stop for
         let mut inside = before_a_light(5.0, traffic_light::RED);
         inside.ego.history[T_H - 1].x = 29.0;
-        o.fill(
-            &c,
-            Some(&inside),
-            40,
-            AgentFutures::PredictedElseConstantVelocity,
-            3.0,
-        );
-        assert_eq!(stop_lines(&o), 0);
+        assert_eq!(stop_lines(&mut o, &inside, 3.0), 0);
     }
 
     #[test]
